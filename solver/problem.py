@@ -1,0 +1,252 @@
+"""The checked solver input: gait data (schema ``muscle-redundancy/gait-data@1``) as frozen dataclasses.
+
+``GaitData.from_dict`` is the single place where a problem object is validated; every
+violation raises :class:`ProblemError` naming the offending field (a JSON-path-like string)
+and the reason, so the CLI and the HTTP API can report it without a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+SCHEMA = "muscle-redundancy/gait-data@1"
+
+#: Size limits on accepted problems (the service enforces them before queueing).
+MAX_FRAMES = 20_000
+MAX_MUSCLES = 300
+MAX_DOFS = 60
+
+REQUIRED_KEYS = ("time", "dofs", "joint_torques", "muscles", "muscle_tendon_lengths", "moment_arms")
+MUSCLE_REQUIRED_KEYS = (
+    "name",
+    "max_isometric_force",
+    "optimal_fiber_length",
+    "tendon_slack_length",
+    "pennation_angle_at_optimal",
+)
+#: Optional per-muscle keys and their defaults.
+MUSCLE_OPTIONAL_KEYS = {"max_contraction_velocity": 10.0, "tendon_stiffness": 35.0}
+#: Descriptive top-level keys that are accepted and carried along but not needed by every method.
+KNOWN_EXTRA_KEYS = (
+    "schema",
+    "name",
+    "description",
+    "source",
+    "joint_angles",
+    "joint_velocities",
+    "joint_accelerations",
+    "gait_events",
+    "planar_leg",
+)
+
+
+class ProblemError(ValueError):
+    """A problem or option that cannot be solved, with the field it concerns and why."""
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"{field}: {reason}")
+        self.field = field
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class MuscleParameters:
+    """Hill-model parameters of one muscle-tendon unit (SI units, angles in rad)."""
+
+    name: str
+    max_isometric_force: float
+    optimal_fiber_length: float
+    tendon_slack_length: float
+    pennation_angle_at_optimal: float
+    max_contraction_velocity: float = 10.0  # optimal fiber lengths per second
+    tendon_stiffness: float = 35.0  # kT of the DeGroote-Fregly tendon curve
+
+
+@dataclass(frozen=True, eq=False)
+class GaitData:
+    """Inverse-dynamics torques and muscle-tendon geometry over a time window.
+
+    Arrays: ``time`` [N], ``joint_torques`` [N, D], ``muscle_tendon_lengths`` [N, M],
+    ``moment_arms`` [N, D, M] with the redundancy equation sum_m r[t,d,m] F_m = tau[t,d].
+    """
+
+    time: np.ndarray
+    dofs: tuple[str, ...]
+    joint_torques: np.ndarray
+    muscles: tuple[MuscleParameters, ...]
+    muscle_tendon_lengths: np.ndarray
+    moment_arms: np.ndarray
+    name: str = ""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.time.shape[0])
+
+    @property
+    def n_dofs(self) -> int:
+        return len(self.dofs)
+
+    @property
+    def n_muscles(self) -> int:
+        return len(self.muscles)
+
+    @property
+    def muscle_names(self) -> list[str]:
+        return [m.name for m in self.muscles]
+
+    def muscle_array(self, attribute: str) -> np.ndarray:
+        """One parameter of every muscle as an array [M]."""
+        return np.array([getattr(m, attribute) for m in self.muscles], dtype=float)
+
+    def crossing_pattern(self) -> np.ndarray:
+        """Boolean [D, M]: True where the moment arm is nonzero in at least one frame."""
+        return np.any(self.moment_arms != 0.0, axis=0)
+
+    @classmethod
+    def from_dict(cls, data: Any) -> "GaitData":
+        """Validate a gait-data object (as parsed from JSON) and build the dataclass."""
+        return _parse(data)
+
+
+def _number(value: Any, field_name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProblemError(field_name, f"must be a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise ProblemError(field_name, "must be a finite number")
+    return float(value)
+
+
+def _array(data: Mapping[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A finite float array of the given shape, with the first bad element named in the error."""
+    value = data[key]
+    _check_nested_shape(value, shape, key)
+    array = np.asarray(value, dtype=float)
+    bad = np.argwhere(~np.isfinite(array))
+    if bad.size:
+        index = "".join(f"[{i}]" for i in bad[0])
+        raise ProblemError(key + index, "must be a finite number")
+    return array
+
+
+def _check_nested_shape(value: Any, shape: tuple[int, ...], path: str) -> None:
+    if not shape:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if value is None:
+                raise ProblemError(path, "must be a finite number, got null")
+            raise ProblemError(path, f"must be a number, got {type(value).__name__}")
+        return
+    if not isinstance(value, list):
+        raise ProblemError(path, f"must be a list of length {shape[0]}, got {type(value).__name__}")
+    if len(value) != shape[0]:
+        raise ProblemError(path, f"must have length {shape[0]} to match the other arrays, got {len(value)}")
+    if len(shape) == 1:
+        for i, v in enumerate(value):
+            _check_nested_shape(v, (), f"{path}[{i}]")
+    else:
+        for i, v in enumerate(value):
+            _check_nested_shape(v, shape[1:], f"{path}[{i}]")
+
+
+def _parse_muscle(raw: Any, index: int) -> MuscleParameters:
+    path = f"muscles[{index}]"
+    if not isinstance(raw, dict):
+        raise ProblemError(path, "must be an object with the muscle's parameters")
+    for key in MUSCLE_REQUIRED_KEYS:
+        if key not in raw:
+            raise ProblemError(f"{path}.{key}", "is required")
+    name = raw["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise ProblemError(f"{path}.name", "must be a non-empty string")
+    values: dict[str, float] = {}
+    for key in MUSCLE_REQUIRED_KEYS[1:] + tuple(MUSCLE_OPTIONAL_KEYS):
+        if key in raw:
+            values[key] = _number(raw[key], f"{path}.{key}")
+        elif key in MUSCLE_OPTIONAL_KEYS:
+            values[key] = MUSCLE_OPTIONAL_KEYS[key]
+    for key in ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
+                "max_contraction_velocity", "tendon_stiffness"):
+        if values[key] <= 0:
+            raise ProblemError(f"{path}.{key}", f"must be positive, got {values[key]:g}")
+    alpha0 = values["pennation_angle_at_optimal"]
+    if not 0.0 <= alpha0 < math.pi / 2 - 1e-3:
+        raise ProblemError(f"{path}.pennation_angle_at_optimal", f"must lie in [0, pi/2) rad, got {alpha0:g}")
+    return MuscleParameters(name=name, **values)
+
+
+def _parse(data: Any) -> GaitData:
+    if not isinstance(data, dict):
+        raise ProblemError("problem", "must be a JSON object with the gait data")
+    schema = data.get("schema")
+    if schema is not None and schema != SCHEMA:
+        raise ProblemError("schema", f"unsupported schema {schema!r}; expected {SCHEMA!r}")
+    for key in REQUIRED_KEYS:
+        if key not in data:
+            raise ProblemError(key, "is required")
+
+    # time
+    time_raw = data["time"]
+    if not isinstance(time_raw, list):
+        raise ProblemError("time", "must be a list of numbers (s)")
+    n_frames = len(time_raw)
+    if n_frames < 4:
+        raise ProblemError("time", f"needs at least 4 frames, got {n_frames}")
+    if n_frames > MAX_FRAMES:
+        raise ProblemError("time", f"has {n_frames} frames; the limit is {MAX_FRAMES}")
+    time = _array(data, "time", (n_frames,))
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        i = int(np.argmax(steps <= 0)) + 1
+        raise ProblemError(f"time[{i}]", "must be strictly increasing")
+
+    # dofs
+    dofs = data["dofs"]
+    if not isinstance(dofs, list) or not dofs:
+        raise ProblemError("dofs", "must be a non-empty list of coordinate names")
+    if len(dofs) > MAX_DOFS:
+        raise ProblemError("dofs", f"has {len(dofs)} entries; the limit is {MAX_DOFS}")
+    for i, name in enumerate(dofs):
+        if not isinstance(name, str) or not name:
+            raise ProblemError(f"dofs[{i}]", "must be a non-empty string")
+    if len(set(dofs)) != len(dofs):
+        raise ProblemError("dofs", "names must be unique")
+    n_dofs = len(dofs)
+
+    # muscles
+    muscles_raw = data["muscles"]
+    if not isinstance(muscles_raw, list) or not muscles_raw:
+        raise ProblemError("muscles", "must be a non-empty list of muscle parameter objects")
+    if len(muscles_raw) > MAX_MUSCLES:
+        raise ProblemError("muscles", f"has {len(muscles_raw)} entries; the limit is {MAX_MUSCLES}")
+    muscles = tuple(_parse_muscle(m, i) for i, m in enumerate(muscles_raw))
+    names = [m.name for m in muscles]
+    if len(set(names)) != len(names):
+        raise ProblemError("muscles", "muscle names must be unique")
+    n_muscles = len(muscles)
+
+    torques = _array(data, "joint_torques", (n_frames, n_dofs))
+    lengths = _array(data, "muscle_tendon_lengths", (n_frames, n_muscles))
+    if np.any(lengths <= 0):
+        t, m = np.argwhere(lengths <= 0)[0]
+        raise ProblemError(f"muscle_tendon_lengths[{t}][{m}]", "must be positive (m)")
+    moment_arms = _array(data, "moment_arms", (n_frames, n_dofs, n_muscles))
+    if np.any(np.abs(moment_arms) > 1.0):
+        t, d, m = np.argwhere(np.abs(moment_arms) > 1.0)[0]
+        raise ProblemError(f"moment_arms[{t}][{d}][{m}]", "is larger than 1 m; moment arms are in metres")
+
+    name = data.get("name", "")
+    extra = {k: v for k, v in data.items() if k not in REQUIRED_KEYS}
+    return GaitData(
+        time=time,
+        dofs=tuple(dofs),
+        joint_torques=torques,
+        muscles=muscles,
+        muscle_tendon_lengths=lengths,
+        moment_arms=moment_arms,
+        name=name if isinstance(name, str) else "",
+        extra=extra,
+    )
