@@ -1,0 +1,45 @@
+"""Input signals sampled at solver times: cubic splines of the gait data, with dlMT/dt from the spline."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from .problem import GaitData
+
+
+@dataclass(frozen=True)
+class SampledInputs:
+    """Data at K solver times; arrays are time-major like the problem ([K, M], [K, D, M], [K, D])."""
+
+    time: np.ndarray
+    muscle_tendon_lengths: np.ndarray
+    muscle_tendon_velocities: np.ndarray
+    moment_arms: np.ndarray
+    joint_torques: np.ndarray
+
+
+def sample_inputs(data: GaitData, times: np.ndarray) -> SampledInputs:
+    """Spline the data (not-a-knot cubic) and evaluate it at ``times`` (inside the data window)."""
+    times = np.asarray(times, dtype=float)
+    t = data.time
+    if times.min() < t[0] - 1e-12 or times.max() > t[-1] + 1e-12:
+        raise ValueError("solver times must lie inside the data's time window")
+    lmt_spline = CubicSpline(t, data.muscle_tendon_lengths, axis=0)
+    moment_arms = CubicSpline(t, data.moment_arms, axis=0)(times)
+    # A muscle-dof pair that is zero in every frame stays exactly zero (keeps the Jacobian sparse).
+    moment_arms = np.where(data.crossing_pattern()[None, :, :], moment_arms, 0.0)
+    return SampledInputs(
+        time=times,
+        muscle_tendon_lengths=lmt_spline(times),
+        muscle_tendon_velocities=lmt_spline(times, 1),
+        moment_arms=moment_arms,
+        joint_torques=CubicSpline(t, data.joint_torques, axis=0)(times),
+    )
+
+
+def uniform_mesh(data: GaitData, intervals: int) -> np.ndarray:
+    """``intervals + 1`` evenly spaced mesh points over the data's time window."""
+    return np.linspace(data.time[0], data.time[-1], intervals + 1)

@@ -1,0 +1,50 @@
+"""Muscle parameters of a problem as column vectors, ready for vectorized model expressions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .problem import GaitData
+
+
+@dataclass(frozen=True)
+class MuscleSet:
+    """Per-muscle parameter vectors [M, 1] (column vectors broadcast against [M, K] signals)."""
+
+    names: tuple[str, ...]
+    max_isometric_force: np.ndarray
+    optimal_fiber_length: np.ndarray
+    tendon_slack_length: np.ndarray
+    sin_alpha0: np.ndarray
+    max_contraction_velocity: np.ndarray
+    tendon_stiffness: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    @property
+    def min_norm_fiber_length(self) -> np.ndarray:
+        """Lower fiber-length bound: 0.2 lMopt, or above the pennation singularity (alpha < ~72 deg)."""
+        return np.maximum(0.2, self.sin_alpha0 / np.sin(np.deg2rad(72.0)))
+
+    @classmethod
+    def from_data(cls, data: GaitData, settings: dict[str, Any]) -> "MuscleSet":
+        def col(values: np.ndarray) -> np.ndarray:
+            return np.asarray(values, dtype=float).reshape(-1, 1)
+
+        stiffness = data.muscle_array("tendon_stiffness")
+        if settings.get("tendon_stiffness") is not None:
+            stiffness = np.full_like(stiffness, settings["tendon_stiffness"])
+        return cls(
+            names=tuple(data.muscle_names),
+            max_isometric_force=col(data.muscle_array("max_isometric_force")),
+            optimal_fiber_length=col(data.muscle_array("optimal_fiber_length")),
+            tendon_slack_length=col(data.muscle_array("tendon_slack_length")),
+            sin_alpha0=col(np.sin(data.muscle_array("pennation_angle_at_optimal"))),
+            max_contraction_velocity=col(data.muscle_array("max_contraction_velocity")),
+            tendon_stiffness=col(stiffness),
+        )
