@@ -1,0 +1,40 @@
+"""Service settings (pydantic-settings): every value can be set by an ``MRS_``-prefixed environment variable.
+
+The CLI flags (``--database-url``, ``--host``, ...) override the environment for one run.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Configuration of the API and the workers (defaults suit one machine with SQLite)."""
+
+    model_config = SettingsConfigDict(env_prefix="MRS_", extra="ignore")
+
+    database_url: str = Field("sqlite:///./mrs.db", description="SQLAlchemy URL of the job store")
+    host: str = Field("127.0.0.1", description="address `mrs serve` listens on")
+    port: int = Field(8000, description="port `mrs serve` listens on")
+    workers: int = Field(1, ge=0, description="worker processes started by `mrs serve`")
+    max_body_bytes: int = Field(20 * 1024 * 1024, ge=1024, description="largest accepted request body")
+    max_attempts: int = Field(3, ge=1, le=100, description="claims of a job before a lost worker fails it")
+    lease_seconds: float = Field(30.0, gt=0, description="a running job's lease; renewed by heartbeat")
+    heartbeat_seconds: float = Field(5.0, gt=0, description="interval of the worker's lease renewal")
+    poll_seconds: float = Field(0.2, gt=0, description="idle worker's wait between claim attempts")
+    sweep_seconds: float = Field(2.0, gt=0, description="interval of the expired-lease sweep")
+    progress_seconds: float = Field(0.25, gt=0, description="least interval of progress writes/cancel checks")
+    max_time_limit: float | None = Field(None, gt=0, description="cap on a job's max_wall_time (s); none: no cap")
+    shutdown_grace_seconds: float = Field(10.0, ge=0,
+                                          description="on SIGTERM a worker lets its job run this long, then hands it back")
+    worker_seen_seconds: float = Field(60.0, gt=0, description="/health lists workers seen within this window")
+    compress_min_bytes: int = Field(4096, ge=0, description="JSON blobs at least this large are zlib-compressed")
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The settings from the environment (cached; tests build their own ``Settings``)."""
+    return Settings()

@@ -1,0 +1,22 @@
+"""FastAPI dependencies as ``Annotated`` aliases."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from .config import Settings
+from .queue import Queue
+
+
+def get_queue(request: Request) -> Queue:
+    return request.app.state.queue
+
+
+def get_app_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+QueueDep = Annotated[Queue, Depends(get_queue)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]

@@ -1,0 +1,43 @@
+"""The FastAPI application factory. The API only validates, queues and reads: workers solve."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+from typing import AsyncIterator
+
+from fastapi import FastAPI
+from fastapi.exceptions import RequestValidationError
+
+from .bodylimit import BodySizeLimit
+from .config import Settings, get_settings
+from .db import make_engine
+from .errors import validation_error_handler
+from .queue import Queue
+from .routes import health, jobs
+
+DESCRIPTION = """Solves the muscle redundancy problem (static optimization, the De Groote et al. 2016
+direct-collocation formulations, planar-leg parameter optimization) as queued jobs.
+
+POST gait data to `/jobs`, poll `/jobs/{id}`, fetch `/jobs/{id}/result`. Every invalid request gets
+a 422 whose `detail[].field` names the offending field."""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        engine = make_engine(settings.database_url)
+        app.state.queue = Queue(engine, settings.compress_min_bytes)
+        app.state.settings = settings
+        try:
+            yield
+        finally:
+            engine.dispose()
+
+    app = FastAPI(title="Muscle redundancy service", version="0.1.0", description=DESCRIPTION, lifespan=lifespan)
+    app.add_exception_handler(RequestValidationError, validation_error_handler)
+    app.include_router(jobs.router)
+    app.include_router(health.router)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    return app

@@ -1,0 +1,91 @@
+"""SQLAlchemy tables. The jobs table is the queue; the schema is created only by the Alembic migrations."""
+
+from __future__ import annotations
+
+import enum
+from datetime import datetime, timezone
+
+from sqlalchemy import (Boolean, CheckConstraint, DateTime, Float, Index, Integer, JSON, LargeBinary, MetaData,
+                        String, Text)
+from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column
+
+NAMING = {
+    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+
+
+class JobStatus(str, enum.Enum):
+    """Where a job is in its life; only the queue module moves it, each move a compare-and-set."""
+
+    #: Accepted and waiting for a worker (also after a lost worker's lease expired).
+    queued = "queued"
+    #: Claimed by a worker that holds a lease on it and renews it by heartbeat.
+    running = "running"
+    #: The solver converged; the result is stored.
+    succeeded = "succeeded"
+    #: Did not converge, hit its time limit, raised, or its workers kept dying; ``error`` says which.
+    failed = "failed"
+    #: Cancelled by request (a running job keeps its last iterate as the result).
+    cancelled = "cancelled"
+
+
+FINISHED = (JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled)
+STATUS_VALUES = tuple(s.value for s in JobStatus)
+
+
+class Job(Base):
+    """One solve request and everything that happened to it."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (
+        CheckConstraint("status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')", name="status"),
+        Index("ix_jobs_status_created_at", "status", "created_at"),
+        Index("ix_jobs_created_at", "created_at"),
+    )
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    status: Mapped[str] = mapped_column(String(16), nullable=False)
+    formulation: Mapped[str] = mapped_column(String(64), nullable=False)
+    options: Mapped[dict] = mapped_column(JSON, nullable=False)
+    #: name, frames, dofs, muscles of the problem (for listings without loading the problem)
+    summary: Mapped[dict] = mapped_column(JSON, nullable=False)
+    problem: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
+    result: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
+    has_result: Mapped[bool] = mapped_column(Boolean, nullable=False, default=False)
+    attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=0)
+    max_attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=3)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, nullable=False, default=False)
+    worker_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    progress: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), nullable=False)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class Worker(Base):
+    """A worker process as last seen (for /health)."""
+
+    __tablename__ = "workers"
+
+    id: Mapped[str] = mapped_column(String(128), primary_key=True)
+    hostname: Mapped[str] = mapped_column(String(255), nullable=False)
+    pid: Mapped[int] = mapped_column(Integer, nullable=False)
+    started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), nullable=False)
+    heartbeat_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), nullable=False, index=True)
+    current_job_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    stopped_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

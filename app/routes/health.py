@@ -1,0 +1,33 @@
+"""/health and /formulations."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse
+
+from solver import api
+
+from ..deps import QueueDep, SettingsDep
+from ..schemas import ErrorResponse, Health, WorkerOut
+
+router = APIRouter(tags=["service"])
+
+
+@router.get("/health", response_model=Health, responses={503: {"model": ErrorResponse}}, summary="Health")
+def health(queue: QueueDep, settings: SettingsDep) -> Health | JSONResponse:
+    """200 when the database answers; also the queue depth and the workers seen recently."""
+    try:
+        counts = queue.counts()
+        workers = queue.recent_workers(settings.worker_seen_seconds)
+    except Exception as exc:  # noqa: BLE001 - any database failure means unhealthy
+        return JSONResponse(status_code=503, content={"detail": f"database unavailable: {type(exc).__name__}"})
+    return Health(status="ok", database=queue.engine.dialect.name, queue=counts, queue_depth=counts["queued"],
+                  workers_active=len(workers), workers=[WorkerOut(**w) for w in workers])
+
+
+@router.get("/formulations", summary="Methods and their options")
+def formulations() -> dict[str, Any]:
+    """Every method the solver offers, with each option's default, kind and allowed values."""
+    return {"formulations": list(api.FORMULATIONS), "options": api.describe_options()}

@@ -1,0 +1,220 @@
+"""Pydantic request and response models of the HTTP API (kept apart from the SQLAlchemy tables)."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from .models import STATUS_VALUES
+
+JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+#: Top-level keys of a problem (schema ``muscle-redundancy/gait-data@1``): required ones, then descriptive extras.
+PROBLEM_REQUIRED_KEYS = ("time", "dofs", "joint_torques", "muscles", "muscle_tendon_lengths", "moment_arms")
+PROBLEM_EXTRA_KEYS = ("schema", "name", "description", "source", "joint_angles", "joint_velocities",
+                      "joint_accelerations", "gait_events", "planar_leg", "metadata")
+
+_NUMBER_LIST = {"type": "array", "items": {"type": "number"}}
+_MATRIX = {"type": "array", "items": _NUMBER_LIST}
+PROBLEM_JSON_SCHEMA: dict[str, Any] = {
+    "title": "GaitData",
+    "description": "Gait data (schema muscle-redundancy/gait-data@1, SI units, angles in rad). N frames, D dofs, "
+                   "M muscles; the redundancy equation is sum_m moment_arms[t][d][m] * F_m(t) = joint_torques[t][d]. "
+                   "Descriptive extra keys are carried along; other unknown keys are refused (they are usually typos).",
+    "type": "object",
+    "required": list(PROBLEM_REQUIRED_KEYS),
+    "additionalProperties": False,
+    "properties": {
+        "schema": {"type": "string", "const": "muscle-redundancy/gait-data@1"},
+        "name": {"type": "string"},
+        "description": {"type": "string"},
+        "source": {"type": "object", "description": "provenance (free form)"},
+        "time": {**_NUMBER_LIST, "minItems": 4, "maxItems": 20000, "description": "[N] s, strictly increasing"},
+        "dofs": {"type": "array", "items": {"type": "string"}, "minItems": 1, "maxItems": 60},
+        "joint_torques": {**_MATRIX, "description": "[N][D] N*m, inverse-dynamics generalized forces"},
+        "muscles": {
+            "type": "array", "minItems": 1, "maxItems": 300,
+            "items": {
+                "type": "object",
+                "required": ["name", "max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
+                             "pennation_angle_at_optimal"],
+                "properties": {
+                    "name": {"type": "string"},
+                    "max_isometric_force": {"type": "number", "exclusiveMinimum": 0, "description": "N"},
+                    "optimal_fiber_length": {"type": "number", "exclusiveMinimum": 0, "description": "m"},
+                    "tendon_slack_length": {"type": "number", "exclusiveMinimum": 0, "description": "m"},
+                    "pennation_angle_at_optimal": {"type": "number", "minimum": 0, "description": "rad"},
+                    "max_contraction_velocity": {"type": "number", "exclusiveMinimum": 0, "default": 10.0,
+                                                 "description": "optimal fiber lengths per second"},
+                    "tendon_stiffness": {"type": "number", "exclusiveMinimum": 0, "default": 35.0},
+                },
+            },
+        },
+        "muscle_tendon_lengths": {**_MATRIX, "description": "[N][M] m"},
+        "moment_arms": {"type": "array", "items": _MATRIX, "description": "[N][D][M] m, r = -dL/dq"},
+        "joint_angles": {**_MATRIX, "description": "[N][D] rad"},
+        "joint_velocities": {**_MATRIX, "description": "[N][D] rad/s"},
+        "joint_accelerations": {**_MATRIX, "description": "[N][D] rad/s^2"},
+        "gait_events": {"type": "object"},
+        "planar_leg": {"type": "object", "description": "planar thigh-shank-foot data (parameter optimization)"},
+        "metadata": {"type": "object", "description": "anything the client wants kept with the problem"},
+    },
+}
+
+#: A tiny valid problem (4 frames, 1 dof, 1 muscle) for the OpenAPI examples.
+EXAMPLE_PROBLEM: dict[str, Any] = {
+    "schema": "muscle-redundancy/gait-data@1",
+    "name": "example-1dof-1musc",
+    "time": [0.0, 0.01, 0.02, 0.03],
+    "dofs": ["knee_angle"],
+    "joint_torques": [[10.0], [12.0], [14.0], [12.0]],
+    "muscles": [{"name": "vasti", "max_isometric_force": 5000.0, "optimal_fiber_length": 0.09,
+                 "tendon_slack_length": 0.22, "pennation_angle_at_optimal": 0.05, "max_contraction_velocity": 10.0}],
+    "muscle_tendon_lengths": [[0.31], [0.312], [0.314], [0.312]],
+    "moment_arms": [[[0.04]], [[0.04]], [[0.04]], [[0.04]]],
+}
+
+
+class JobCreate(BaseModel):
+    """A solve request: the gait data, the method and its options."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [
+            {"problem": EXAMPLE_PROBLEM, "formulation": "static", "options": {}},
+            {"problem": EXAMPLE_PROBLEM, "formulation": "fiber-length-implicit",
+             "options": {"mesh_intervals": 50, "tendon": "compliant", "tolerance": 1e-6, "max_wall_time": 600}},
+        ]},
+    )
+
+    problem: dict[str, Any] = Field(..., description="gait data", json_schema_extra=PROBLEM_JSON_SCHEMA)
+    formulation: str = Field(..., description="method: static, fiber-length-explicit, tendon-force-explicit, "
+                                              "fiber-length-implicit, tendon-force-implicit, parameter-optimization",
+                             examples=["static"])
+    options: dict[str, Any] = Field(default_factory=dict,
+                                    description="method options (GET /formulations lists them); "
+                                                "max_wall_time is the job's time limit in seconds")
+    max_attempts: int | None = Field(None, ge=1, le=100,
+                                     description="claims allowed before a job whose workers keep dying fails")
+
+
+class Progress(BaseModel):
+    """The latest IPOPT iteration of a running job."""
+
+    iteration: int | None = None
+    objective: float | None = None
+    infeasibility: float | None = None
+    elapsed_seconds: float | None = None
+
+
+class ProblemSummary(BaseModel):
+    name: str = ""
+    frames: int
+    dofs: int
+    muscles: int
+
+
+def _utc(value: datetime | None) -> datetime | None:
+    if value is not None and value.tzinfo is None:
+        return value.replace(tzinfo=timezone.utc)
+    return value
+
+
+class JobOut(BaseModel):
+    """A job's state (the problem and result are fetched separately)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": "3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4", "status": "running", "formulation": "fiber-length-implicit",
+        "options": {"mesh_intervals": 50}, "problem": {"name": "gait10dof18musc_walk_r", "frames": 74, "dofs": 3,
+                                                       "muscles": 9},
+        "attempts": 1, "max_attempts": 3, "cancel_requested": False, "worker_id": "host:1234:ab12",
+        "progress": {"iteration": 12, "objective": 3.21, "infeasibility": 1e-4, "elapsed_seconds": 0.8},
+        "error": None, "has_result": False, "created_at": "2026-12-12T15:00:00Z",
+        "started_at": "2026-12-12T15:00:01Z", "finished_at": None, "heartbeat_at": "2026-12-12T15:00:01Z",
+        "lease_expires_at": "2026-12-12T15:00:31Z",
+        "links": {"self": "/jobs/3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4",
+                  "result": "/jobs/3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4/result",
+                  "cancel": "/jobs/3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4/cancel"}}]})
+
+    id: str
+    status: JobStatusName
+    formulation: str
+    options: dict[str, Any]
+    problem: ProblemSummary
+    attempts: int
+    max_attempts: int
+    cancel_requested: bool
+    worker_id: str | None
+    progress: Progress | None
+    error: str | None
+    has_result: bool
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    heartbeat_at: datetime | None
+    lease_expires_at: datetime | None
+    links: dict[str, str]
+
+    @field_validator("created_at", "started_at", "finished_at", "heartbeat_at", "lease_expires_at")
+    @classmethod
+    def _aware(cls, value: datetime | None) -> datetime | None:
+        return _utc(value)
+
+    @classmethod
+    def from_row(cls, row: dict[str, Any]) -> "JobOut":
+        data = {k: v for k, v in row.items() if k in cls.model_fields}
+        data["problem"] = row["summary"]
+        base = f"/jobs/{row['id']}"
+        data["links"] = {"self": base, "result": f"{base}/result", "cancel": f"{base}/cancel"}
+        return cls(**data)
+
+
+class JobList(BaseModel):
+    """One page of jobs, newest first."""
+
+    items: list[JobOut]
+    total: int = Field(..., description="jobs matching the filter")
+    limit: int
+    offset: int
+    next_offset: int | None = Field(None, description="offset of the next page (none on the last)")
+
+
+class WorkerOut(BaseModel):
+    id: str
+    hostname: str
+    pid: int
+    started_at: datetime
+    heartbeat_at: datetime
+    current_job_id: str | None
+
+    @field_validator("started_at", "heartbeat_at")
+    @classmethod
+    def _aware(cls, value: datetime) -> datetime:
+        return _utc(value)
+
+
+class Health(BaseModel):
+    """Service health: 200 when the database answers."""
+
+    status: Literal["ok"]
+    database: str
+    queue: dict[str, int] = Field(..., description="jobs per status")
+    queue_depth: int = Field(..., description="queued jobs")
+    workers_active: int = Field(..., description="workers with a heartbeat within the window")
+    workers: list[WorkerOut]
+
+
+class ErrorItem(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str
+    field: str = Field(..., description="the offending field as a path, e.g. problem.muscles[2].optimal_fiber_length")
+
+
+class ErrorResponse(BaseModel):
+    detail: list[ErrorItem] | str
+
+
+STATUS_FILTER_HELP = f"one or more of {', '.join(STATUS_VALUES)}"

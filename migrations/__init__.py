@@ -1,0 +1,1 @@
+"""Alembic migrations of the job store (run with ``mrs migrate`` or :func:`app.migrate.upgrade`)."""
