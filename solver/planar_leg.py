@@ -1,0 +1,213 @@
+"""Inverse-dynamics parameter optimization of a planar leg in generalized and natural coordinates.
+
+The method of "Optimization solutions depend on the choice of coordinate system": the muscle
+forces at K nodes spread uniformly over the motion are the design variables, and the equations
+of motion at each node, written with the measured kinematics, are linear equality constraints
+(one block per node). Two coordinate systems describe the same rigid leg (thigh, shank, foot;
+the knee fixed in the thigh frame):
+
+- ``generalized``: q = (x_H, y_H, phi1, phi2, phi3); per node the two hip reaction forces and the
+  M muscle forces (2 + M variables) and 5 equations. 61 nodes, 9 muscles: 671 / 305.
+- ``natural``: x, y of hip, knee, ankle and MTP; per node 5 multipliers and M forces (5 + M) and
+  8 equations. 61 nodes, 9 muscles: 854 / 488.
+
+Bounds ``0 <= a <= 1`` on activations from the inverted rigid-tendon contraction dynamics, or
+with ``activation_dynamics`` also ``0 <= e <= 1`` on the excitations of the seed activation
+dynamics. Costs: ``mechanical-energy`` (integral of sum |F v_MT| dt in J, |P| smoothed as
+sqrt(P^2 + eps^2) - eps with eps = 0.01 W, see :mod:`solver.planar_leg_nlp`),
+``activations-squared`` and ``forces-squared`` (integrals of sum a^2 and sum (F/Fmax)^2, in s).
+Modules: model (generalized), natural (natural coordinates), data (checks and nodes), nlp
+(layout, constraints, costs), solve (IPOPT and initial guesses); this one holds the entry points.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .options import PARAMETER_OPTIMIZATION, check_options
+from .planar_leg_data import NodeData, check_planar_leg_problem, node_data
+from .planar_leg_model import LegGeometry
+from .planar_leg_natural import MULTIPLIER_NOTE
+from .planar_leg_nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
+from .planar_leg_solve import initial_guess, run_ipopt
+from .problem import GaitData
+from .progress import ProgressCallback
+from .result import Result
+
+__all__ = ["check_planar_leg_problem", "solve_parameter_optimization", "run_parameter_study", "build_problem"]
+
+REACTION_NOTE = ("hip reaction force (N) of the pelvis on the thigh, [F_x, F_y] per node, ground frame "
+                 "(x anterior, y up)")
+MODEL_NOTE = ("rigid planar leg from the planar_leg block: knee fixed in the thigh frame at the mean of "
+              "knee_center_in_thigh_frame; moment arms and muscle-tendon lengths from the file (OpenSim); "
+              "no passive joint torques")
+#: The seed paper's figures (SQP on a Pentium IV) for the table's context.
+PAPER_REFERENCE = {
+    "generalized": {"n_variables": 671, "n_equations": 305, "cost_J": 514.76},
+    "natural": {"n_variables": 854, "n_equations": 488, "cost_J": 575.96},
+    "solve_time": "16-45 min (contraction dynamics), 2.0-8.4 h (with activation dynamics)",
+}
+
+
+def build_problem(data: GaitData, settings: Mapping[str, Any]) -> tuple[ParameterNLP, NodeData, LegGeometry]:
+    """The NLP of the settings' coordinates, cost and activation-dynamics choice."""
+    nodes, geometry = node_data(data, settings["nodes"])
+    problem = ParameterNLP(nodes, geometry, data.muscles, settings["coordinates"], settings["cost"],
+                           settings["activation_dynamics"], settings["activation_time_constant"],
+                           settings["deactivation_time_constant"], settings["activation_smoothing"])
+    return problem, nodes, geometry
+
+
+def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
+                                 on_iteration: ProgressCallback | None = None) -> Result:
+    """Solve with checked settings (``check_options('parameter-optimization', ...)``); never raises for numerics."""
+    start = time.perf_counter()
+    settings = dict(settings)
+    problem, nodes, _ = build_problem(data, settings)
+    nlp, bounds = problem.build()
+    x0, guess_stats = initial_guess(problem, settings["initial_guess"], settings)
+    x, stats = run_ipopt(nlp, bounds, x0, settings, on_iteration, objective_scale=problem.objective_scale)
+    extra_forces, forces = problem.decode(x)
+    _, id_torques = problem.inverse_dynamics()
+    activations = problem.activations(forces)
+    state = problem.state
+    lopt = data.muscle_array("optimal_fiber_length")
+    vmax = data.muscle_array("max_contraction_velocity")
+    muscle_torques = np.einsum("kdm,km->kd", nodes.moment_arms, forces)
+    n_inequalities = int(nlp["g"].numel()) - problem.n_equations
+    result_stats = {
+        "iterations": stats["iterations"],
+        "solve_seconds": stats["solve_seconds"],
+        "total_seconds": time.perf_counter() - start,
+        "initial_guess_seconds": guess_stats["seconds"],
+        "n_variables": problem.n_variables,
+        "n_constraints": int(nlp["g"].numel()),
+        "n_equality_constraints": problem.n_equations,
+        "n_inequality_constraints": n_inequalities,
+        "max_torque_error": float(np.max(np.abs(muscle_torques - id_torques))),
+        **{k: v for k, v in guess_stats.items() if k != "seconds"},
+    }
+    natural = settings["coordinates"] == "natural"
+    extra = {
+        "coordinates": settings["coordinates"],
+        "cost": settings["cost"],
+        "muscle_forces": forces,
+        "joint_torques": id_torques,
+        "constraint_forces": extra_forces,
+        "constraint_forces_note": MULTIPLIER_NOTE if natural else REACTION_NOTE,
+        "mechanical_energy_J": problem.exact_energy(forces),
+        "objective_note": _objective_note(settings["cost"]),
+        "model_note": MODEL_NOTE,
+        "opensim_torque_difference": {dof: float(np.max(np.abs(id_torques[:, j] - nodes.opensim_torques[:, j])))
+                                      for j, dof in enumerate(nodes.dofs)},
+    }
+    if settings["cost"] == "mechanical-energy":
+        extra["power_smoothing_W"] = POWER_SMOOTHING
+    return Result(
+        formulation=PARAMETER_OPTIMIZATION,
+        converged=stats["success"],
+        solver_status=stats["solver_status"],
+        objective=stats["objective"],
+        objective_unit=COST_UNITS[settings["cost"]],
+        time=nodes.time,
+        dofs=list(nodes.dofs),
+        muscles=data.muscle_names,
+        excitations=problem.excitations(activations) if settings["activation_dynamics"] else None,
+        activations=activations,
+        tendon_forces=forces,
+        fiber_lengths=state.norm_fiber_length * lopt,
+        fiber_velocities=state.norm_fiber_velocity * vmax * lopt,
+        reserve_torques=None,
+        muscle_torques=muscle_torques,
+        stats=result_stats,
+        settings=settings,
+        extra=extra,
+    )
+
+
+def _objective_note(cost: str) -> str:
+    if cost == "mechanical-energy":
+        return (f"integral over the nodes (trapezoidal) of sum_m sqrt((F_m v_MT,m)^2 + eps^2) - eps, "
+                f"eps = {POWER_SMOOTHING:g} W (J); mechanical_energy_J is the unsmoothed integral of sum |F v_MT|")
+    if cost == "activations-squared":
+        return "integral over the nodes (trapezoidal) of sum_m a_m^2 (s)"
+    return "integral over the nodes (trapezoidal) of sum_m (F_m / Fmax_m)^2 (s)"
+
+
+def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None,
+                        report: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The paper's table: per coordinate system the number of variables and equations, the cost, the solve
+    time from the zero and the static guess and with activation dynamics from the static guess; plus the
+    largest difference between the two systems' muscle forces.
+
+    ``options`` are parameter-optimization options (cost, nodes, tolerances, ...); ``coordinates``,
+    ``initial_guess`` and ``activation_dynamics`` are set by the study.
+    """
+    say = report or (lambda message: None)
+    base = check_options(PARAMETER_OPTIMIZATION, {k: v for k, v in dict(options or {}).items()
+                                                  if k not in ("coordinates", "initial_guess", "activation_dynamics")})
+    check_planar_leg_problem(data)
+    runs: dict[tuple[str, str, bool], Result] = {}
+    for coordinates in ("generalized", "natural"):
+        for guess, dynamics in (("zero", False), ("static", False), ("static", True)):
+            settings = {**base, "coordinates": coordinates, "initial_guess": guess, "activation_dynamics": dynamics}
+            result = solve_parameter_optimization(data, settings)
+            runs[coordinates, guess, dynamics] = result
+            say(f"{coordinates:11s} guess={guess:6s} activation_dynamics={str(dynamics):5s} "
+                f"{result.solver_status}: {result.objective:.6g} {result.objective_unit} in "
+                f"{result.stats['solve_seconds']:.3f} s ({result.stats['iterations']} iterations)")
+    rows = []
+    for coordinates in ("generalized", "natural"):
+        zero, static, dyn = (runs[coordinates, "zero", False], runs[coordinates, "static", False],
+                             runs[coordinates, "static", True])
+        rows.append({
+            "coordinates": coordinates,
+            "n_variables": static.stats["n_variables"],
+            "n_constraints": static.stats["n_constraints"],
+            "n_constraints_activation_dynamics": dyn.stats["n_constraints"],
+            "cost": static.objective,
+            "cost_from_zero": zero.objective,
+            "cost_activation_dynamics": dyn.objective,
+            "cost_unit": static.objective_unit,
+            "seconds_from_zero": zero.stats["solve_seconds"],
+            "seconds_from_static": static.stats["solve_seconds"],
+            "seconds_activation_dynamics_from_static": dyn.stats["solve_seconds"],
+            "iterations_from_zero": zero.stats["iterations"],
+            "iterations_from_static": static.stats["iterations"],
+            "iterations_activation_dynamics": dyn.stats["iterations"],
+            "static_guess_seconds": static.stats["initial_guess_seconds"],
+            "converged": bool(zero.converged and static.converged and dyn.converged),
+        })
+    fmax = data.muscle_array("max_isometric_force")
+
+    def difference(key: tuple[str, bool]) -> float:
+        a = runs["generalized", key[0], key[1]].tendon_forces
+        b = runs["natural", key[0], key[1]].tendon_forces
+        return float(np.max(np.abs(a - b)))
+
+    def relative(key: tuple[str, bool]) -> float:
+        a = runs["generalized", key[0], key[1]].tendon_forces
+        b = runs["natural", key[0], key[1]].tendon_forces
+        return float(np.max(np.abs(a - b) / fmax))
+
+    keys = {"from_zero": ("zero", False), "from_static": ("static", False),
+            "activation_dynamics_from_static": ("static", True)}
+    out = {
+        "rows": rows,
+        "settings": {k: v for k, v in base.items() if k not in ("coordinates", "initial_guess", "activation_dynamics")},
+        "max_force_difference_N": max(difference(k) for k in keys.values()),
+        "max_force_difference_N_by_run": {name: difference(k) for name, k in keys.items()},
+        "max_force_difference_over_fmax": max(relative(k) for k in keys.values()),
+        "max_cost_difference": max(abs(runs["generalized", g, d].objective - runs["natural", g, d].objective)
+                                   for g, d in keys.values()),
+        "cost": base["cost"],
+        "cost_unit": COST_UNITS[base["cost"]],
+        "opensim_torque_difference": runs["generalized", "static", False].extra["opensim_torque_difference"],
+        "paper_reference": PAPER_REFERENCE,
+    }
+    say(f"max |F_generalized - F_natural| = {out['max_force_difference_N']:.3g} N "
+        f"({out['max_force_difference_over_fmax']:.3g} Fmax)")
+    return out
