@@ -133,7 +133,7 @@ class NodeData:
 
 
 def _sampler(time: np.ndarray, nodes: np.ndarray):
-    frames = np.searchsorted(time, nodes).clip(0, time.size - 1)
+    frames = np.searchsorted(time, nodes - 1e-9).clip(0, time.size - 1)
     on_frames = np.all(np.abs(time[frames] - nodes) < 1e-9)
 
     def sample(values: np.ndarray, derivative: int = 0) -> np.ndarray:

@@ -1,0 +1,221 @@
+"""The planar-leg parameter optimization: problem checks, counts, muscle inversion, and the paper's question."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from solver import muscle as mm
+from solver.options import check_options
+from solver.planar_leg import check_planar_leg_problem, run_parameter_study, solve_parameter_optimization
+from solver.planar_leg_data import node_data
+from solver.planar_leg_nlp import ParameterNLP, derivative_matrix
+from solver.problem import GaitData, ProblemError
+from solver.synthetic import make_problem
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
+COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
+
+
+@pytest.fixture(scope="module")
+def raw():
+    if not DATA.exists():
+        pytest.skip(f"shared test data not found at {DATA}")
+    return json.loads(DATA.read_text())
+
+
+@pytest.fixture(scope="module")
+def data(raw):
+    return GaitData.from_dict(raw)
+
+
+def settings(**options):
+    return check_options("parameter-optimization", options)
+
+
+# --- problem checks -------------------------------------------------------------------------------
+
+def test_problem_without_planar_leg_block_is_rejected_with_the_reason():
+    data = GaitData.from_dict(make_problem())
+    with pytest.raises(ProblemError) as error:
+        check_planar_leg_problem(data)
+    assert error.value.field == "planar_leg"
+    assert "required" in error.value.reason
+
+
+@pytest.mark.parametrize("mutate, words", [
+    (lambda b: b.pop("segments"), "segments is required"),
+    (lambda b: b["segments"].pop(2), "'foot'"),
+    (lambda b: b["segments"][0].update(mass=-1.0), "segments[0].mass"),
+    (lambda b: b.update(knee_center_in_thigh_frame=[[0.0, -0.45]] * 3), "knee_center_in_thigh_frame must have shape"),
+    (lambda b: b["joint_positions"].pop("hip_center"), "hip_center"),
+    (lambda b: b.update(gravity=[0.0, None]), "gravity"),
+])
+def test_malformed_planar_leg_block_is_rejected(raw, mutate, words):
+    broken = copy.deepcopy(raw)
+    mutate(broken["planar_leg"])
+    with pytest.raises(ProblemError) as error:
+        check_planar_leg_problem(GaitData.from_dict(broken))
+    assert error.value.field == "planar_leg"
+    assert words in error.value.reason
+
+
+def test_missing_joint_angles_are_rejected(raw):
+    broken = {k: v for k, v in raw.items() if k != "joint_angles"}
+    with pytest.raises(ProblemError) as error:
+        check_planar_leg_problem(GaitData.from_dict(broken))
+    assert error.value.field == "joint_angles"
+
+
+# --- counts and layout ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("coordinates, n_variables, n_equations", [("generalized", 671, 305), ("natural", 854, 488)])
+def test_variable_and_constraint_counts_at_61_nodes(data, coordinates, n_variables, n_equations):
+    nodes, geometry = node_data(data, 61)
+    problem = ParameterNLP(nodes, geometry, data.muscles, coordinates, "mechanical-energy")
+    nlp, bounds = problem.build()
+    assert nlp["x"].numel() == problem.n_variables == n_variables
+    assert nlp["g"].numel() == problem.n_equations == n_equations
+    assert np.all(bounds["lbg"] == 0) and np.all(bounds["ubg"] == 0)
+    # the equations are linear in the design variables, block diagonal per node
+    jac = ca.jacobian(nlp["g"], nlp["x"])
+    assert not ca.depends_on(jac, nlp["x"])
+    rows, cols = np.array(jac.sparsity().get_triplet())
+    block, eqs = problem.block, n_equations // 61
+    assert np.all(rows // eqs == cols // block)
+
+
+def test_nodes_coincide_with_frames_at_61_and_are_interpolated_otherwise(data):
+    on_frames, _ = node_data(data, 61)
+    assert np.allclose(on_frames.time, data.time[::5])
+    assert np.array_equal(on_frames.muscle_tendon_lengths, data.muscle_tendon_lengths[::5])
+    between, _ = node_data(data, 40)
+    frames = np.interp(between.time, data.time, data.muscle_tendon_lengths[:, 0])
+    assert np.max(np.abs(between.muscle_tendon_lengths[:, 0] - frames)) < 1e-5
+
+
+# --- muscle model inversion -----------------------------------------------------------------------
+
+def test_activation_inversion_round_trips_with_the_forward_muscle_model(data):
+    nodes, geometry = node_data(data, 61)
+    problem = ParameterNLP(nodes, geometry, data.muscles, "generalized", "mechanical-energy")
+    state = problem.state
+    sin_alpha0 = np.sin(data.muscle_array("pennation_angle_at_optimal"))
+    activation = np.random.default_rng(5).uniform(0, 1, size=state.slope.shape)
+    forces = mm.fiber_force_along_tendon(activation, state.norm_fiber_length, state.norm_fiber_velocity,
+                                         sin_alpha0) * problem.max_force
+    assert np.allclose(problem.activations(forces), activation, atol=1e-12)
+    low, high = state.force_bounds()
+    assert np.allclose(low, mm.fiber_force_along_tendon(0.0, state.norm_fiber_length, state.norm_fiber_velocity,
+                                                        sin_alpha0), atol=1e-12)
+    assert np.allclose(high, mm.fiber_force_along_tendon(1.0, state.norm_fiber_length, state.norm_fiber_velocity,
+                                                         sin_alpha0), atol=1e-12)
+
+
+def test_activation_rate_increases_with_excitation_so_excitation_bounds_are_rate_bounds():
+    a, e = np.meshgrid(np.linspace(0, 1, 201), np.linspace(0, 1, 201))
+    rate = mm.activation_derivative(e, a)
+    assert np.all(np.diff(rate, axis=0) > 0)
+    rate_low, rate_high = mm.activation_derivative(0.0, a), mm.activation_derivative(1.0, a)
+    inverted = mm.excitation_from_activation(a, rate)
+    assert np.allclose(inverted, e, atol=1e-10)
+    assert np.allclose(mm.excitation_from_activation(a, rate_low), 0, atol=1e-10)
+    assert np.allclose(mm.excitation_from_activation(a, rate_high), 1, atol=1e-10)
+
+
+def test_finite_difference_rates_are_exact_for_quadratics():
+    t = np.linspace(0.0, 3.0, 61)
+    assert np.allclose(derivative_matrix(t) @ (2 * t ** 2 - t + 1), 4 * t - 1, atol=1e-10)
+
+
+# --- the paper's question -------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def solutions(data):
+    out = {}
+    for cost in COSTS:
+        for guess in ("zero", "static"):
+            for coordinates in ("generalized", "natural"):
+                out[cost, guess, coordinates] = solve_parameter_optimization(
+                    data, settings(cost=cost, initial_guess=guess, coordinates=coordinates))
+    return out
+
+
+@pytest.mark.parametrize("guess", ("zero", "static"))
+@pytest.mark.parametrize("cost", COSTS)
+def test_generalized_and_natural_coordinates_give_the_same_solution(data, solutions, cost, guess):
+    gen, nat = solutions[cost, guess, "generalized"], solutions[cost, guess, "natural"]
+    assert gen.converged and nat.converged, (gen.solver_status, nat.solver_status)
+    fmax = data.muscle_array("max_isometric_force")
+    assert np.max(np.abs(gen.tendon_forces - nat.tendon_forces) / fmax) <= 1e-4
+    assert nat.objective == pytest.approx(gen.objective, rel=1e-6)
+    # and the same as from the other initial guess: one optimum per cost
+    other = solutions[cost, "static" if guess == "zero" else "zero", "generalized"]
+    assert gen.objective == pytest.approx(other.objective, rel=1e-6)
+
+
+@pytest.mark.parametrize("cost", COSTS)
+def test_solution_balances_the_inverse_dynamics_within_the_activation_bounds(solutions, cost):
+    for coordinates in ("generalized", "natural"):
+        result = solutions[cost, "static", coordinates]
+        assert np.max(np.abs(result.muscle_torques - result.extra["joint_torques"])) < 1e-6
+        assert result.activations.min() > -1e-6 and result.activations.max() < 1 + 1e-6
+        assert result.stats["solve_seconds"] < 2.0
+
+
+def test_hip_reaction_forces_equal_minus_the_hip_multipliers(solutions):
+    gen, nat = solutions["forces-squared", "static", "generalized"], solutions["forces-squared", "static", "natural"]
+    assert np.allclose(gen.extra["constraint_forces"], -nat.extra["constraint_forces"][:, 3:], atol=1e-6)
+
+
+def test_mechanical_energy_objective_is_the_smoothed_integral_of_muscle_power(solutions):
+    result = solutions["mechanical-energy", "zero", "generalized"]
+    exact = result.extra["mechanical_energy_J"]
+    bound = result.extra["power_smoothing_W"] * len(result.muscles) * result.time[-1]
+    assert exact - bound <= result.objective <= exact
+    assert result.objective_unit == "J"
+    assert result.excitations is None
+
+
+def test_activation_dynamics_keeps_excitations_in_bounds_and_agrees_between_systems(data):
+    results = {c: solve_parameter_optimization(data, settings(activation_dynamics=True, coordinates=c))
+               for c in ("generalized", "natural")}
+    fmax = data.muscle_array("max_isometric_force")
+    for result in results.values():
+        assert result.converged
+        assert result.excitations.min() > -1e-6 and result.excitations.max() < 1 + 1e-6
+        assert result.stats["n_constraints"] == result.stats["n_equality_constraints"] + 61 * 9
+        # the excitation re-integrates to the activation rates it was inverted from
+        rates = derivative_matrix(result.time) @ result.activations
+        assert np.allclose(mm.activation_derivative(result.excitations, result.activations), rates, atol=1e-8)
+    gen, nat = results["generalized"], results["natural"]
+    assert np.max(np.abs(gen.tendon_forces - nat.tendon_forces) / fmax) <= 1e-4
+    assert nat.objective == pytest.approx(gen.objective, rel=1e-6)
+    assert gen.stats["solve_seconds"] < 5.0 and nat.stats["solve_seconds"] < 5.0
+
+
+def test_api_solve_returns_the_common_result_keys(raw):
+    from solver.api import solve
+
+    result = solve(raw, "parameter-optimization", {"coordinates": "natural", "nodes": 31, "cost": "forces-squared"})
+    json.dumps(result)
+    assert result["formulation"] == "parameter-optimization" and result["converged"]
+    assert len(result["time"]) == 31 and result["reserve_torques"] is None
+    assert np.asarray(result["muscle_forces"]).shape == (31, 9)
+    assert np.asarray(result["constraint_forces"]).shape == (31, 5)
+    assert "lambda" in result["constraint_forces_note"]
+    assert result["stats"]["n_variables"] == 31 * 14 and result["stats"]["n_constraints"] == 31 * 8
+
+
+def test_study_reports_both_coordinate_systems(data):
+    lines = []
+    study = run_parameter_study(data, {"nodes": 21}, lines.append)
+    assert [row["coordinates"] for row in study["rows"]] == ["generalized", "natural"]
+    assert study["rows"][0]["n_variables"] == 21 * 11 and study["rows"][1]["n_variables"] == 21 * 14
+    assert study["max_force_difference_over_fmax"] <= 1e-4
+    assert len(lines) == 7
