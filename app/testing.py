@@ -1,0 +1,130 @@
+"""Real service and worker processes for the tests and the benchmark (no mocks: subprocesses on loopback)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import httpx
+
+#: Short leases and quick polling so failure tests finish in seconds.
+FAST_ENV = {
+    "MRS_LEASE_SECONDS": "2.0",
+    "MRS_HEARTBEAT_SECONDS": "0.3",
+    "MRS_SWEEP_SECONDS": "0.3",
+    "MRS_POLL_SECONDS": "0.05",
+    "MRS_PROGRESS_SECONDS": "0.2",
+    "MRS_SHUTDOWN_GRACE_SECONDS": "1.0",
+}
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float, interval: float = 0.05, what: str = "condition") -> Any:
+    """Poll ``predicate`` until it returns something truthy; raise TimeoutError after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(interval)
+
+
+class _Process:
+    """A child process with its output in a log file, stopped on exit."""
+
+    def __init__(self, args: list[str], log_path: Path, env: dict[str, str]) -> None:
+        self.args, self.log_path = args, Path(log_path)
+        self.env = {**os.environ, **env}
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> "_Process":
+        self._log = open(self.log_path, "ab")
+        self.proc = subprocess.Popen(self.args, env=self.env, stdout=self._log, stderr=subprocess.STDOUT)
+        return self
+
+    @property
+    def pid(self) -> int:
+        assert self.proc is not None
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, signum: int) -> None:
+        if self.alive():
+            self.proc.send_signal(signum)
+
+    def stop(self, signum: int = signal.SIGTERM, timeout: float = 30.0) -> int | None:
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signum)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+    def __enter__(self) -> "_Process":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+
+class ServiceProcess(_Process):
+    """`mrs serve` on a free loopback port."""
+
+    def __init__(self, database_url: str, log_path: Path, workers: int = 1, port: int | None = None,
+                 env: dict[str, str] | None = None) -> None:
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        args = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(self.port),
+                "--database-url", database_url, "--log-level", "warning"]
+        args += ["--workers", str(workers)] if workers else ["--no-worker"]
+        super().__init__(args, log_path, {**FAST_ENV, **(env or {})})
+
+    def start(self, timeout: float = 60.0) -> "ServiceProcess":
+        super().start()
+
+        def ready() -> bool:
+            if not self.alive():
+                raise RuntimeError(f"mrs serve exited early:\n{self.log()}")
+            try:
+                return httpx.get(f"{self.url}/health", timeout=2).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        wait_for(ready, timeout, 0.1, "the service to answer /health")
+        return self
+
+    def client(self, **kwargs: Any) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=30, **kwargs)
+
+
+class WorkerProcess(_Process):
+    """A standalone `mrs worker`."""
+
+    def __init__(self, database_url: str, log_path: Path, env: dict[str, str] | None = None,
+                 concurrency: int = 1) -> None:
+        args = [sys.executable, "-m", "app.cli", "worker", "--concurrency", str(concurrency),
+                "--database-url", database_url]
+        super().__init__(args, log_path, {**FAST_ENV, **(env or {})})

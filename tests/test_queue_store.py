@@ -1,0 +1,202 @@
+"""The queue's SQL on the real databases: claims, leases, guarded transitions, sweeps, migrations."""
+
+from __future__ import annotations
+
+import multiprocessing
+from datetime import timedelta
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from sqlalchemy import select, text, update
+from sqlalchemy.exc import IntegrityError
+
+from app import codec
+from app.db import make_engine
+from app.models import Base, Job, utcnow
+from app.queue import Queue
+
+SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
+
+
+@pytest.fixture
+def queue(db_url: str) -> Queue:
+    engine = make_engine(db_url)
+    yield Queue(engine)
+    engine.dispose()
+
+
+def _enqueue(queue: Queue, n: int = 1, **kwargs) -> list[str]:
+    return [queue.enqueue({"i": i}, "static", {}, SUMMARY, **kwargs)["id"] for i in range(n)]
+
+
+def test_models_and_migrations_agree(db_url: str) -> None:
+    engine = make_engine(db_url)
+    with engine.connect() as conn:
+        diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
+    engine.dispose()
+    assert diff == []
+
+
+def test_codec_compresses_large_blobs_and_round_trips() -> None:
+    small, large = {"a": [1, 2]}, {"a": list(range(5000))}
+    assert codec.encode(small)[:1] == b"j" and codec.encode(large)[:1] == b"z"
+    assert codec.decode(codec.encode(small)) == small and codec.decode(codec.encode(large)) == large
+    assert len(codec.encode(large)) < len(codec.dumps(large)) / 2
+
+
+def test_large_problem_is_stored_compressed(queue: Queue) -> None:
+    problem = {"time": [float(i) for i in range(5000)]}
+    job_id = queue.enqueue(problem, "static", {}, SUMMARY)["id"]
+    with queue.engine.connect() as conn:
+        blob = conn.execute(select(Job.problem).where(Job.id == job_id)).scalar_one()
+    assert bytes(blob)[:1] == b"z"
+    assert queue.problem(job_id) == problem
+
+
+def test_status_column_refuses_unknown_values(queue: Queue) -> None:
+    job_id = _enqueue(queue)[0]
+    with pytest.raises(IntegrityError):
+        with queue.engine.begin() as conn:
+            conn.execute(update(Job).where(Job.id == job_id).values(status="exploded"))
+
+
+def test_claim_takes_the_oldest_queued_job_and_sets_a_lease(queue: Queue) -> None:
+    first, second = _enqueue(queue, 2)
+    claim = queue.claim_next("w1", lease_seconds=30)
+    assert claim is not None and claim.id == first and claim.attempt == 1 and claim.problem == {"i": 0}
+    row = queue.get(first)
+    assert row["status"] == "running" and row["worker_id"] == "w1" and row["attempts"] == 1
+    assert row["lease_expires_at"] is not None and row["started_at"] is not None
+    assert queue.claim_next("w2", 30).id == second
+    assert queue.claim_next("w3", 30) is None
+
+
+def test_finish_is_refused_to_a_worker_that_no_longer_holds_the_job(queue: Queue) -> None:
+    _enqueue(queue)
+    claim = queue.claim_next("w1", 30)
+    assert not queue.finish(claim, "intruder", "succeeded", {"ok": 1}, None)
+    assert queue.touch(claim, "intruder", 30) is None
+    assert queue.finish(claim, "w1", "succeeded", {"ok": 1}, None)
+    assert not queue.finish(claim, "w1", "failed", None, "again")  # not running any more
+    row, text_ = queue.result_json(claim.id)
+    assert row["status"] == "succeeded" and row["has_result"] and text_ == b'{"ok":1}'
+
+
+def test_expired_lease_is_requeued_and_the_stale_worker_cannot_finish(queue: Queue) -> None:
+    job_id = _enqueue(queue, max_attempts=2)[0]
+    stale = queue.claim_next("w1", lease_seconds=0.01)
+    swept = queue.requeue_expired(now=utcnow() + timedelta(seconds=1))
+    assert swept["requeued"] == [job_id]
+    row = queue.get(job_id)
+    assert row["status"] == "queued" and row["worker_id"] is None and "lease expired" in row["error"]
+    fresh = queue.claim_next("w2", lease_seconds=0.01)
+    assert fresh.attempt == 2
+    assert not queue.finish(stale, "w1", "succeeded", {}, None)
+    swept = queue.requeue_expired(now=utcnow() + timedelta(seconds=1))
+    assert swept["failed"] == [job_id]
+    row = queue.get(job_id)
+    assert row["status"] == "failed" and "2 attempts" in row["error"] and row["finished_at"] is not None
+
+
+def test_heartbeat_keeps_the_lease_alive(queue: Queue) -> None:
+    job_id = _enqueue(queue)[0]
+    claim = queue.claim_next("w1", lease_seconds=0.01)
+    assert queue.touch(claim, "w1", lease_seconds=60, progress={"iteration": 3, "objective": float("nan")}) is False
+    assert queue.requeue_expired(now=utcnow() + timedelta(seconds=1))["requeued"] == []
+    assert queue.get(job_id)["progress"] == {"iteration": 3, "objective": None}
+
+
+def test_release_hands_the_job_back_without_using_an_attempt(queue: Queue) -> None:
+    job_id = _enqueue(queue)[0]
+    claim = queue.claim_next("w1", 30)
+    assert queue.release(claim, "w1")
+    row = queue.get(job_id)
+    assert row["status"] == "queued" and row["attempts"] == 0 and row["worker_id"] is None
+
+
+def test_cancel_is_immediate_when_queued_requested_when_running_refused_when_finished(queue: Queue) -> None:
+    queued_id, running_id = _enqueue(queue, 2)
+    claim = queue.claim_next("w1", 30)
+    assert claim.id == queued_id
+    other = _enqueue(queue)[0]  # queued behind the running one
+    outcome, row = queue.cancel(other)
+    assert outcome == "cancelled" and row["status"] == "cancelled" and row["finished_at"] is not None
+    outcome, row = queue.cancel(queued_id)
+    assert outcome == "requested" and row["status"] == "running" and row["cancel_requested"]
+    assert queue.touch(claim, "w1", 30) is True  # the worker sees the request
+    assert queue.finish(claim, "w1", "cancelled", {"partial": True}, "cancelled while running")
+    assert queue.cancel(queued_id)[0] == "finished"
+    assert queue.cancel("nope")[0] == "missing"
+    assert queue.claim_next("w2", 30).id == running_id  # cancelled jobs are never claimed
+
+
+def test_expired_lease_of_a_job_being_cancelled_ends_cancelled(queue: Queue) -> None:
+    job_id = _enqueue(queue)[0]
+    queue.claim_next("w1", lease_seconds=0.01)
+    queue.cancel(job_id)
+    assert queue.requeue_expired(now=utcnow() + timedelta(seconds=1))["cancelled"] == [job_id]
+    assert queue.get(job_id)["status"] == "cancelled"
+
+
+def test_delete_removes_only_finished_jobs(queue: Queue) -> None:
+    done, waiting = _enqueue(queue, 2)
+    claim = queue.claim_next("w1", 30)
+    queue.finish(claim, "w1", "failed", None, "x")
+    assert queue.delete(waiting) == "unfinished"
+    assert queue.delete(done) == "deleted"
+    assert queue.get(done) is None and queue.delete(done) == "missing"
+
+
+def test_list_is_newest_first_with_status_filter_and_pages(queue: Queue) -> None:
+    ids = _enqueue(queue, 5)
+    queue.cancel(ids[1])
+    rows, total = queue.list(limit=2, offset=0)
+    assert total == 5 and [r["id"] for r in rows] == [ids[4], ids[3]]
+    rows, total = queue.list(limit=2, offset=4)
+    assert [r["id"] for r in rows] == [ids[0]]
+    rows, total = queue.list(["cancelled"])
+    assert total == 1 and rows[0]["id"] == ids[1]
+    assert queue.counts() == {"queued": 4, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 1}
+
+
+def _claim_until_empty(url: str, worker: str, out: "multiprocessing.Queue") -> None:
+    engine = make_engine(url, pool_size=2)
+    queue = Queue(engine)
+    claimed = []
+    while (claim := queue.claim_next(worker, 60)) is not None:
+        assert queue.finish(claim, worker, "succeeded", {"by": worker}, None)
+        claimed.append(claim.id)
+    engine.dispose()
+    out.put(claimed)
+
+
+def test_concurrent_claimers_take_each_job_exactly_once(queue: Queue, db_url: str) -> None:
+    ids = set(_enqueue(queue, 150))
+    ctx = multiprocessing.get_context("spawn")
+    out = ctx.Queue()
+    procs = [ctx.Process(target=_claim_until_empty, args=(db_url, f"w{i}", out)) for i in range(4)]
+    for p in procs:
+        p.start()
+    results = [out.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(timeout=30)
+        assert p.exitcode == 0
+    claimed = [job_id for part in results for job_id in part]
+    assert len(claimed) == len(set(claimed)) == len(ids) and set(claimed) == ids
+    with queue.engine.connect() as conn:
+        attempts = conn.execute(select(Job.attempts, Job.status)).all()
+    assert all(a == 1 and s == "succeeded" for a, s in attempts)
+    assert sum(1 for part in results if part) >= 2  # the work was really shared
+
+
+def test_postgres_claim_uses_skip_locked(queue: Queue) -> None:
+    if not queue.postgres:
+        pytest.skip("PostgreSQL only")
+    first, second = _enqueue(queue, 2)
+    # A claimer holding the oldest row locked must not block or steal from another claimer.
+    with queue.engine.connect() as conn:
+        with conn.begin():
+            conn.execute(text("SELECT id FROM jobs WHERE id = :id FOR UPDATE"), {"id": first})
+            claim = queue.claim_next("w2", 30)
+            assert claim is not None and claim.id == second
