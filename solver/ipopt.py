@@ -52,7 +52,7 @@ def ipopt_options(settings: dict[str, Any], extra: dict[str, Any] | None = None)
     return opts
 
 
-def solve_nlp(x: ca.SX, f: ca.SX, g: ca.SX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
+def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lbg: np.ndarray, ubg: np.ndarray, settings: dict[str, Any],
               on_iteration: ProgressCallback | None = None, objective_scale: float = 1.0,
               ipopt_extra: dict[str, Any] | None = None) -> IpoptOutcome:

@@ -83,6 +83,9 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
                                         help="static: from the static-optimization solution; constant: a = e = 0.1"),
+            "min_activation": OptionSpec(0.01, "float", minimum=0.0, maximum=0.5,
+                                         help="lower bound of a for every formulation (explicit ones divide by a, so "
+                                              "they need >= 0.001); one bound for all keeps the four equivalent"),
             "initial_activation": OptionSpec("static", "choice", ("static", "free"),
                                              help="static: a(t0) pinned to the static-optimization activation; free: a(t0) free"),
             **_MUSCLE_SPECS,
@@ -155,7 +158,11 @@ def check_options(formulation: str, options: Mapping[str, Any] | None) -> dict[s
         if key not in specs:
             raise ProblemError(f"options.{key}",
                                f"is not an option of {formulation!r}; known options: {', '.join(sorted(specs))}")
-    return {key: _check_value(key, spec, options.get(key, spec.default)) for key, spec in specs.items()}
+    settings = {key: _check_value(key, spec, options.get(key, spec.default)) for key, spec in specs.items()}
+    if formulation.endswith("-explicit") and settings["min_activation"] < 1e-3:
+        raise ProblemError("options.min_activation",
+                           f"must be at least 0.001 for {formulation!r}: explicit formulations divide by the activation")
+    return settings
 
 
 def describe_options() -> dict[str, dict[str, dict[str, Any]]]:

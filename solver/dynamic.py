@@ -1,0 +1,285 @@
+"""Direct-collocation dynamic optimization of the muscle redundancy problem (De Groote et al. 2016).
+
+min  integral of sum_m e_m^2 + w sum_d (R_d / s_R)^2 dt
+s.t. da/dt = activation dynamics(e, a), contraction dynamics of the chosen formulation,
+     sum_m r_dm F_T,m + R_d = tau_d at every point, Hill equilibrium (implicit formulations),
+     a(t0) = static-optimization activation at t0 (``initial_activation: static``, the default).
+
+Decision vector layout (opty-style, fixed here and decoded only by :class:`Layout`): one column per
+collocation point, stacked column after column, each column holding
+``[a (M); s (M, compliant only); e (M); v (M, implicit compliant only); R / s_R (D)]``.
+The NLP is built as one CasADi SX graph from vectorized [M, K] expressions, so building is cheap
+and the graph grows linearly with points and muscles; derivatives are exact (CasADi AD).
+The cost is divided by the mean interval so its gradient is O(1) whatever the mesh.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from . import muscle as mm
+from .collocation import Transcription, make_transcription
+from .formulations import Formulation, TiledMuscles, make_formulation
+from .inputs import SampledInputs, sample_inputs, uniform_mesh
+from .ipopt import IpoptOutcome, solve_nlp
+from .muscle_set import MuscleSet
+from .problem import GaitData
+from .progress import ProgressCallback
+from .result import Result
+from .static import StaticSolution, static_optimization, torque_scale
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Row ranges of each variable block inside one column of the decision matrix."""
+
+    n_muscles: int
+    n_dofs: int
+    has_state: bool
+    has_extra_control: bool
+
+    @property
+    def blocks(self) -> dict[str, slice]:
+        m, sizes = self.n_muscles, [("a", self.n_muscles)]
+        if self.has_state:
+            sizes.append(("s", m))
+        sizes.append(("e", m))
+        if self.has_extra_control:
+            sizes.append(("v", m))
+        sizes.append(("r", self.n_dofs))
+        out, start = {}, 0
+        for name, size in sizes:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def rows(self) -> int:
+        return max(s.stop for s in self.blocks.values())
+
+    def split(self, matrix: Any) -> dict[str, Any]:
+        """The blocks of a [rows, K] decision matrix (SX or NumPy)."""
+        return {name: matrix[rows, :] for name, rows in self.blocks.items()}
+
+    def assemble(self, blocks: dict[str, np.ndarray], n_points: int) -> np.ndarray:
+        """A [rows, K] NumPy matrix from per-block [size, K] arrays."""
+        out = np.zeros((self.rows, n_points))
+        for name, rows in self.blocks.items():
+            out[rows, :] = blocks[name]
+        return out
+
+
+@dataclass
+class DynamicProblem:
+    """The transcribed NLP and what is needed to decode its solution."""
+
+    data: GaitData
+    formulation: Formulation
+    transcription: Transcription
+    inputs: SampledInputs
+    muscles: MuscleSet
+    layout: Layout
+    settings: dict[str, Any]
+    z: ca.MX
+    objective: ca.MX  # the physical objective (integral)
+    constraints: ca.MX
+    lbg: np.ndarray
+    ubg: np.ndarray
+    outputs: ca.Function  # z -> (norm tendon force, norm fiber length, norm fiber velocity), each [M, K]
+    objective_scale: float
+
+    @property
+    def n_points(self) -> int:
+        return len(self.inputs.time)
+
+
+def _moment_arm_pattern(data: GaitData) -> tuple[np.ndarray, np.ndarray]:
+    """(dof, muscle) index pairs of the moment arms that are nonzero in some frame."""
+    dofs, muscles = np.nonzero(data.crossing_pattern())
+    return dofs, muscles
+
+
+def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout, settings: dict[str, Any],
+                    pattern: tuple[np.ndarray, np.ndarray], scale: np.ndarray) -> ca.Function:
+    """Everything evaluated at one collocation point, as one SX function (mapped over the mesh).
+
+    Inputs: the point's decision column w and its data p = [lMT (M); vMT (M); nonzero r (P); tau (D)].
+    Outputs: state rates, equality path constraints (scaled torque balance; Hill equilibrium if
+    implicit), inequality path constraints (-1 <= vM~ <= 1 where vM~ is not a bounded control), the cost integrand, and the normalized tendon force, fiber length and fiber velocity.
+    Only the nonzero moment arms enter, so the constraint Jacobian keeps the anatomy's sparsity.
+    """
+    m, d, n_pairs = muscles.size, layout.n_dofs, len(pattern[0])
+    w = ca.SX.sym("w", layout.rows)
+    p = ca.SX.sym("p", 2 * m + n_pairs + d)
+    v = layout.split(w)
+    lmt, vmt, arms, tau = p[:m], p[m:2 * m], p[2 * m:2 * m + n_pairs], p[2 * m + n_pairs:]
+    tiled = TiledMuscles.tile(muscles, 1, ca.DM)
+    contraction = formulation.contraction(v["a"], v.get("s"), v.get("v"), lmt, vmt, tiled)
+    adot = mm.activation_derivative(v["e"], v["a"], settings["activation_time_constant"],
+                                    settings["deactivation_time_constant"], settings["activation_smoothing"])
+    rates = [adot] + ([contraction.sdot] if formulation.has_state else [])
+    force = contraction.norm_tendon_force * ca.DM(muscles.max_isometric_force)
+    torque = [0] * d
+    for j, (dof, mus) in enumerate(zip(*pattern)):
+        torque[dof] = torque[dof] + arms[j] * force[mus]
+    torque_balance = (ca.vertcat(*torque) + v["r"] * settings["reserve_scale"] - tau) / ca.DM(scale)
+    path = [torque_balance] + ([contraction.residual] if contraction.residual is not None else [])
+    inequalities = [contraction.norm_fiber_velocity] if formulation.velocity_path_constraint else []
+    integrand = ca.sumsqr(v["e"]) + settings["reserve_weight"] * ca.sumsqr(v["r"])
+    return ca.Function("point", [w, p], [ca.vertcat(*rates), ca.vertcat(*path), ca.vertcat(*inequalities),
+                                          integrand, contraction.norm_tendon_force, contraction.norm_fiber_length,
+                                          contraction.norm_fiber_velocity],
+                       ["w", "p"], ["rates", "path", "inequalities", "integrand", "force", "length", "velocity"])
+
+
+def point_data(inputs: SampledInputs, pattern: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The p columns of the point function: [lMT; vMT; nonzero r; tau] per point ([rows, K])."""
+    arms = inputs.moment_arms[:, pattern[0], pattern[1]]  # [K, P]
+    return np.hstack([inputs.muscle_tendon_lengths, inputs.muscle_tendon_velocities, arms,
+                      inputs.joint_torques]).T
+
+
+def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any]) -> DynamicProblem:
+    """Transcribe the optimal control problem for one formulation."""
+    formulation = make_formulation(formulation_name, settings["tendon"])
+    transcription = make_transcription(settings["transcription"], uniform_mesh(data, settings["mesh_intervals"]))
+    points = transcription.points()
+    n_points = len(points)
+    inputs = sample_inputs(data, points)
+    muscles = MuscleSet.from_data(data, settings)
+    layout = Layout(muscles.size, data.n_dofs, formulation.has_state,
+                    formulation.has_state and formulation.implicit)
+    pattern = _moment_arm_pattern(data)
+    point = _point_function(formulation, muscles, layout, settings, pattern, torque_scale(data))
+    mapped = point.map(n_points)
+
+    z = ca.MX.sym("z", layout.rows, n_points)
+    rates, path, inequalities, integrand, force, length, velocity = mapped(z, ca.DM(point_data(inputs, pattern)))
+    n_states = rates.size1()
+    defects = transcription.defects(z[:n_states, :], rates)
+    constraints = ca.vertcat(ca.vec(defects), ca.vec(path), ca.vec(inequalities))
+    n_equalities = defects.numel() + path.numel()
+    lbg = np.concatenate([np.zeros(n_equalities), -np.ones(inequalities.numel())])
+    ubg = np.concatenate([np.zeros(n_equalities), np.ones(inequalities.numel())])
+    objective = ca.mtimes(integrand, ca.DM(transcription.quadrature_weights()))
+    outputs = ca.Function("outputs", [ca.vec(z)], [force, length, velocity])
+    return DynamicProblem(data, formulation, transcription, inputs, muscles, layout, settings, ca.vec(z),
+                          objective, constraints, lbg, ubg, outputs, float(np.mean(transcription.h)))
+
+
+def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds as [rows, K] matrices; a(t0) is pinned when ``initial_activation`` is ``static``."""
+    layout, muscles, n = problem.layout, problem.muscles, problem.n_points
+    a_low = problem.settings["min_activation"]
+    lower = {"a": np.full((muscles.size, n), a_low), "e": np.zeros((muscles.size, n)),
+             "r": np.full((layout.n_dofs, n), -np.inf)}
+    upper = {"a": np.ones((muscles.size, n)), "e": np.ones((muscles.size, n)),
+             "r": np.full((layout.n_dofs, n), np.inf)}
+    if layout.has_state:
+        lo, hi = problem.formulation.state_bounds(muscles)
+        lower["s"], upper["s"] = np.repeat(lo[:, None], n, 1), np.repeat(hi[:, None], n, 1)
+    if layout.has_extra_control:
+        lo, hi = problem.formulation.control_bounds(muscles)
+        lower["v"], upper["v"] = np.repeat(lo[:, None], n, 1), np.repeat(hi[:, None], n, 1)
+    if problem.settings["initial_activation"] == "static":
+        a0 = np.clip(static.activations[0], a_low, 1.0)
+        lower["a"][:, 0] = upper["a"][:, 0] = a0
+    return layout.assemble(lower, n), layout.assemble(upper, n)
+
+
+def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray:
+    """The [rows, K] starting point: from static optimization, or constant values."""
+    layout, muscles, n = problem.layout, problem.muscles, problem.n_points
+    formulation = problem.formulation
+    tiled = TiledMuscles.tile(muscles, n)
+    a_low = problem.settings["min_activation"]
+    if problem.settings["initial_guess"] == "static":
+        activation = np.clip(static.activations.T, a_low, 1.0)
+        blocks = {"a": activation, "e": activation, "r": static.reserves.T / problem.settings["reserve_scale"]}
+        norm_force = static.tendon_forces.T / muscles.max_isometric_force
+        if layout.has_state:
+            state = formulation.state_from_force(norm_force, problem.inputs.muscle_tendon_lengths.T, tiled)
+            lo, hi = formulation.state_bounds(muscles)
+            blocks["s"] = np.clip(state, lo[:, None], hi[:, None])
+        if layout.has_extra_control:
+            rate = np.gradient(blocks["s"], problem.inputs.time, axis=1)
+            lo, hi = formulation.control_bounds(muscles)
+            blocks["v"] = np.clip(formulation.control_from_state_rate(rate, tiled), lo[:, None], hi[:, None])
+    else:
+        blocks = {"a": np.full((muscles.size, n), 0.1), "e": np.full((muscles.size, n), 0.1),
+                  "r": np.zeros((layout.n_dofs, n))}
+        if layout.has_state:
+            lo, hi = formulation.state_bounds(muscles)
+            value = 1.0 if formulation.state_kind == "fiber_length" else 0.1
+            blocks["s"] = np.repeat(np.clip(np.full(muscles.size, value), lo, hi)[:, None], n, 1)
+        if layout.has_extra_control:
+            blocks["v"] = np.zeros((muscles.size, n))
+    guess = layout.assemble(blocks, n)
+    lower, upper = variable_bounds(problem, static)
+    return np.clip(guess, lower, upper)
+
+
+def solve_problem(problem: DynamicProblem, static: StaticSolution,
+                  on_iteration: ProgressCallback | None = None) -> IpoptOutcome:
+    lower, upper = variable_bounds(problem, static)
+    guess = initial_guess(problem, static)
+    return solve_nlp(problem.z, problem.objective / problem.objective_scale, problem.constraints,
+                     guess.ravel(order="F"), lower.ravel(order="F"), upper.ravel(order="F"), problem.lbg, problem.ubg,
+                     problem.settings, on_iteration, objective_scale=problem.objective_scale)
+
+
+def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, static: StaticSolution) -> Result:
+    """Decode the NLP solution into the result object (physical units, time-major arrays)."""
+    layout, muscles = problem.layout, problem.muscles
+    values = layout.split(outcome.x.reshape((layout.rows, problem.n_points), order="F"))
+    norm_force, norm_length, norm_velocity = (np.asarray(o) for o in problem.outputs(outcome.x))
+    forces = (norm_force * muscles.max_isometric_force).T
+    reserves = (values["r"] * problem.settings["reserve_scale"]).T
+    muscle_torques = np.einsum("kdm,km->kd", problem.inputs.moment_arms, forces)
+    torque_error = muscle_torques + reserves - problem.inputs.joint_torques
+    stats = {
+        "iterations": outcome.iterations,
+        "solve_seconds": outcome.solve_seconds,
+        "total_seconds": time.perf_counter() - started,
+        "build_seconds": outcome.build_seconds,
+        "n_variables": int(problem.z.numel()),
+        "n_constraints": int(problem.constraints.numel()),
+        "max_torque_error": float(np.max(np.abs(torque_error))),
+        "static_guess_iterations": static.iterations,
+    }
+    return Result(
+        formulation=problem.formulation.name if problem.settings["tendon"] == "compliant" else problem.settings["formulation"],
+        converged=outcome.success,
+        solver_status=outcome.status,
+        objective=outcome.f * problem.objective_scale,
+        objective_unit="s",
+        time=problem.inputs.time,
+        dofs=list(problem.data.dofs),
+        muscles=list(muscles.names),
+        excitations=values["e"].T,
+        activations=values["a"].T,
+        tendon_forces=forces,
+        fiber_lengths=(norm_length * muscles.optimal_fiber_length).T,
+        fiber_velocities=(norm_velocity * muscles.max_contraction_velocity * muscles.optimal_fiber_length).T,
+        reserve_torques=reserves,
+        muscle_torques=muscle_torques,
+        stats=stats,
+        settings={k: v for k, v in problem.settings.items() if k != "formulation"},
+    )
+
+
+def solve_dynamic(data: GaitData, formulation_name: str, settings: dict[str, Any],
+                  on_iteration: ProgressCallback | None = None) -> Result:
+    """Solve one dynamic formulation: static optimization at the points (guess, a(t0)), then the NLP."""
+    started = time.perf_counter()
+    settings = {**settings, "formulation": formulation_name}
+    problem = build_problem(data, formulation_name, settings)
+    static_settings = {**settings, "tolerance": 1e-8, "max_wall_time": settings.get("max_wall_time")}
+    static = static_optimization(data, problem.inputs.time, static_settings)
+    outcome = solve_problem(problem, static, on_iteration)
+    return make_result(problem, outcome, started, static)

@@ -1,0 +1,210 @@
+"""Muscle-tendon contraction dynamics in the four formulations of De Groote et al. (2016), plus rigid tendon.
+
+Each formulation maps activation ``a``, its contraction state ``s`` (normalized fiber length or
+normalized tendon force) and, for the implicit ones, an extra control ``v`` to:
+``sdot`` (ds/dt), ``residual`` (the Hill equilibrium, an algebraic path constraint; implicit only),
+and the normalized tendon force, fiber length and fiber velocity. All operands are [M, K]
+matrices (CasADi SX for the NLP, or NumPy for checks); parameters come tiled to the same shape.
+
+- fiber-length-explicit (1): s = lM~;  ds/dt = vmax * fv^-1((fT/cos(alpha) - fpas) / (a fact)).
+- tendon-force-explicit (2): s = fT;   ds/dt = dfT/dlT~ * vT / lTs with vM from the same inversion.
+- fiber-length-implicit (3): s = lM~, v = vM~ in [-1, 1]; ds/dt = vmax v; fT - (a fact fv(v) + fpas) cos = 0.
+- tendon-force-implicit (4): s = fT, v = dfT/dt / 10; ds/dt = 10 v; vM from vT; same equilibrium.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import muscle as mm
+from .muscle_set import MuscleSet
+
+#: Normalized tendon-force bounds for the tendon-force states (the curve is defined for fT > -0.25).
+TENDON_FORCE_BOUNDS = (-0.2, 5.0)
+MAX_FIBER_LENGTH = 1.8
+#: Scale of the tendon-force derivative control of formulation 4: dfT/dt = TENDON_FORCE_RATE_SCALE * v.
+TENDON_FORCE_RATE_SCALE = 10.0
+TENDON_FORCE_RATE_BOUND = 100.0  # |v| bound, i.e. |dfT/dt| <= 1000 / s
+
+
+@dataclass(frozen=True)
+class TiledMuscles:
+    """Muscle parameters tiled to [M, K] (as the caller's array type) for elementwise expressions."""
+
+    optimal_fiber_length: Any
+    tendon_slack_length: Any
+    sin_alpha0: Any
+    max_contraction_velocity: Any
+    tendon_stiffness: Any
+
+    @classmethod
+    def tile(cls, muscles: MuscleSet, n_points: int, wrap: Any = np.asarray) -> "TiledMuscles":
+        def rep(col: np.ndarray) -> Any:
+            return wrap(np.repeat(col, n_points, axis=1))
+
+        return cls(rep(muscles.optimal_fiber_length), rep(muscles.tendon_slack_length), rep(muscles.sin_alpha0),
+                   rep(muscles.max_contraction_velocity), rep(muscles.tendon_stiffness))
+
+
+@dataclass(frozen=True)
+class Contraction:
+    """What a formulation computes at every point."""
+
+    sdot: Any | None
+    residual: Any | None
+    norm_tendon_force: Any
+    norm_fiber_length: Any
+    norm_fiber_velocity: Any
+
+
+class Formulation:
+    """Interface: bounds on the contraction state and extra control, and the contraction equations."""
+
+    name: str = ""
+    has_state: bool = True
+    implicit: bool = False
+    state_kind: str = ""  # "fiber_length" or "tendon_force"
+
+    @property
+    def velocity_path_constraint(self) -> bool:
+        """Whether |vM~| <= 1 must be a path constraint (it is a control bound in fiber-length-implicit).
+
+        Bounding the fiber velocity in every compliant formulation keeps the four feasible sets,
+        and so their optima, the same.
+        """
+        return self.has_state and not (self.implicit and self.state_kind == "fiber_length")
+
+    def state_bounds(self, muscles: MuscleSet) -> tuple[np.ndarray, np.ndarray]:
+        if self.state_kind == "fiber_length":
+            return muscles.min_norm_fiber_length.ravel(), np.full(muscles.size, MAX_FIBER_LENGTH)
+        lo, hi = TENDON_FORCE_BOUNDS
+        return np.full(muscles.size, lo), np.full(muscles.size, hi)
+
+    def control_bounds(self, muscles: MuscleSet) -> tuple[np.ndarray, np.ndarray]:
+        if self.state_kind == "fiber_length":
+            return np.full(muscles.size, -1.0), np.full(muscles.size, 1.0)
+        return np.full(muscles.size, -TENDON_FORCE_RATE_BOUND), np.full(muscles.size, TENDON_FORCE_RATE_BOUND)
+
+    def contraction(self, a: Any, s: Any, v: Any, lmt: Any, vmt: Any, p: TiledMuscles) -> Contraction:
+        raise NotImplementedError
+
+    def state_from_force(self, norm_tendon_force: np.ndarray, lmt: np.ndarray, p: TiledMuscles) -> np.ndarray:
+        """The contraction state that goes with a tendon force (for initial guesses)."""
+        if self.state_kind == "tendon_force":
+            return norm_tendon_force
+        lt = mm.tendon_length_from_force(np.maximum(norm_tendon_force, TENDON_FORCE_BOUNDS[0]), p.tendon_stiffness)
+        projected = np.maximum((lmt - lt * p.tendon_slack_length) / p.optimal_fiber_length, 1e-3)
+        return mm.fiber_length_from_projection(projected, p.sin_alpha0)
+
+    def control_from_state_rate(self, sdot: np.ndarray, p: TiledMuscles) -> np.ndarray:
+        """The extra control that produces a given ds/dt (implicit formulations; for guesses)."""
+        if self.state_kind == "fiber_length":
+            return sdot / p.max_contraction_velocity
+        return sdot / TENDON_FORCE_RATE_SCALE
+
+
+def _fiber_length_geometry(s: Any, lmt: Any, p: TiledMuscles) -> tuple[Any, Any]:
+    """cos(alpha) and normalized tendon force from a normalized fiber length."""
+    projected = mm.fiber_length_along_tendon(s, p.sin_alpha0)
+    cos_alpha = projected / s
+    tendon_length = (lmt - projected * p.optimal_fiber_length) / p.tendon_slack_length
+    return cos_alpha, mm.tendon_force_length(tendon_length, p.tendon_stiffness)
+
+
+def _tendon_force_geometry(s: Any, lmt: Any, p: TiledMuscles) -> tuple[Any, Any]:
+    """Normalized fiber length and cos(alpha) from a normalized tendon force."""
+    tendon_length = mm.tendon_length_from_force(s, p.tendon_stiffness)
+    projected = (lmt - tendon_length * p.tendon_slack_length) / p.optimal_fiber_length
+    fiber_length = mm.fiber_length_from_projection(projected, p.sin_alpha0)
+    return fiber_length, projected / fiber_length
+
+
+def _velocity_from_force(a: Any, fiber_length: Any, cos_alpha: Any, tendon_force: Any) -> Any:
+    """Invert the equilibrium for the normalized fiber velocity (explicit formulations; divides by a)."""
+    fv = (tendon_force / cos_alpha - mm.passive_force_length(fiber_length)) / (a * mm.active_force_length(fiber_length))
+    return mm.force_velocity_inverse(fv)
+
+
+def _equilibrium(a: Any, fiber_length: Any, velocity: Any, cos_alpha: Any, tendon_force: Any) -> Any:
+    return tendon_force - (a * mm.active_force_length(fiber_length) * mm.force_velocity(velocity)
+                           + mm.passive_force_length(fiber_length)) * cos_alpha
+
+
+class FiberLengthExplicit(Formulation):
+    name, implicit, state_kind = "fiber-length-explicit", False, "fiber_length"
+
+    def contraction(self, a, s, v, lmt, vmt, p):
+        cos_alpha, tendon_force = _fiber_length_geometry(s, lmt, p)
+        velocity = _velocity_from_force(a, s, cos_alpha, tendon_force)
+        return Contraction(p.max_contraction_velocity * velocity, None, tendon_force, s, velocity)
+
+
+class FiberLengthImplicit(Formulation):
+    name, implicit, state_kind = "fiber-length-implicit", True, "fiber_length"
+
+    def contraction(self, a, s, v, lmt, vmt, p):
+        cos_alpha, tendon_force = _fiber_length_geometry(s, lmt, p)
+        return Contraction(p.max_contraction_velocity * v, _equilibrium(a, s, v, cos_alpha, tendon_force),
+                           tendon_force, s, v)
+
+
+def _tendon_rate(tendon_force: Any, vmt: Any, velocity: Any, cos_alpha: Any, p: TiledMuscles) -> Any:
+    """dfT/dt from the tendon velocity vT = vMT - vM / cos(alpha)."""
+    fiber_velocity = velocity * p.max_contraction_velocity * p.optimal_fiber_length
+    tendon_velocity = vmt - fiber_velocity / cos_alpha
+    return mm.tendon_stiffness_from_force(tendon_force, p.tendon_stiffness) * tendon_velocity / p.tendon_slack_length
+
+
+class TendonForceExplicit(Formulation):
+    name, implicit, state_kind = "tendon-force-explicit", False, "tendon_force"
+
+    def contraction(self, a, s, v, lmt, vmt, p):
+        fiber_length, cos_alpha = _tendon_force_geometry(s, lmt, p)
+        velocity = _velocity_from_force(a, fiber_length, cos_alpha, s)
+        return Contraction(_tendon_rate(s, vmt, velocity, cos_alpha, p), None, s, fiber_length, velocity)
+
+
+class TendonForceImplicit(Formulation):
+    name, implicit, state_kind = "tendon-force-implicit", True, "tendon_force"
+
+    def contraction(self, a, s, v, lmt, vmt, p):
+        fiber_length, cos_alpha = _tendon_force_geometry(s, lmt, p)
+        rate = TENDON_FORCE_RATE_SCALE * v
+        tendon_velocity = rate * p.tendon_slack_length / mm.tendon_stiffness_from_force(s, p.tendon_stiffness)
+        fiber_velocity = (vmt - tendon_velocity) * cos_alpha
+        velocity = fiber_velocity / (p.max_contraction_velocity * p.optimal_fiber_length)
+        return Contraction(rate, _equilibrium(a, fiber_length, velocity, cos_alpha, s), s, fiber_length, velocity)
+
+
+class RigidTendon(Formulation):
+    """No contraction state: the tendon stays at slack length, so the fiber follows lMT."""
+
+    name, has_state, implicit, state_kind = "rigid-tendon", False, False, ""
+
+    def __init__(self, implicit: bool) -> None:
+        self.implicit = implicit
+
+    def contraction(self, a, s, v, lmt, vmt, p):
+        projected = (lmt - p.tendon_slack_length) / p.optimal_fiber_length
+        fiber_length = mm.fiber_length_from_projection(projected, p.sin_alpha0)
+        cos_alpha = projected / fiber_length
+        velocity = vmt * cos_alpha / (p.max_contraction_velocity * p.optimal_fiber_length)
+        tendon_force = (a * mm.active_force_length(fiber_length) * mm.force_velocity(velocity)
+                        + mm.passive_force_length(fiber_length)) * cos_alpha
+        return Contraction(None, None, tendon_force, fiber_length, velocity)
+
+
+FORMULATION_CLASSES: dict[str, type[Formulation]] = {
+    cls.name: cls for cls in (FiberLengthExplicit, TendonForceExplicit, FiberLengthImplicit, TendonForceImplicit)
+}
+
+
+def make_formulation(name: str, tendon: str = "compliant") -> Formulation:
+    """The formulation object for a method name; rigid tendons replace the contraction dynamics."""
+    cls = FORMULATION_CLASSES[name]
+    if tendon == "rigid":
+        return RigidTendon(cls.implicit)
+    return cls()

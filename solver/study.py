@@ -1,0 +1,132 @@
+"""The seed paper's Table 1 for one problem: per formulation, convergence, objective, mesh accuracy,
+CPU time and initial-guess robustness.
+
+- ``mesh_accuracy``: RMS difference of excitations between N and 2N mesh intervals, at N's points
+  (which are also points of the 2N mesh), leaving out the first and last ``edge_seconds`` (50 ms);
+  ``mesh_accuracy_full`` over the whole window.
+- ``initial_guess_robustness``: RMS difference of excitations between the solutions from the
+  ``static`` and ``constant`` initial guesses, same interior window.
+- ``cpu_seconds``: process CPU time of the N-interval solve from the static guess.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_options
+from .problem import GaitData
+
+EDGE_SECONDS = 0.05
+#: The study solves tightly so that differences measure the discretization, not the tolerance.
+STUDY_TOLERANCE = 1e-8
+
+
+def rms_difference(time_a: np.ndarray, values_a: np.ndarray, time_b: np.ndarray, values_b: np.ndarray,
+                   window: tuple[float, float] | None = None) -> float:
+    """RMS of (a - b) at the times of ``a`` that also are times of ``b`` (within 1e-9 s), in ``window``."""
+    time_a, time_b = np.asarray(time_a), np.asarray(time_b)
+    index_b = np.searchsorted(time_b, time_a)
+    index_b = np.clip(index_b, 0, len(time_b) - 1)
+    common = np.abs(time_b[index_b] - time_a) < 1e-9
+    if window is not None:
+        common &= (time_a >= window[0] - 1e-12) & (time_a <= window[1] + 1e-12)
+    if not np.any(common):
+        raise ValueError("no common times to compare")
+    diff = np.asarray(values_a)[common] - np.asarray(values_b)[index_b[common]]
+    return float(np.sqrt(np.mean(diff ** 2)))
+
+
+def _timed_solve(data: GaitData, formulation: str, options: dict[str, Any]) -> tuple[dict[str, Any], float]:
+    from .api import solve
+
+    cpu = time.process_time()
+    result = solve(data, formulation, options)
+    return result, time.process_time() - cpu
+
+
+def _compare(a: dict[str, Any], b: dict[str, Any], window: tuple[float, float] | None) -> float:
+    return rms_difference(np.array(a["time"]), np.array(a["excitations"]), np.array(b["time"]),
+                          np.array(b["excitations"]), window)
+
+
+def formulation_row(data: GaitData, formulation: str, options: dict[str, Any], window: tuple[float, float]
+                    ) -> dict[str, Any]:
+    """One table row: solves at N and 2N intervals from the static guess, and at N from the constant guess."""
+    base, cpu = _timed_solve(data, formulation, {**options, "initial_guess": "static"})
+    fine, _ = _timed_solve(data, formulation, {**options, "initial_guess": "static",
+                                               "mesh_intervals": 2 * options["mesh_intervals"]})
+    constant, _ = _timed_solve(data, formulation, {**options, "initial_guess": "constant"})
+    return {
+        "formulation": formulation,
+        "converged": base["converged"] and fine["converged"] and constant["converged"],
+        "objective": base["objective"],
+        "mesh_accuracy": _compare(base, fine, window),
+        "mesh_accuracy_full": _compare(base, fine, None),
+        "cpu_seconds": cpu,
+        "iterations": base["stats"]["iterations"],
+        "initial_guess_robustness": _compare(base, constant, window),
+        "objective_constant_guess": constant["objective"],
+        "objective_2n": fine["objective"],
+        "peak_reserve_torques": np.max(np.abs(np.array(base["reserve_torques"])), axis=0).tolist(),
+    }
+
+
+def static_row(data: GaitData, options: dict[str, Any], window: tuple[float, float]) -> dict[str, Any]:
+    """The static-optimization reference row (at the N and 2N mesh points; no initial-guess dependence)."""
+    static_options = {k: options[k] for k in ("reserve_weight", "reserve_scale", "tendon_stiffness") if k in options}
+    n = options["mesh_intervals"]
+    base, cpu = _timed_solve(data, STATIC, {**static_options, "mesh_intervals": n})
+    fine, _ = _timed_solve(data, STATIC, {**static_options, "mesh_intervals": 2 * n})
+    return {
+        "formulation": STATIC,
+        "converged": base["converged"] and fine["converged"],
+        "objective": base["objective"],
+        "mesh_accuracy": _compare(base, fine, window),
+        "mesh_accuracy_full": _compare(base, fine, None),
+        "cpu_seconds": cpu,
+        "iterations": base["stats"]["iterations"],
+        "initial_guess_robustness": None,
+        "peak_reserve_torques": np.max(np.abs(np.array(base["reserve_torques"])), axis=0).tolist(),
+    }
+
+
+def format_table(study: dict[str, Any]) -> str:
+    """The rows as a fixed-width text table."""
+    head = f"{'formulation':24s} {'conv':>5s} {'objective':>10s} {'mesh_acc':>9s} {'mesh_full':>9s} " \
+           f"{'cpu_s':>7s} {'iters':>5s} {'robustness':>10s}"
+    lines = [head, "-" * len(head)]
+    for row in study["rows"]:
+        robust = row.get("initial_guess_robustness")
+        lines.append(f"{row['formulation']:24s} {str(row['converged']):>5s} {row['objective']:10.6f} "
+                     f"{row['mesh_accuracy']:9.2e} {row['mesh_accuracy_full']:9.2e} {row['cpu_seconds']:7.2f} "
+                     f"{row['iterations']:5d} {('%.2e' % robust) if robust is not None else '-':>10s}")
+    return "\n".join(lines)
+
+
+def run_study(problem: Mapping[str, Any] | GaitData, formulation: str | None = None,
+              options: Mapping[str, Any] | None = None, report: Callable[[str], None] | None = None
+              ) -> dict[str, Any]:
+    """Table 1 of De Groote et al. (2016) for this data, or the planar-leg table for parameter optimization."""
+    data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
+    if formulation == PARAMETER_OPTIMIZATION:
+        from .planar_leg import check_planar_leg_problem, run_parameter_study
+
+        check_planar_leg_problem(data)
+        settings = check_options(PARAMETER_OPTIMIZATION, options)
+        return run_parameter_study(data, settings, report)
+    formulations = [formulation] if formulation else list(DYNAMIC_FORMULATIONS)
+    given = {"tolerance": STUDY_TOLERANCE, **dict(options or {})}
+    rows = []
+    window = (data.time[0] + EDGE_SECONDS, data.time[-1] - EDGE_SECONDS)
+    settings: dict[str, Any] = {}
+    for name in formulations:
+        settings = check_options(name, given)
+        if report:
+            report(f"solving {name} (N = {settings['mesh_intervals']}, 2N, constant guess) ...")
+        rows.append(formulation_row(data, name, settings, window))
+    rows.append(static_row(data, settings, window))
+    return {"rows": rows, "settings": {**settings, "edge_seconds": EDGE_SECONDS,
+                                       "compared_window": list(window)}}
