@@ -63,7 +63,7 @@ class _Process:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def signal(self, signum: int) -> None:
+    def send(self, signum: int) -> None:
         if self.alive():
             self.proc.send_signal(signum)
 

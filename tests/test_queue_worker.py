@@ -1,0 +1,132 @@
+"""Real `mrs worker` processes running real solves against SQLite and PostgreSQL."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app import codec
+from app.db import make_engine
+from app.queue import Queue
+from app.testing import WorkerProcess, wait_for
+from solver.synthetic import make_problem
+
+pytestmark = pytest.mark.slow
+
+SMALL = make_problem(n_frames=21, muscles=3)
+#: A dynamic solve that takes a few seconds, most of it before IPOPT's first iteration.
+MEDIUM = make_problem(n_frames=201, muscles=6)
+MEDIUM_OPTIONS = {"mesh_intervals": 400}
+
+
+def _summary(problem: dict) -> dict:
+    return {"name": problem["name"], "frames": len(problem["time"]), "dofs": len(problem["dofs"]),
+            "muscles": len(problem["muscles"])}
+
+
+@pytest.fixture
+def queue(db_url: str) -> Queue:
+    engine = make_engine(db_url)
+    yield Queue(engine)
+    engine.dispose()
+
+
+@pytest.fixture
+def workers(db_url: str, tmp_path: Path):
+    """Start workers with ``workers(n, **env)``; all are stopped at the end of the test."""
+    started: list[WorkerProcess] = []
+
+    def start(n: int = 1, **env: str) -> list[WorkerProcess]:
+        new = [WorkerProcess(db_url, tmp_path / f"worker{len(started) + i}.log", env=env).start() for i in range(n)]
+        started.extend(new)
+        return new
+
+    yield start
+    for w in started:
+        w.stop(signal.SIGKILL if w.alive() else signal.SIGTERM, timeout=10)
+
+
+def _enqueue(queue: Queue, problem: dict, formulation: str = "static", options: dict | None = None,
+             **kwargs) -> str:
+    return queue.enqueue(problem, formulation, options or {}, _summary(problem), **kwargs)["id"]
+
+
+def _finished(queue: Queue, job_id: str):
+    row = queue.get(job_id)
+    return row if row["status"] in ("succeeded", "failed", "cancelled") else None
+
+
+def test_several_workers_run_each_of_many_jobs_exactly_once(queue: Queue, workers) -> None:
+    ids = [_enqueue(queue, SMALL) for _ in range(30)]
+    workers(3)
+    wait_for(lambda: queue.counts()["succeeded"] == len(ids), 120, 0.2, "all jobs to succeed")
+    rows = [queue.get(i) for i in ids]
+    assert all(r["status"] == "succeeded" and r["attempts"] == 1 and r["error"] is None for r in rows)
+    assert len({r["worker_id"] for r in rows}) >= 2
+    for job_id in ids[:3]:
+        _, text = queue.result_json(job_id)
+        result = codec.decode(b"j" + text)
+        assert result["converged"] and np.asarray(result["activations"]).shape == (21, 3)
+
+
+def test_job_of_a_worker_killed_mid_solve_is_retried_by_another(queue: Queue, workers) -> None:
+    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    (first,) = workers(1)
+    running = wait_for(lambda: (r := queue.get(job_id))["progress"] and r, 60, 0.02, "IPOPT iterations")
+    first.send(signal.SIGKILL)
+    first.proc.wait(timeout=10)
+    assert queue.get(job_id)["status"] == "running"  # nobody has noticed yet
+    (second,) = workers(1)
+    row = wait_for(lambda: _finished(queue, job_id), 120, 0.2, "the retry")
+    assert row["status"] == "succeeded", row["error"]
+    assert row["attempts"] == 2 and row["worker_id"] != running["worker_id"]
+    assert str(second.pid) in row["worker_id"]
+
+
+def test_job_whose_workers_keep_dying_fails_after_max_attempts(queue: Queue, workers) -> None:
+    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS, max_attempts=1)
+    (first,) = workers(1)
+    wait_for(lambda: queue.get(job_id)["status"] == "running", 60, 0.05, "the claim")
+    first.send(signal.SIGKILL)
+    workers(1)
+    row = wait_for(lambda: _finished(queue, job_id), 60, 0.2, "the sweep")
+    assert row["status"] == "failed" and "lease expired" in row["error"] and row["attempts"] == 1
+
+
+def test_cancel_of_a_running_job_stops_the_solve_within_seconds(queue: Queue, workers) -> None:
+    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    behind = _enqueue(queue, SMALL)
+    workers(1)
+    wait_for(lambda: queue.get(job_id)["status"] == "running", 60, 0.05, "the claim")
+    asked = time.monotonic()
+    assert queue.cancel(job_id)[0] == "requested"
+    row = wait_for(lambda: _finished(queue, job_id), 30, 0.05, "the cancellation")
+    assert row["status"] == "cancelled" and time.monotonic() - asked < 5.0
+    assert row["error"] == "cancelled while running"
+    _, text = queue.result_json(job_id)
+    result = codec.decode(b"j" + text)
+    assert result["solver_status"] == "User_Requested_Stop" and not result["converged"]
+    assert wait_for(lambda: _finished(queue, behind), 60, 0.1)["status"] == "succeeded"  # the worker carried on
+
+
+def test_time_limit_ends_a_long_solve_as_failed_and_keeps_its_result(queue: Queue, workers) -> None:
+    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", {**MEDIUM_OPTIONS, "max_wall_time": 0.5})
+    workers(1)
+    row = wait_for(lambda: _finished(queue, job_id), 60, 0.1, "the time limit")
+    assert row["status"] == "failed" and row["error"] == "time limit of 0.5 s exceeded"
+    assert row["has_result"] and row["attempts"] == 1
+
+
+def test_sigterm_hands_the_running_job_back_and_the_worker_exits_cleanly(queue: Queue, workers) -> None:
+    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    (worker,) = workers(1, MRS_SHUTDOWN_GRACE_SECONDS="0")
+    wait_for(lambda: queue.get(job_id)["status"] == "running", 60, 0.05, "the claim")
+    assert worker.stop(signal.SIGTERM, timeout=30) == 0
+    row = queue.get(job_id)
+    assert row["status"] == "queued" and row["attempts"] == 0 and row["worker_id"] is None
+    workers(1)
+    assert wait_for(lambda: _finished(queue, job_id), 120, 0.2)["status"] == "succeeded"
