@@ -1,0 +1,280 @@
+"""The HTTP API in-process on a real SQLite file (no worker: jobs stay queued unless a test solves them)."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import json
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.config import Settings
+from app.db import make_engine
+from app.main import create_app
+from app.queue import Queue
+from solver import api
+from solver.synthetic import make_problem
+
+from conftest import SHARED_DATA
+
+SHARED_FILES = ("gait10dof18musc_walk_r.json", "gait10dof18musc_walk_both.json", "gait10dof18musc_legraise_r.json")
+PROBLEM = make_problem(n_frames=21, muscles=3)
+
+
+@pytest.fixture
+def client(sqlite_url: str) -> TestClient:
+    app = create_app(Settings(database_url=sqlite_url, max_body_bytes=2_000_000, max_time_limit=3600))
+    with TestClient(app) as test_client:
+        yield test_client
+
+
+def _post(client: TestClient, problem=None, formulation="static", options=None, **extra):
+    body = {"problem": PROBLEM if problem is None else problem, "formulation": formulation, **extra}
+    if options is not None:
+        body["options"] = options
+    return client.post("/jobs", json=body)
+
+
+def _field(response) -> str:
+    assert response.status_code == 422, response.text
+    return response.json()["detail"][0]["field"]
+
+
+def _changed(**changes) -> dict:
+    problem = copy.deepcopy(PROBLEM)
+    for path, value in changes.items():
+        target = problem
+        *parents, last = path.split("__")
+        for key in parents:
+            target = target[int(key) if key.isdigit() else key]
+        if value is KeyError:
+            del target[last]
+        else:
+            target[int(last) if last.isdigit() else last] = value
+    return problem
+
+
+def test_post_queues_the_job_and_answers_202_with_location(client: TestClient) -> None:
+    response = _post(client)
+    assert response.status_code == 202
+    job = response.json()
+    assert job["status"] == "queued" and job["attempts"] == 0 and job["max_attempts"] == 3
+    assert response.headers["location"] == f"/jobs/{job['id']}"
+    assert job["problem"] == {"name": PROBLEM["name"], "frames": 21, "dofs": 2, "muscles": 3}
+    assert client.get(response.headers["location"]).json()["id"] == job["id"]
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(muscles__2__optimal_fiber_length=-0.1), "problem.muscles[2].optimal_fiber_length"),
+    (dict(muscles__0__max_isometric_force=0), "problem.muscles[0].max_isometric_force"),
+    (dict(muscles__1__pennation_angle_at_optimal=2.0), "problem.muscles[1].pennation_angle_at_optimal"),
+    (dict(muscles__1__name=""), "problem.muscles[1].name"),
+    (dict(muscles__0__tendon_slack_length=KeyError), "problem.muscles[0].tendon_slack_length"),
+    (dict(time__5=0.0), "problem.time[5]"),
+    (dict(time__3=None), "problem.time[3]"),
+    (dict(joint_torques__4__1="12"), "problem.joint_torques[4][1]"),
+    (dict(joint_torques=[[0.0, 0.0]] * 20), "problem.joint_torques"),
+    (dict(muscle_tendon_lengths__2=[0.3, 0.3]), "problem.muscle_tendon_lengths[2]"),
+    (dict(muscle_tendon_lengths__2__1=-0.3), "problem.muscle_tendon_lengths[2][1]"),
+    (dict(moment_arms__3__0__0=5.0), "problem.moment_arms[3][0][0]"),
+    (dict(dofs=["hip", "hip"]), "problem.dofs"),
+    (dict(moment_arms=KeyError), "problem.moment_arms"),
+    (dict(schema="muscle-redundancy/gait-data@9"), "problem.schema"),
+    (dict(time=[0.0, 0.1, 0.2]), "problem.time"),
+])
+def test_invalid_problem_is_refused_with_the_field_named(client: TestClient, change: dict, field: str) -> None:
+    response = _post(client, _changed(**change))
+    assert _field(response) == field
+    assert response.json()["detail"][0]["msg"]
+    assert client.get("/jobs").json()["total"] == 0  # nothing was queued
+
+
+def test_misspelled_required_key_is_refused_with_a_suggestion(client: TestClient) -> None:
+    problem = _changed(joint_torques=KeyError)
+    problem["joint_torque"] = PROBLEM["joint_torques"]
+    response = _post(client, problem)
+    assert _field(response) == "problem.joint_torque"
+    assert "joint_torques" in response.json()["detail"][0]["msg"]
+
+
+def test_non_finite_numbers_are_refused(client: TestClient) -> None:
+    body = json.dumps({"problem": PROBLEM, "formulation": "static"}).replace("0.0,", "NaN,", 1)
+    response = client.post("/jobs", content=body, headers={"content-type": "application/json"})
+    assert response.status_code == 422 and response.json()["detail"][0]["field"].startswith("problem.")
+    assert "finite" in response.json()["detail"][0]["msg"]
+
+
+@pytest.mark.parametrize("formulation, options, field", [
+    ("gradient-descent", {}, "formulation"),
+    ("static", {"mesh_interval": 10}, "options.mesh_interval"),
+    ("fiber-length-implicit", {"mesh_intervals": 1.5}, "options.mesh_intervals"),
+    ("fiber-length-implicit", {"mesh_intervals": 100_000}, "options.mesh_intervals"),
+    ("fiber-length-implicit", {"tendon": "stiff"}, "options.tendon"),
+    ("tendon-force-explicit", {"tolerance": "tight"}, "options.tolerance"),
+    ("static", {"max_wall_time": 7200}, "options.max_wall_time"),  # over this service's cap
+    ("static", {"max_wall_time": -1}, "options.max_wall_time"),
+])
+def test_invalid_method_or_options_are_refused(client: TestClient, formulation: str, options: dict,
+                                               field: str) -> None:
+    assert _field(_post(client, formulation=formulation, options=options)) == field
+
+
+@pytest.mark.parametrize("body, field", [
+    ({"problem": PROBLEM}, "formulation"),
+    ({"formulation": "static"}, "problem"),
+    ({"problem": [1, 2], "formulation": "static"}, "problem"),
+    ({"problem": PROBLEM, "formulation": "static", "options": [1]}, "options"),
+    ({"problem": PROBLEM, "formulation": "static", "formulaton": "static"}, "formulaton"),
+    ({"problem": PROBLEM, "formulation": "static", "max_attempts": 0}, "max_attempts"),
+])
+def test_malformed_request_bodies_are_refused(client: TestClient, body: dict, field: str) -> None:
+    response = client.post("/jobs", json=body)
+    assert field in [d["field"] for d in response.json()["detail"]], response.text
+
+
+def test_invalid_json_is_refused_naming_the_body(client: TestClient) -> None:
+    response = client.post("/jobs", content=b'{"problem": ', headers={"content-type": "application/json"})
+    assert _field(response) == "body"
+
+
+def test_size_limits_on_frames_and_muscles(client: TestClient) -> None:
+    big = make_problem(n_frames=5, muscles=1)
+    n = 20_001
+    big.update(time=[i * 1e-3 for i in range(n)], joint_torques=[[0.0, 0.0]] * n,
+               muscle_tendon_lengths=[[0.3]] * n, moment_arms=[[[0.01], [0.0]]] * n)
+    big.pop("joint_angles")
+    response = client.post("/jobs", content=json.dumps({"problem": big, "formulation": "static"}).encode(),
+                           headers={"content-type": "application/json"})
+    assert len(response.request.content) < 2_000_000  # under the body limit: the frame limit refuses it
+    assert _field(response) == "problem.time" and "20000" in response.json()["detail"][0]["msg"]
+    many = make_problem(n_frames=5, muscles=1)
+    many["muscles"] = [dict(many["muscles"][0], name=f"m{i}") for i in range(301)]
+    assert _field(_post(client, many)) == "problem.muscles"
+
+
+def test_body_over_the_byte_limit_gets_413_naming_the_body(client: TestClient) -> None:
+    body = json.dumps({"problem": PROBLEM, "formulation": "static", "pad": "x" * 2_100_000}).encode()
+    response = client.post("/jobs", content=body, headers={"content-type": "application/json"})
+    assert response.status_code == 413 and response.json()["detail"][0]["field"] == "body"
+
+    def chunks():
+        for _ in range(30):
+            yield b" " * 100_000
+
+    response = client.post("/jobs", content=chunks(), headers={"content-type": "application/json"})
+    assert response.status_code == 413 and response.json()["detail"][0]["field"] == "body"
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("name", SHARED_FILES)
+def test_shared_data_files_are_accepted_as_they_are(client: TestClient, name: str) -> None:
+    path = SHARED_DATA / name
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+    response = client.post("/jobs", content=b'{"formulation": "static", "options": {}, "problem": '
+                           + path.read_bytes() + b"}", headers={"content-type": "application/json"})
+    assert response.status_code == 202, response.text
+
+
+@pytest.mark.shared_data
+def test_leg_raise_file_is_accepted_for_parameter_optimization(client: TestClient) -> None:
+    path = SHARED_DATA / "gait10dof18musc_legraise_r.json"
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+    response = _post(client, json.loads(path.read_text()), "parameter-optimization", {"nodes": 21})
+    assert response.status_code == 202, response.text
+
+
+def test_parameter_optimization_needs_planar_leg_data(client: TestClient) -> None:
+    response = _post(client, formulation="parameter-optimization")
+    assert response.status_code == 422 and response.json()["detail"][0]["field"].startswith("problem")
+
+
+def test_every_solver_method_is_accepted(client: TestClient) -> None:
+    listed = client.get("/formulations").json()
+    assert listed["formulations"] == list(api.FORMULATIONS)
+    for formulation in api.FORMULATIONS:
+        if formulation == "parameter-optimization":
+            continue  # needs planar_leg data (tested with the shared leg-raise file)
+        assert _post(client, formulation=formulation).status_code == 202, formulation
+
+
+def test_unknown_job_is_404(client: TestClient) -> None:
+    for response in (client.get("/jobs/nope"), client.get("/jobs/nope/result"), client.post("/jobs/nope/cancel"),
+                     client.delete("/jobs/nope")):
+        assert response.status_code == 404
+
+
+def test_queued_job_result_is_409_cancel_is_immediate_and_delete_needs_a_finished_job(client: TestClient) -> None:
+    job_id = _post(client).json()["id"]
+    assert client.get(f"/jobs/{job_id}/result").status_code == 409
+    assert client.delete(f"/jobs/{job_id}").status_code == 409
+    cancelled = client.post(f"/jobs/{job_id}/cancel")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    assert client.post(f"/jobs/{job_id}/cancel").status_code == 409
+    assert client.get(f"/jobs/{job_id}/result").status_code == 409  # cancelled before it ran: no result
+    assert client.delete(f"/jobs/{job_id}").status_code == 204
+    assert client.get(f"/jobs/{job_id}").status_code == 404
+
+
+def test_list_is_newest_first_filtered_and_paginated(client: TestClient) -> None:
+    ids = [_post(client).json()["id"] for _ in range(5)]
+    client.post(f"/jobs/{ids[2]}/cancel")
+    page = client.get("/jobs", params={"limit": 2}).json()
+    assert [j["id"] for j in page["items"]] == [ids[4], ids[3]] and page["total"] == 5 and page["next_offset"] == 2
+    last = client.get("/jobs", params={"limit": 2, "offset": 4}).json()
+    assert [j["id"] for j in last["items"]] == [ids[0]] and last["next_offset"] is None
+    only = client.get("/jobs", params={"status": "cancelled"}).json()
+    assert [j["id"] for j in only["items"]] == [ids[2]]
+    both = client.get("/jobs", params=[("status", "cancelled"), ("status", "queued")]).json()
+    assert both["total"] == 5
+    assert _field(client.get("/jobs", params={"status": "done"})).startswith("status")
+    assert _field(client.get("/jobs", params={"limit": 0})) == "limit"
+
+
+def test_finished_result_as_json_and_tidy_csv(client: TestClient, sqlite_url: str) -> None:
+    job_id = _post(client).json()["id"]
+    engine = make_engine(sqlite_url)
+    queue = Queue(engine)
+    claim = queue.claim_next("test-worker", 60)
+    result = api.solve(claim.problem, claim.formulation, claim.options)
+    assert queue.finish(claim, "test-worker", "succeeded", result, None)
+    engine.dispose()
+    body = client.get(f"/jobs/{job_id}/result").json()
+    assert body["converged"] and body["muscles"] == [m["name"] for m in PROBLEM["muscles"]]
+    response = client.get(f"/jobs/{job_id}/result", params={"format": "csv"})
+    assert response.status_code == 200 and response.headers["content-type"].startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(response.text)))
+    assert len(rows) == 21 * 3
+    assert set(rows[0]) >= {"time", "muscle", "excitation", "activation", "tendon_force"}
+    assert float(rows[4]["activation"]) == pytest.approx(body["activations"][1][1])
+    assert float(rows[4]["tendon_force"]) == pytest.approx(body["tendon_forces"][1][1])
+    dofs = list(csv.DictReader(io.StringIO(client.get(f"/jobs/{job_id}/result",
+                                                      params={"format": "csv", "table": "dofs"}).text)))
+    assert len(dofs) == 21 * 2 and {"time", "dof", "reserve_torque", "muscle_torque"} <= set(dofs[0])
+    assert client.delete(f"/jobs/{job_id}").status_code == 204
+
+
+def test_health_reports_database_queue_and_workers(client: TestClient) -> None:
+    _post(client)
+    health = client.get("/health")
+    assert health.status_code == 200
+    body = health.json()
+    assert body["status"] == "ok" and body["database"] == "sqlite" and body["queue_depth"] == 1
+    assert body["workers_active"] == 0
+
+
+def test_openapi_documents_examples_for_requests_and_responses(client: TestClient) -> None:
+    spec = client.get("/openapi.json").json()
+    post = spec["paths"]["/jobs"]["post"]
+    examples = post["requestBody"]["content"]["application/json"]["examples"]
+    assert {"static", "dynamic"} <= set(examples)
+    for example in examples.values():  # the examples are themselves valid requests
+        assert _post(client, **{k: v for k, v in example["value"].items() if k != "problem"},
+                     problem=example["value"]["problem"]).status_code == 202
+    assert "example" in post["responses"]["422"]["content"]["application/json"]
+    assert "examples" in spec["components"]["schemas"]["JobOut"]
+    assert client.get("/docs").status_code == 200
