@@ -1,0 +1,138 @@
+"""End to end: a real `mrs serve` process (API + worker subprocess) on a free port with a fresh SQLite file."""
+
+from __future__ import annotations
+
+import csv
+import io
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.testing import ServiceProcess, wait_for
+from solver.synthetic import make_problem
+
+pytestmark = pytest.mark.slow
+
+FINISHED = ("succeeded", "failed", "cancelled")
+
+
+def _wait(client, job_id: str, timeout: float = 120.0) -> dict:
+    return wait_for(lambda: (job := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and job,
+                    timeout, 0.1, f"job {job_id}")
+
+
+def _torque_balance(problem: dict, result: dict) -> float:
+    """Largest |sum_m r F + reserve - tau| over the result's time points, with the data interpolated there."""
+    t_data = np.asarray(problem["time"])
+    t = np.asarray(result["time"])
+    r = np.asarray(problem["moment_arms"])  # [N, D, M]
+    tau = np.asarray(problem["joint_torques"])  # [N, D]
+    force = np.asarray(result["tendon_forces"])  # [T, M]
+    reserve = np.asarray(result["reserve_torques"])  # [T, D]
+    r_t = np.stack([[np.interp(t, t_data, r[:, d, m]) for m in range(r.shape[2])] for d in range(r.shape[1])])
+    tau_t = np.stack([np.interp(t, t_data, tau[:, d]) for d in range(tau.shape[1])], axis=1)
+    muscle_torque = np.einsum("dmt,tm->td", r_t, force)
+    assert np.allclose(muscle_torque, result["muscle_torques"], atol=1e-3 * np.abs(tau).max())
+    return float(np.max(np.abs(muscle_torque + reserve - tau_t)) / np.abs(tau).max())
+
+
+def _check_physics(problem: dict, result: dict, frames: int | None) -> None:
+    muscles = len(problem["muscles"])
+    t = np.asarray(result["time"])
+    assert result["muscles"] == [m["name"] for m in problem["muscles"]] and result["dofs"] == problem["dofs"]
+    if frames is not None:
+        assert t.shape == (frames,)
+    for key in ("activations", "tendon_forces"):
+        assert np.asarray(result[key]).shape == (t.size, muscles), key
+    a = np.asarray(result["activations"])
+    assert a.min() >= -1e-6 and a.max() <= 1 + 1e-6
+    if result.get("excitations") is not None:
+        e = np.asarray(result["excitations"])
+        assert e.shape == (t.size, muscles) and e.min() >= -1e-6 and e.max() <= 1 + 1e-6
+    fmax = np.array([m["max_isometric_force"] for m in problem["muscles"]])
+    force = np.asarray(result["tendon_forces"])
+    # The De Groote 2016 passive curve dips slightly below zero under the optimal fiber length.
+    assert np.all(force.min(axis=0) >= -0.02 * fmax) and np.all(force.max(axis=0) <= 2.0 * fmax)
+    assert _torque_balance(problem, result) < 0.02
+
+
+@pytest.fixture
+def service(tmp_path: Path):
+    service = ServiceProcess(f"sqlite:///{tmp_path / 'fresh.db'}", tmp_path / "serve.log", workers=1).start()
+    yield service
+    service.stop(timeout=30)
+
+
+def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(service: ServiceProcess) -> None:
+    problem = make_problem(n_frames=61, muscles=6)
+    with service.client() as client:
+        static = client.post("/jobs", json={"problem": problem, "formulation": "static"})
+        dynamic = client.post("/jobs", json={"problem": problem, "formulation": "fiber-length-implicit",
+                                             "options": {"mesh_intervals": 40}})
+        assert static.status_code == dynamic.status_code == 202
+        for response, frames in ((static, 61), (dynamic, None)):
+            job = _wait(client, response.json()["id"])
+            assert job["status"] == "succeeded", job["error"]
+            assert job["attempts"] == 1 and job["started_at"] and job["finished_at"] and job["progress"]
+            result = client.get(f"/jobs/{job['id']}/result").json()
+            assert result["converged"] and result["formulation"] == job["formulation"]
+            _check_physics(problem, result, frames)
+        dyn = client.get(f"/jobs/{dynamic.json()['id']}/result").json()
+        assert np.asarray(dyn["excitations"]).shape == np.asarray(dyn["activations"]).shape
+        rows = list(csv.DictReader(io.StringIO(
+            client.get(f"/jobs/{static.json()['id']}/result", params={"format": "csv"}).text)))
+        assert len(rows) == 61 * 6
+        health = client.get("/health").json()
+        assert health["workers_active"] == 1 and health["queue"]["succeeded"] == 2
+
+
+def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> None:
+    problem = make_problem(n_frames=201, muscles=6)
+    with service.client() as client:
+        job_id = client.post("/jobs", json={"problem": problem, "formulation": "fiber-length-implicit",
+                                            "options": {"mesh_intervals": 400}}).json()["id"]
+        wait_for(lambda: client.get(f"/jobs/{job_id}").json()["status"] == "running", 60, 0.05, "running")
+        assert client.post(f"/jobs/{job_id}/cancel").json()["cancel_requested"]
+        job = _wait(client, job_id, 10)
+        assert job["status"] == "cancelled"
+        assert client.get(f"/jobs/{job_id}/result").json()["solver_status"] == "User_Requested_Stop"
+
+
+def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess) -> None:
+    done = subprocess.run([sys.executable, "-m", "app.cli", "demo", "--url", service.url, "--timeout", "120"],
+                          capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "succeeded" in done.stdout and "peak activation" in done.stdout and "knee_extensor" in done.stdout
+
+
+def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'restart.db'}"
+    small = make_problem(n_frames=21, muscles=3)
+    medium = make_problem(n_frames=201, muscles=6)
+    log = tmp_path / "serve.log"
+    ids: list[str] = []
+    for stop_signal in (signal.SIGTERM, signal.SIGKILL):  # a clean stop, then a crash
+        service = ServiceProcess(url, log, workers=1).start()
+        with service.client() as client:
+            ids.append(client.post("/jobs", json={"problem": medium, "formulation": "fiber-length-implicit",
+                                                  "options": {"mesh_intervals": 400}}).json()["id"])
+            ids += [client.post("/jobs", json={"problem": small, "formulation": "static"}).json()["id"]
+                    for _ in range(4)]
+            wait_for(lambda: client.get(f"/jobs/{ids[-5]}").json()["status"] == "running", 60, 0.05, "running")
+        service.stop(stop_signal, timeout=60)
+        assert not service.alive()
+    service = ServiceProcess(url, log, workers=1).start()
+    try:
+        with service.client() as client:
+            listed = client.get("/jobs", params={"limit": 100}).json()
+            assert listed["total"] == len(ids) and {j["id"] for j in listed["items"]} == set(ids)
+            jobs = [_wait(client, job_id, 180) for job_id in ids]
+        assert [j["status"] for j in jobs] == ["succeeded"] * len(ids), [j["error"] for j in jobs]
+    finally:
+        service.stop(timeout=30)
+        time.sleep(0)  # the crashed service's orphaned worker stops by itself (parent gone)
