@@ -21,6 +21,7 @@ __all__ = [
     "ProblemError",
     "ProgressCallback",
     "describe_options",
+    "format_study",
     "solve",
     "study",
     "validate",
@@ -64,3 +65,12 @@ def study(problem: Mapping[str, Any] | GaitData, formulation: str | None = None,
     from .study import run_study
 
     return run_study(problem, formulation, options, report)
+
+
+def format_study(study_result: Mapping[str, Any]) -> str:
+    """The study as a printable table (a method's own ``table`` text when it provides one)."""
+    if study_result.get("table"):
+        return str(study_result["table"])
+    from .study import format_table
+
+    return format_table(study_result)
