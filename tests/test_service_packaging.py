@@ -1,0 +1,86 @@
+"""What can be checked without a Docker engine: the Dockerfile, the README, the CLI and the packaged migrations."""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import re
+import shlex
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+from app.cli import build_parser
+from app.main import create_app
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCKERFILE = (ROOT / "Dockerfile").read_text()
+README = (ROOT / "README.md").read_text()
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def _instruction(name: str) -> list[str]:
+    joined = re.sub(r"\\\n\s*", " ", DOCKERFILE)
+    return [line[len(name):].strip() for line in joined.splitlines() if line.startswith(name + " ")]
+
+
+def test_dockerfile_runs_mrs_serve_on_all_interfaces_as_in_the_readme() -> None:
+    (cmd,) = _instruction("CMD")
+    argv = json.loads(cmd)
+    assert argv == ["mrs", "serve", "--host", "0.0.0.0", "--port", "8000"]
+    assert PYPROJECT["project"]["scripts"]["mrs"] == "app.cli:main"
+    args = build_parser().parse_args(argv[1:])
+    assert args.command == "serve" and args.host == "0.0.0.0" and args.port == 8000
+    assert " ".join(argv) in README
+    assert "docker run" in README and "-p 8000:8000" in README and ":/data" in README
+
+
+def test_dockerfile_is_slim_python_311_non_root_with_a_volume_and_a_healthcheck() -> None:
+    assert _instruction("FROM") == ["python:3.11-slim"]
+    (user,) = _instruction("USER")
+    assert user not in ("root", "0")
+    assert _instruction("VOLUME") == ['["/data"]']
+    assert "MRS_DATABASE_URL=sqlite:////data/mrs.db" in DOCKERFILE
+    (health,) = _instruction("HEALTHCHECK")
+    assert "http://127.0.0.1:8000/health" in health
+    assert "/health" in create_app().openapi()["paths"]
+    for copied in _instruction("COPY"):
+        for source in copied.split()[:-1]:
+            assert (ROOT / source).exists(), source
+    assert "pip install ." in DOCKERFILE
+
+
+def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
+    quick = README.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    assert "pip install -e '.[test]'" in quick and "mrs serve" in quick and "python -m pytest -q" in quick
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert "pip install --quiet -e '.[test]'" in ci
+    assert [line.strip() for line in ci.splitlines() if "pytest" in line and not line.startswith("#")] == [
+        "python -m pytest -q"]
+
+
+def test_cli_has_every_command_and_the_solver_slots() -> None:
+    parser = build_parser()
+    for argv in (["serve", "--workers", "2", "--no-worker"], ["worker", "--concurrency", "3"], ["migrate"],
+                 ["demo", "--url", "http://127.0.0.1:9"],
+                 shlex.split("solve p.json --formulation static --mesh-intervals 10 --tendon rigid "
+                             "--initial-guess static --transcription trapezoidal --coordinates natural "
+                             "--cost forces-squared --activation-dynamics --nodes 5 --tolerance 1e-6 -o r.json"),
+                 shlex.split("study p.json --formulation static --mesh-intervals 10 -o s.json")):
+        args = parser.parse_args(argv)
+        assert args.command == argv[0] and callable(args.func)
+
+
+def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> None:
+    patterns = PYPROJECT["tool"]["setuptools"]["package-data"]["migrations"]
+    needed = [p.relative_to(ROOT / "migrations").as_posix()
+              for p in (ROOT / "migrations").rglob("*") if p.suffix in (".py", ".mako") and "__pycache__" not in p.parts]
+    for name in needed:
+        if "/" in name and name.endswith(".py") or name.endswith(".mako"):
+            assert any(fnmatch.fnmatch(name, pattern) for pattern in patterns), name
+    url = f"sqlite:///{tmp_path / 'm.db'}"
+    done = subprocess.run([sys.executable, "-m", "app.cli", "migrate", "--database-url", url],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "revision 0001" in done.stdout
