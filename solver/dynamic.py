@@ -193,7 +193,7 @@ def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np
 
 
 def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray:
-    """The [rows, K] starting point: from static optimization, or constant values."""
+    """The [rows, K] starting point: from static optimization, or constant activity (``constant``)."""
     layout, muscles, n = problem.layout, problem.muscles, problem.n_points
     formulation = problem.formulation
     tiled = TiledMuscles.tile(muscles, n)
@@ -210,13 +210,14 @@ def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray
             rate = np.gradient(blocks["s"], problem.inputs.time, axis=1)
             lo, hi = formulation.control_bounds(muscles)
             blocks["v"] = np.clip(formulation.control_from_state_rate(rate, tiled), lo[:, None], hi[:, None])
-    else:
+    else:  # a = e = 0.1, tendon force 0.1 Fmax (as a fiber length where that is the state), v = R = 0
         blocks = {"a": np.full((muscles.size, n), 0.1), "e": np.full((muscles.size, n), 0.1),
                   "r": np.zeros((layout.n_dofs, n))}
         if layout.has_state:
             lo, hi = formulation.state_bounds(muscles)
-            value = 1.0 if formulation.state_kind == "fiber_length" else 0.1
-            blocks["s"] = np.repeat(np.clip(np.full(muscles.size, value), lo, hi)[:, None], n, 1)
+            state = formulation.state_from_force(np.full((muscles.size, n), 0.1),
+                                                 problem.inputs.muscle_tendon_lengths.T, tiled)
+            blocks["s"] = np.clip(state, lo[:, None], hi[:, None])
         if layout.has_extra_control:
             blocks["v"] = np.zeros((muscles.size, n))
     guess = layout.assemble(blocks, n)

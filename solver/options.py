@@ -82,7 +82,7 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
                                         help="collocation scheme"),
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
-                                        help="static: from the static-optimization solution; constant: a = e = 0.1"),
+                                        help="static: from the static-optimization solution; constant: a = e = 0.1 and tendon force 0.1 Fmax"),
             "min_activation": OptionSpec(0.01, "float", minimum=0.0, maximum=0.5,
                                          help="lower bound of a for every formulation (explicit ones divide by a, so "
                                               "they need >= 0.001); one bound for all keeps the four equivalent"),

@@ -1,0 +1,149 @@
+"""Dynamic optimization on a synthesized problem: formulation agreement, equilibrium, torque balance,
+explicit-vs-implicit consistency and re-integration of the activation dynamics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.interpolate import interp1d
+
+from solver import api
+from solver import muscle as mm
+from solver.formulations import FiberLengthExplicit, TendonForceExplicit, TiledMuscles
+from solver.muscle_set import MuscleSet
+from solver.options import DYNAMIC_FORMULATIONS
+from solver.problem import GaitData
+from solver.synthetic import make_problem
+
+N_FRAMES = 41
+MESH = N_FRAMES - 1  # mesh nodes on the data frames: torque checks need no interpolation
+
+
+@pytest.fixture(scope="module")
+def problem() -> dict:
+    return make_problem(n_frames=N_FRAMES, duration=0.8, muscles=6)
+
+
+@pytest.fixture(scope="module")
+def solutions(problem) -> dict[str, dict]:
+    return {name: api.solve(problem, name, {"mesh_intervals": MESH, "tolerance": 1e-8})
+            for name in DYNAMIC_FORMULATIONS}
+
+
+def params(problem: dict, key: str) -> np.ndarray:
+    return np.array([m[key] for m in problem["muscles"]])
+
+
+def test_all_four_formulations_converge_to_the_same_optimum(solutions):
+    objectives = {name: r["objective"] for name, r in solutions.items()}
+    assert all(r["converged"] for r in solutions.values()), {n: r["solver_status"] for n, r in solutions.items()}
+    values = np.array(list(objectives.values()))
+    assert values.max() / values.min() - 1 < 5e-3, objectives
+    implicit = objectives["fiber-length-implicit"], objectives["tendon-force-implicit"]
+    assert abs(implicit[0] / implicit[1] - 1) < 2e-3, objectives
+    # the same state variable: explicit and implicit are the same discrete problem
+    assert objectives["fiber-length-explicit"] == pytest.approx(objectives["fiber-length-implicit"], rel=1e-5)
+    assert objectives["tendon-force-explicit"] == pytest.approx(objectives["tendon-force-implicit"], rel=1e-5)
+
+
+def test_excitations_agree_between_formulations(solutions):
+    e = {name: np.array(r["excitations"]) for name, r in solutions.items()}
+    reference = e["fiber-length-implicit"]
+    for name, values in e.items():
+        assert np.sqrt(np.mean((values - reference) ** 2)) < 0.02, name
+
+
+@pytest.mark.parametrize("name", DYNAMIC_FORMULATIONS)
+def test_torque_balance_recomputed_from_the_input(solutions, problem, name):
+    result = solutions[name]
+    np.testing.assert_allclose(result["time"], problem["time"], atol=1e-12)
+    torque = np.einsum("tdm,tm->td", np.array(problem["moment_arms"]), np.array(result["tendon_forces"]))
+    torque += np.array(result["reserve_torques"])
+    tau = np.array(problem["joint_torques"])
+    rms = np.sqrt(np.mean((torque - tau) ** 2, axis=0))
+    assert np.all(rms < 1e-6 * np.max(np.abs(tau), axis=0)), rms
+    assert np.max(np.abs(result["reserve_torques"])) < 0.05
+
+
+@pytest.mark.parametrize("name", DYNAMIC_FORMULATIONS)
+def test_muscle_tendon_equilibrium_holds_on_the_solution(solutions, problem, name):
+    """Tendon force from the tendon curve equals the fiber force along the tendon (NumPy model)."""
+    result = solutions[name]
+    lopt, lts = params(problem, "optimal_fiber_length"), params(problem, "tendon_slack_length")
+    fmax, vmax = params(problem, "max_isometric_force"), params(problem, "max_contraction_velocity")
+    sin_a0 = np.sin(params(problem, "pennation_angle_at_optimal"))
+    lm = np.array(result["fiber_lengths"]) / lopt
+    vm = np.array(result["fiber_velocities"]) / (vmax * lopt)
+    a = np.array(result["activations"])
+    lmt = np.array(problem["muscle_tendon_lengths"])
+    tendon = mm.tendon_force_length((lmt - lm * lopt * mm.cos_pennation(lm, sin_a0)) / lts)
+    fiber = mm.fiber_force_along_tendon(a, lm, vm, sin_a0)
+    np.testing.assert_allclose(tendon * fmax, np.array(result["tendon_forces"]), atol=1e-6 * fmax.max())
+    np.testing.assert_allclose(fiber, tendon, atol=1e-6)
+
+
+def test_explicit_dynamics_reproduce_the_implicit_controls(solutions, problem):
+    """On the implicit solutions, the explicit formulations' state rates equal the implicit controls."""
+    data = GaitData.from_dict(problem)
+    muscles = MuscleSet.from_data(data, {"tendon_stiffness": None})
+    tiled = TiledMuscles.tile(muscles, N_FRAMES)
+    lmt = np.array(problem["muscle_tendon_lengths"]).T
+    from scipy.interpolate import CubicSpline
+    vmt = CubicSpline(problem["time"], lmt, axis=1)(problem["time"], 1)
+
+    fl = solutions["fiber-length-implicit"]
+    a = np.array(fl["activations"]).T
+    lm = (np.array(fl["fiber_lengths"]) / params(problem, "optimal_fiber_length")).T
+    vm = (np.array(fl["fiber_velocities"]) / (params(problem, "optimal_fiber_length")
+                                               * params(problem, "max_contraction_velocity"))).T
+    explicit = FiberLengthExplicit().contraction(a, lm, None, lmt, vmt, tiled)
+    np.testing.assert_allclose(explicit.norm_fiber_velocity, vm, atol=1e-5)
+
+    tf = solutions["tendon-force-implicit"]
+    a = np.array(tf["activations"]).T
+    ft = (np.array(tf["tendon_forces"]) / params(problem, "max_isometric_force")).T
+    vm = (np.array(tf["fiber_velocities"]) / (params(problem, "optimal_fiber_length")
+                                               * params(problem, "max_contraction_velocity"))).T
+    explicit = TendonForceExplicit().contraction(a, ft, None, lmt, vmt, tiled)
+    np.testing.assert_allclose(explicit.norm_fiber_velocity, vm, atol=1e-5)
+
+
+def test_activations_reintegrate_from_the_excitations(problem):
+    """Integrate da/dt with an adaptive ODE solver from the optimal excitations (Hermite-Simpson)."""
+    result = api.solve(problem, "fiber-length-implicit", {"mesh_intervals": 80, "transcription": "hermite-simpson",
+                                                          "tolerance": 1e-8})
+    assert result["converged"]
+    t = np.array(result["time"])
+    e = np.array(result["excitations"])
+    a = np.array(result["activations"])
+    excitation = interp1d(t, e, axis=0, kind="quadratic")
+    sol = solve_ivp(lambda s, y: mm.activation_derivative(excitation(s), y), (t[0], t[-1]), a[0], t_eval=t,
+                    rtol=1e-10, atol=1e-12, max_step=0.002)
+    assert np.max(np.abs(sol.y.T - a)) < 5e-3
+
+
+def test_rigid_tendon_makes_the_four_formulations_identical(problem):
+    objectives = [api.solve(problem, name, {"mesh_intervals": 20, "tendon": "rigid", "tolerance": 1e-9})["objective"]
+                  for name in DYNAMIC_FORMULATIONS]
+    np.testing.assert_allclose(objectives, objectives[0], rtol=1e-7)
+
+
+def test_progress_callback_sees_iterations_and_can_stop_the_solve(problem):
+    seen = []
+
+    def on_iteration(info):
+        seen.append(info)
+        return info.iteration >= 3
+
+    result = api.solve(problem, "tendon-force-implicit", {"mesh_intervals": 20}, on_iteration=on_iteration)
+    assert not result["converged"] and result["solver_status"] == "User_Requested_Stop"
+    assert [i.iteration for i in seen] == [0, 1, 2, 3]
+    assert all(np.isfinite(i.objective) and i.infeasibility >= 0 for i in seen)
+
+
+def test_wall_time_limit_stops_the_solve(problem):
+    result = api.solve(problem, "fiber-length-implicit", {"mesh_intervals": 40, "max_wall_time": 0.01,
+                                                          "initial_guess": "constant"})
+    assert not result["converged"]
+    assert result["solver_status"] == "Maximum_WallTime_Exceeded"
