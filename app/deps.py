@@ -10,11 +10,11 @@ from .config import Settings
 from .queue import Queue
 
 
-def get_queue(request: Request) -> Queue:
+async def get_queue(request: Request) -> Queue:  # async: no threadpool hop
     return request.app.state.queue
 
 
-def get_app_settings(request: Request) -> Settings:
+async def get_app_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
 
+import anyio.to_thread
 from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 
@@ -14,6 +15,8 @@ from .db import make_engine
 from .errors import validation_error_handler
 from .queue import Queue
 from .routes import health, jobs
+
+API_THREADS = 8
 
 DESCRIPTION = """Solves the muscle redundancy problem (static optimization, the De Groote et al. 2016
 direct-collocation formulations, planar-leg parameter optimization) as queued jobs.
@@ -27,7 +30,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        engine = make_engine(settings.database_url)
+        # Few threads for the sync routes: each request is short, and dozens of threads only fight for the GIL.
+        anyio.to_thread.current_default_thread_limiter().total_tokens = API_THREADS
+        engine = make_engine(settings.database_url, pool_size=API_THREADS)
         app.state.queue = Queue(engine, settings.compress_min_bytes)
         app.state.settings = settings
         try:

@@ -148,6 +148,11 @@ class Queue:
 
     # --- workers ------------------------------------------------------------------------------------------
 
+    def has_queued(self) -> bool:
+        """A cheap read (no write lock) so idle workers can poll often without contending."""
+        with self.engine.connect() as conn:
+            return conn.execute(select(Job.id).where(Job.status == QUEUED).limit(1)).first() is not None
+
     def claim_next(self, worker_id: str, lease_seconds: float) -> Claim | None:
         """Atomically take the oldest queued job, or None when the queue is empty."""
         now = utcnow()

@@ -230,7 +230,8 @@ class Worker:
                         swept = self.queue.requeue_expired()
                         if any(swept.values()):
                             log.warning("worker %s: expired leases: %s", self.id, swept)
-                    claim = self.queue.claim_next(self.id, self.settings.lease_seconds)
+                    claim = (self.queue.claim_next(self.id, self.settings.lease_seconds)
+                             if self.queue.has_queued() else None)
                 except Exception:  # noqa: BLE001 - database unavailable: wait and retry
                     log.exception("worker %s: cannot reach the database", self.id)
                     self._stop.wait(min(5.0, 10 * self.settings.poll_seconds))

@@ -1,0 +1,262 @@
+"""Benchmark of the service (prints figures; not collected by pytest).
+
+    python tests/bench_service.py [--requests 1000] [--jobs 120] [--repeats 3]
+
+1. latency (median, p99) of GET /jobs/{id} and POST /jobs with 50 concurrent clients on loopback;
+2. throughput in jobs/min for small problems with 2 workers, on SQLite and on PostgreSQL
+   (MRS_TEST_POSTGRES_URL; skipped when unset);
+3. overhead of the service (POST, queue, worker, poll, GET result) over a direct ``api.solve`` of
+   ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: < 10% + 0.2 s).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["OPENBLAS_NUM_THREADS"] = "1"  # as in the worker processes, before numpy is imported
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+from sqlalchemy import create_engine, make_url, text
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.testing import ServiceProcess, wait_for  # noqa: E402
+from solver.synthetic import make_problem  # noqa: E402
+
+WALK_R = ROOT.parent / "shared" / "data" / "gait10dof18musc_walk_r.json"
+SMALL = make_problem(n_frames=21, muscles=3)
+FINISHED = ("succeeded", "failed", "cancelled")
+#: The shipped defaults (the tests use shorter leases); the figures are for these.
+BENCH_ENV = {"MRS_LEASE_SECONDS": "30", "MRS_HEARTBEAT_SECONDS": "5", "MRS_SWEEP_SECONDS": "2",
+             "MRS_POLL_SECONDS": "0.1", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
+
+
+def pct(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(q / 100 * (len(ordered) - 1))))]
+
+
+def _client_process(host: str, port: int, method: str, paths: list[str], body: bytes | None, threads: int,
+                    go, out) -> None:  # noqa: ANN001 - multiprocessing primitives
+    """``threads`` clients, each with its own keep-alive connection, sharing this process's requests."""
+    import http.client
+    import threading
+
+    latencies: list[float] = []
+    lock = threading.Lock()
+    todo = iter(paths)
+    headers = {"content-type": "application/json"} if body else {}
+
+    def client() -> None:
+        conn = http.client.HTTPConnection(host, port, timeout=60)
+        mine = []
+        while True:
+            with lock:
+                path = next(todo, None)
+            if path is None:
+                break
+            start = time.perf_counter()
+            conn.request(method, path, body=body, headers=headers)
+            response = conn.getresponse()
+            response.read()
+            mine.append(time.perf_counter() - start)
+            assert response.status in (200, 202), response.status
+        conn.close()
+        with lock:
+            latencies.extend(mine)
+
+    workers = [threading.Thread(target=client) for _ in range(threads)]
+    go.wait()
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    out.put(latencies)
+
+
+def _load(url: str, method: str, path_of, body: bytes | None, clients: int, total: int) -> tuple[list[float], float]:
+    """``clients`` concurrent keep-alive clients (threads spread over 5 processes, so the load generator is
+    light: the stdlib client costs a fraction of a millisecond per request); returns latencies and wall time."""
+    import multiprocessing
+
+    host, port = url.removeprefix("http://").split(":")
+    ctx = multiprocessing.get_context("fork")
+    go, out = ctx.Event(), ctx.Queue()
+    n_procs = 5
+    paths = [path_of(i) for i in range(total)]
+    procs = [ctx.Process(target=_client_process, args=(host, int(port), method, paths[k::n_procs], body,
+                                                       clients // n_procs, go, out)) for k in range(n_procs)]
+    for p in procs:
+        p.start()
+    time.sleep(0.5)
+    start = time.perf_counter()
+    go.set()
+    latencies = [x for _ in procs for x in out.get(timeout=600)]
+    elapsed = time.perf_counter() - start
+    for p in procs:
+        p.join()
+    return latencies, elapsed
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> None:
+    with ServiceProcess(database_url, tmp / f"latency-{label}.log", workers=0, env=BENCH_ENV) as service:
+        body = json.dumps({"problem": SMALL, "formulation": "static"}).encode()
+        with service.client() as client:
+            ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
+                   for _ in range(50)]
+        cpu = cpu_seconds(service.pid)
+        post, wall = _load(service.url, "POST", lambda i: "/jobs", body, 50, requests)
+        post_rate, post_cpu = len(post) / wall, cpu_seconds(service.pid) - cpu
+        cpu = cpu_seconds(service.pid)
+        get, wall = _load(service.url, "GET", lambda i: f"/jobs/{ids[i % len(ids)]}", None, 50, requests)
+        get_rate, get_cpu = len(get) / wall, cpu_seconds(service.pid) - cpu
+    for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu), ("GET /jobs/{id}", get, get_rate, get_cpu)):
+        print(f"  {label:<10} {name:<15} 50 clients, {len(values)} requests: median {1e3 * statistics.median(values):6.1f} ms, "
+              f"p99 {1e3 * pct(values, 99):6.1f} ms, {rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request",
+              flush=True)
+
+
+def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> None:
+    with ServiceProcess(database_url, tmp / f"throughput-{label}.log", workers=2, env=BENCH_ENV) as service:
+        with service.client() as client:
+            wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
+            warm = client.post("/jobs", json={"problem": SMALL, "formulation": "static"}).json()["id"]
+            wait_for(lambda: client.get(f"/jobs/{warm}").json()["status"] in FINISHED, 60, 0.05)
+            body = json.dumps({"problem": SMALL, "formulation": "static"}).encode()
+            start = time.perf_counter()
+            ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
+                   for _ in range(jobs)]
+            wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == jobs + 1, 600, 0.05, "the jobs")
+            elapsed = time.perf_counter() - start
+            listed = client.get("/jobs", params={"status": "succeeded", "limit": 500}).json()
+            assert listed["total"] == jobs + 1 and all(j["attempts"] == 1 for j in listed["items"])
+            assert set(ids) <= {j["id"] for j in listed["items"]}
+    print(f"  {label:<10} 2 workers, {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
+          f"{60 * jobs / elapsed:6.0f} jobs/min", flush=True)
+
+
+def _seconds(a: str, b: str) -> float:
+    from datetime import datetime
+
+    return (datetime.fromisoformat(b) - datetime.fromisoformat(a)).total_seconds()
+
+
+def bench_overhead(tmp: Path, repeats: int) -> None:
+    if not WALK_R.exists():
+        print(f"  skipped: {WALK_R} not found")
+        return
+    from solver import api
+
+    problem = json.loads(WALK_R.read_text())
+    formulation = "fiber-length-implicit"
+    direct: list[float] = []
+    served: list[float] = []
+    parts: list[tuple[float, float, float]] = []
+    with ServiceProcess(f"sqlite:///{tmp / 'overhead.db'}", tmp / "overhead.log", workers=1,
+                        env=BENCH_ENV) as service:
+        body = json.dumps({"problem": problem, "formulation": formulation}).encode()
+        with service.client() as client:
+            wait_for(lambda: client.get("/health").json()["workers_active"] == 1, 60, 0.2, "the worker")
+            # Direct and served runs alternate so both see the same machine load; run 0 of each is a warm-up
+            # (imports, first-use costs) as a long-running worker has paid it.
+            for run in range(repeats + 1):
+                start = time.perf_counter()
+                result = api.solve(problem, formulation, {})
+                elapsed = time.perf_counter() - start
+                assert result["converged"]
+                if run:
+                    direct.append(elapsed)
+                start = time.perf_counter()
+                job_id = client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
+                job = wait_for(lambda: (j := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and j,
+                               600, 0.05, "the solve")
+                fetched = client.get(f"/jobs/{job_id}/result").json()
+                elapsed = time.perf_counter() - start
+                assert job["status"] == "succeeded" and fetched["converged"]
+                if run:
+                    served.append(elapsed)
+                    parts.append((_seconds(job["created_at"], job["started_at"]),
+                                  _seconds(job["started_at"], job["finished_at"]), fetched["stats"]["total_seconds"]))
+    d, s = statistics.median(direct), statistics.median(served)
+    goal = 0.10 * d + 0.2
+    print(f"  {WALK_R.name}, {formulation} (default options), median of {repeats} alternating runs:")
+    print(f"    direct api.solve          {d:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in direct)})")
+    print(f"    through the service       {s:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in served)})")
+    print(f"    overhead                  {s - d:7.3f} s = {100 * (s - d) / d:5.1f}%   "
+          f"(goal < 10% + 0.2 s = {goal:.3f} s: {'met' if s - d < goal else 'NOT met'})")
+    waits, works, solves = (statistics.median(p[i] for p in parts) for i in range(3))
+    print(f"    service breakdown (medians): queued {waits:.3f} s, worker {works:.3f} s "
+          f"(of which solver {solves:.3f} s), POST + polling + result fetch {s - waits - works:.3f} s", flush=True)
+
+
+def _postgres_schema_url(base: str) -> tuple[str, str]:
+    schema = f"mrs_bench_{uuid.uuid4().hex[:10]}"
+    engine = create_engine(base)
+    with engine.begin() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+    engine.dispose()
+    url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
+    return url.render_as_string(hide_password=False), schema
+
+
+def _drop_schema(base: str, schema: str) -> None:
+    engine = create_engine(base)
+    with engine.begin() as conn:
+        conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+    engine.dispose()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--requests", type=int, default=1000, help="requests per latency measurement")
+    parser.add_argument("--jobs", type=int, default=120, help="jobs per throughput measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs of the overhead measurement")
+    args = parser.parse_args()
+    pg_base = os.environ.get("MRS_TEST_POSTGRES_URL")
+    print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
+          f"load average before start {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory(prefix="mrs-bench-") as folder:
+        tmp = Path(folder)
+        databases = [("sqlite", lambda: (f"sqlite:///{tmp / f'bench-{uuid.uuid4().hex[:6]}.db'}", None))]
+        if pg_base:
+            databases.append(("postgresql", lambda: _postgres_schema_url(pg_base)))
+        else:
+            print("(PostgreSQL skipped: MRS_TEST_POSTGRES_URL is not set)")
+        print("latency:")
+        for label, make in databases:
+            url, schema = make()
+            try:
+                bench_latency(label, url, tmp, args.requests)
+            finally:
+                if schema:
+                    _drop_schema(pg_base, schema)
+        print("throughput:")
+        for label, make in databases:
+            url, schema = make()
+            try:
+                bench_throughput(label, url, tmp, args.jobs)
+            finally:
+                if schema:
+                    _drop_schema(pg_base, schema)
+        print("overhead:")
+        bench_overhead(tmp, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
