@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
@@ -130,3 +131,19 @@ def test_sigterm_hands_the_running_job_back_and_the_worker_exits_cleanly(queue: 
     assert row["status"] == "queued" and row["attempts"] == 0 and row["worker_id"] is None
     workers(1)
     assert wait_for(lambda: _finished(queue, job_id), 120, 0.2)["status"] == "succeeded"
+
+
+def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm(queue: Queue, db_url: str,
+                                                                                 tmp_path: Path) -> None:
+    pool = WorkerProcess(db_url, tmp_path / "pool.log", concurrency=2).start()
+    try:
+        seen = wait_for(lambda: len(w := queue.recent_workers(30)) == 2 and w, 60, 0.1, "2 workers")
+        ids = [_enqueue(queue, SMALL) for _ in range(6)]
+        wait_for(lambda: all(_finished(queue, i) for i in ids), 60, 0.1, "the jobs")
+    finally:
+        assert pool.stop(signal.SIGTERM, timeout=30) == 0
+    assert {w["pid"] for w in seen} != {pool.pid}
+    assert queue.recent_workers(30) == []  # both marked stopped
+    for w in seen:
+        with pytest.raises(ProcessLookupError):
+            os.kill(w["pid"], 0)

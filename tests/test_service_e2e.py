@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import signal
 import subprocess
 import sys
@@ -101,6 +102,21 @@ def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> 
         job = _wait(client, job_id, 10)
         assert job["status"] == "cancelled"
         assert client.get(f"/jobs/{job_id}/result").json()["solver_status"] == "User_Requested_Stop"
+
+
+def test_serve_restarts_a_killed_worker_and_its_job_is_retried(service: ServiceProcess) -> None:
+    problem = make_problem(n_frames=201, muscles=6)
+    with service.client() as client:
+        job_id = client.post("/jobs", json={"problem": problem, "formulation": "fiber-length-implicit",
+                                            "options": {"mesh_intervals": 400}}).json()["id"]
+        wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.02, "IPOPT iterations")
+        (worker,) = client.get("/health").json()["workers"]
+        assert worker["current_job_id"] == job_id and worker["pid"] != service.pid
+        os.kill(worker["pid"], signal.SIGKILL)  # the solver runs in that process, not in the API
+        job = _wait(client, job_id, 120)
+        assert job["status"] == "succeeded" and job["attempts"] == 2
+        pids = {w["pid"] for w in client.get("/health").json()["workers"]}
+        assert len(pids - {worker["pid"]}) == 1  # the supervisor started a replacement
 
 
 def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess) -> None:
