@@ -53,7 +53,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     # uvicorn restores and re-raises the handler it found; make SIGTERM end serve() through `finally`.
     signal.signal(signal.SIGTERM, terminate)
-    pool = WorkerPool(n_workers, settings.database_url, settings.shutdown_grace_seconds) if n_workers else None
+    pool = (WorkerPool(n_workers, settings.database_url, settings.shutdown_grace_seconds, log_level=args.log_level)
+            if n_workers else None)
     try:
         if pool is not None:
             pool.start()
@@ -78,7 +79,8 @@ def cmd_worker(args: argparse.Namespace) -> int:
     if args.concurrency > 1:
         from .processes import WorkerPool
 
-        pool = WorkerPool(args.concurrency, settings.database_url, settings.shutdown_grace_seconds)
+        pool = WorkerPool(args.concurrency, settings.database_url, settings.shutdown_grace_seconds,
+                          log_level=args.log_level)
 
         def stop(_signum: int, _frame: Any) -> None:
             pool._stopping.set()

@@ -21,16 +21,18 @@ log = logging.getLogger("mrs.supervisor")
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def worker_command() -> list[str]:
-    return [sys.executable, "-m", "app.cli", "worker", "--concurrency", "1", "--parent-pid", str(os.getpid())]
+def worker_command(log_level: str = "info") -> list[str]:
+    return [sys.executable, "-m", "app.cli", "worker", "--concurrency", "1", "--parent-pid", str(os.getpid()),
+            "--log-level", log_level]
 
 
 class WorkerPool:
     """``n`` worker subprocesses against ``database_url``, restarted when they die."""
 
     def __init__(self, n: int, database_url: str, grace_seconds: float = 10.0,
-                 extra_env: dict[str, str] | None = None) -> None:
+                 extra_env: dict[str, str] | None = None, log_level: str = "info") -> None:
         self.n = n
+        self.log_level = log_level
         self.database_url = database_url
         self.grace_seconds = grace_seconds
         self.env = {**os.environ, **WORKER_ENV, **(extra_env or {}), "MRS_DATABASE_URL": database_url}
@@ -40,7 +42,7 @@ class WorkerPool:
         self._restarts = [0] * n
 
     def _spawn(self, slot: int) -> subprocess.Popen:
-        proc = subprocess.Popen(worker_command(), env=self.env, start_new_session=True)
+        proc = subprocess.Popen(worker_command(self.log_level), env=self.env, start_new_session=True)
         log.info("worker slot %d: started pid %d", slot, proc.pid)
         self.procs[slot] = proc
         return proc

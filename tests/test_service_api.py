@@ -267,6 +267,13 @@ def test_health_reports_database_queue_and_workers(client: TestClient) -> None:
     assert body["workers_active"] == 0
 
 
+def test_health_is_503_when_the_database_does_not_answer() -> None:
+    app = create_app(Settings(database_url="postgresql+psycopg://postgres@127.0.0.1:1/none?connect_timeout=2"))
+    with TestClient(app) as test_client:
+        response = test_client.get("/health")
+    assert response.status_code == 503 and "database unavailable" in response.json()["detail"]
+
+
 def test_openapi_documents_examples_for_requests_and_responses(client: TestClient) -> None:
     spec = client.get("/openapi.json").json()
     post = spec["paths"]["/jobs"]["post"]
