@@ -70,10 +70,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    # One solve per process: keep BLAS single-threaded (set before numpy is imported).
     from .processes import WORKER_ENV
 
-    os.environ.update(WORKER_ENV)
+    os.environ.update(WORKER_ENV)  # one solve per process: single-threaded BLAS (main() set it before numpy)
     _logging(args.log_level)
     settings = _settings(args)
     if args.concurrency > 1:
@@ -201,33 +200,28 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the job")
     demo.set_defaults(func=cmd_demo)
 
-    # SLOT solve: arguments fixed here, behaviour in app.cli_solve.run_solve(args)
+    # SLOT solve / SLOT study: the flags are declared next to their implementation, in app/cli_solve.py
+    # (PROBLEM, --formulation, --mesh-intervals, --tendon, --initial-guess, --transcription, --coordinates,
+    # --cost, --activation-dynamics, --nodes, --tolerance, -o/--output; study: PROBLEM, --formulation,
+    # --mesh-intervals, -o/--output), so the parser and run_solve/run_study cannot drift apart.
+    from .cli_solve import add_solve_arguments, add_study_arguments
+
     solve = sub.add_parser("solve", help="solve a problem file directly (no service)")
-    solve.add_argument("problem", metavar="PROBLEM", help="gait-data JSON file")
-    solve.add_argument("--formulation", required=True, help="method name")
-    solve.add_argument("--mesh-intervals", type=int, default=None)
-    solve.add_argument("--tendon", default=None, help="compliant or rigid")
-    solve.add_argument("--initial-guess", default=None)
-    solve.add_argument("--transcription", default=None, help="trapezoidal or hermite-simpson")
-    solve.add_argument("--coordinates", default=None, help="generalized or natural (parameter optimization)")
-    solve.add_argument("--cost", default=None, help="objective of the parameter optimization")
-    solve.add_argument("--activation-dynamics", action="store_true", default=None)
-    solve.add_argument("--nodes", type=int, default=None)
-    solve.add_argument("--tolerance", type=float, default=None)
-    solve.add_argument("-o", "--output", default=None, help="write the result JSON here")
+    add_solve_arguments(solve)
     solve.set_defaults(func=cmd_solve)
 
-    # SLOT study: arguments fixed here, behaviour in app.cli_solve.run_study(args)
     study = sub.add_parser("study", help="the seed papers' comparison tables for a problem file")
-    study.add_argument("problem", metavar="PROBLEM", help="gait-data JSON file")
-    study.add_argument("--formulation", default=None)
-    study.add_argument("--mesh-intervals", type=int, default=None)
-    study.add_argument("-o", "--output", default=None)
+    add_study_arguments(study)
     study.set_defaults(func=cmd_study)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["worker"]:
+        from .processes import WORKER_ENV
+
+        os.environ.update(WORKER_ENV)  # before numpy is loaded (the solver CLI's flags import the solver)
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 

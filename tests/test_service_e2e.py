@@ -112,6 +112,7 @@ def test_serve_restarts_a_killed_worker_and_its_job_is_retried(service: ServiceP
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.02, "IPOPT iterations")
         (worker,) = client.get("/health").json()["workers"]
         assert worker["current_job_id"] == job_id and worker["pid"] != service.pid
+        assert b"OPENBLAS_NUM_THREADS=1" in Path(f"/proc/{worker['pid']}/environ").read_bytes().split(b"\0")
         os.kill(worker["pid"], signal.SIGKILL)  # the solver runs in that process, not in the API
         job = _wait(client, job_id, 120)
         assert job["status"] == "succeeded" and job["attempts"] == 2
