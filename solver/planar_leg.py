@@ -32,6 +32,7 @@ from .planar_leg_data import NodeData, check_planar_leg_problem, node_data
 from .planar_leg_model import LegGeometry
 from .planar_leg_natural import MULTIPLIER_NOTE
 from .planar_leg_nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
+from .planar_leg_optima import energy_optimum_summary
 from .planar_leg_solve import initial_guess, run_ipopt
 from .problem import GaitData
 from .progress import ProgressCallback
@@ -44,6 +45,8 @@ REACTION_NOTE = ("hip reaction force (N) of the pelvis on the thigh, [F_x, F_y] 
 MODEL_NOTE = ("rigid planar leg from the planar_leg block: knee fixed in the thigh frame at the mean of "
               "knee_center_in_thigh_frame; moment arms and muscle-tendon lengths from the file (OpenSim); "
               "no passive joint torques")
+#: Default IPOPT tolerance of the study (the method's own default is the shared 1e-6).
+STUDY_TOLERANCE = 1e-10
 #: The seed paper's figures (SQP on a Pentium IV) for the table's context.
 PAPER_REFERENCE = {
     "generalized": {"n_variables": 671, "n_equations": 305, "cost_J": 514.76},
@@ -131,7 +134,9 @@ def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
 def _objective_note(cost: str) -> str:
     if cost == "mechanical-energy":
         return (f"integral over the nodes (trapezoidal) of sum_m sqrt((F_m v_MT,m)^2 + eps^2) - eps, "
-                f"eps = {POWER_SMOOTHING:g} W (J); mechanical_energy_J is the unsmoothed integral of sum |F v_MT|")
+                f"eps = {POWER_SMOOTHING:g} W (J); mechanical_energy_J is the unsmoothed integral of sum |F v_MT|. "
+                "The exact energy has many minimizers (shortening muscles can share the torques at no cost); "
+                "the smoothing selects one, weakly: use a tight tolerance (1e-10) for reproducible forces")
     if cost == "activations-squared":
         return "integral over the nodes (trapezoidal) of sum_m a_m^2 (s)"
     return "integral over the nodes (trapezoidal) of sum_m (F_m / Fmax_m)^2 (s)"
@@ -144,11 +149,15 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
     largest difference between the two systems' muscle forces.
 
     ``options`` are parameter-optimization options (cost, nodes, tolerances, ...); ``coordinates``,
-    ``initial_guess`` and ``activation_dynamics`` are set by the study.
+    ``initial_guess`` and ``activation_dynamics`` are set by the study. The tolerance defaults to
+    ``STUDY_TOLERANCE`` (1e-10): at 1e-6 the weakly determined energy minimizer is ~2% Fmax off.
+    For the mechanical-energy cost, ``energy_minimizer`` tells how far the exact minimizer is from
+    unique (see :mod:`solver.planar_leg_optima`).
     """
     say = report or (lambda message: None)
-    base = check_options(PARAMETER_OPTIMIZATION, {k: v for k, v in dict(options or {}).items()
-                                                  if k not in ("coordinates", "initial_guess", "activation_dynamics")})
+    given = {k: v for k, v in dict(options or {}).items()
+             if k not in ("coordinates", "initial_guess", "activation_dynamics")}
+    base = check_options(PARAMETER_OPTIMIZATION, {"tolerance": STUDY_TOLERANCE, **given})
     check_planar_leg_problem(data)
     runs: dict[tuple[str, str, bool], Result] = {}
     for coordinates in ("generalized", "natural"):
@@ -210,4 +219,13 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
     }
     say(f"max |F_generalized - F_natural| = {out['max_force_difference_N']:.3g} N "
         f"({out['max_force_difference_over_fmax']:.3g} Fmax)")
+    if base["cost"] == "mechanical-energy":
+        reference = runs["generalized", "static", False]
+        problem, _, _ = build_problem(data, reference.settings)
+        out["energy_minimizer"] = energy_optimum_summary(problem, reference.extra["joint_torques"],
+                                                         reference.tendon_forces, reference.muscles)
+        summary = out["energy_minimizer"]
+        say(f"exact energy minimum {summary['exact_minimum_J']:.6g} J; minimizer not unique at "
+            f"{summary['nodes_with_nonunique_forces']} of {summary['nodes']} nodes (force ranges up to "
+            f"{summary['max_range_over_fmax']:.2f} Fmax)")
     return out

@@ -28,8 +28,14 @@ without inverting the dynamics inside the NLP. Costs, time integrals by the trap
 
 The smoothed energy lies within ``eps * M * duration`` below the exact integral of |F v_MT|.
 IPOPT sees the objective times :attr:`ParameterNLP.objective_scale` (1 for the energy in J,
-1000 / duration for the two dimensionless costs, whose gradients are otherwise ~1e-2 and leave
-the forces inexact by ~1e-4 Fmax at the default tolerance).
+1e4 / duration for the two dimensionless costs, whose gradients are otherwise ~1e-2 and leave
+the forces inexact by ~1e-4 Fmax at tolerance 1e-6).
+
+The exact energy (|P| unsmoothed) is piecewise linear in the forces and its minimizer is not
+unique: any force distribution among the shortening muscles that balances the torques costs
+the same, since sum_m F_m v_MT,m = -q'.tau is fixed. The smoothing makes the minimizer unique
+(strictly convex cost), but weakly determined: at IPOPT tol 1e-6 the forces are ~2% Fmax from
+the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.planar_leg_optima`.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ from .planar_leg_natural import NaturalModel
 from .problem import MuscleParameters
 
 #: eps (W) of the smoothed |power| sqrt(P^2 + eps^2) - eps.
-POWER_SMOOTHING = 1e-2
+POWER_SMOOTHING = 1e-3
 COST_UNITS = {"mechanical-energy": "J", "activations-squared": "s", "forces-squared": "s"}
 
 
@@ -113,7 +119,7 @@ class ParameterNLP:
         self.n_equations = self.n_nodes * (5 if coordinates == "generalized" else 8)
         self.weight = geometry.weight
         duration = float(nodes.time[-1] - nodes.time[0])
-        self.objective_scale = 1.0 if cost == "mechanical-energy" else 1000.0 / duration
+        self.objective_scale = 1.0 if cost == "mechanical-energy" else 1e4 / duration
         self.max_force = np.array([m.max_isometric_force for m in muscles])
         self.state = muscle_state(nodes, muscles)
         self.generalized = GeneralizedModel(geometry)

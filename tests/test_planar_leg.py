@@ -20,6 +20,8 @@ from solver.synthetic import make_problem
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
+#: The energy minimizer is weakly determined (see solver.planar_leg_optima): compare converged solutions.
+TIGHT = 1e-10
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +144,7 @@ def solutions(data):
         for guess in ("zero", "static"):
             for coordinates in ("generalized", "natural"):
                 out[cost, guess, coordinates] = solve_parameter_optimization(
-                    data, settings(cost=cost, initial_guess=guess, coordinates=coordinates))
+                    data, settings(cost=cost, initial_guess=guess, coordinates=coordinates, tolerance=TIGHT))
     return out
 
 
@@ -153,10 +155,11 @@ def test_generalized_and_natural_coordinates_give_the_same_solution(data, soluti
     assert gen.converged and nat.converged, (gen.solver_status, nat.solver_status)
     fmax = data.muscle_array("max_isometric_force")
     assert np.max(np.abs(gen.tendon_forces - nat.tendon_forces) / fmax) <= 1e-4
-    assert nat.objective == pytest.approx(gen.objective, rel=1e-6)
+    assert nat.objective == pytest.approx(gen.objective, rel=1e-9)
     # and the same as from the other initial guess: one optimum per cost
     other = solutions[cost, "static" if guess == "zero" else "zero", "generalized"]
-    assert gen.objective == pytest.approx(other.objective, rel=1e-6)
+    assert np.max(np.abs(gen.tendon_forces - other.tendon_forces) / fmax) <= 1e-4
+    assert gen.objective == pytest.approx(other.objective, rel=1e-9)
 
 
 @pytest.mark.parametrize("cost", COSTS)
@@ -165,7 +168,7 @@ def test_solution_balances_the_inverse_dynamics_within_the_activation_bounds(sol
         result = solutions[cost, "static", coordinates]
         assert np.max(np.abs(result.muscle_torques - result.extra["joint_torques"])) < 1e-6
         assert result.activations.min() > -1e-6 and result.activations.max() < 1 + 1e-6
-        assert result.stats["solve_seconds"] < 2.0
+        assert result.stats["solve_seconds"] < 10.0  # about 0.3 s; tests/bench_planar_leg.py measures it
 
 
 def test_hip_reaction_forces_equal_minus_the_hip_multipliers(solutions):
@@ -178,12 +181,28 @@ def test_mechanical_energy_objective_is_the_smoothed_integral_of_muscle_power(so
     exact = result.extra["mechanical_energy_J"]
     bound = result.extra["power_smoothing_W"] * len(result.muscles) * result.time[-1]
     assert exact - bound <= result.objective <= exact
+
+
+def test_exact_energy_minimizer_is_not_unique_and_the_smoothed_one_lies_in_its_set(data):
+    """The paper's question has a simple answer for the energy cost: the minimizer is a set, not a point."""
+    from solver.planar_leg import build_problem
+    from solver.planar_leg_optima import energy_optimum_summary
+
+    chosen = settings(nodes=13, tolerance=TIGHT)
+    result = solve_parameter_optimization(data, chosen)
+    problem, _, _ = build_problem(data, chosen)
+    summary = energy_optimum_summary(problem, result.extra["joint_torques"], result.tendon_forces, result.muscles)
+    assert summary["nodes_with_nonunique_forces"] == 13
+    assert summary["max_range_over_fmax"] > 0.5  # a muscle's optimal force can vary by more than half its Fmax
+    assert summary["solution_inside_optimal_set"]
+    assert summary["exact_minimum_J"] <= summary["solution_exact_energy_J"] <= summary["exact_minimum_J"] * (1 + 1e-4)
     assert result.objective_unit == "J"
     assert result.excitations is None
 
 
 def test_activation_dynamics_keeps_excitations_in_bounds_and_agrees_between_systems(data):
-    results = {c: solve_parameter_optimization(data, settings(activation_dynamics=True, coordinates=c))
+    results = {c: solve_parameter_optimization(data, settings(activation_dynamics=True, coordinates=c,
+                                                              initial_guess="zero", tolerance=TIGHT))
                for c in ("generalized", "natural")}
     fmax = data.muscle_array("max_isometric_force")
     for result in results.values():
@@ -195,8 +214,8 @@ def test_activation_dynamics_keeps_excitations_in_bounds_and_agrees_between_syst
         assert np.allclose(mm.activation_derivative(result.excitations, result.activations), rates, atol=1e-8)
     gen, nat = results["generalized"], results["natural"]
     assert np.max(np.abs(gen.tendon_forces - nat.tendon_forces) / fmax) <= 1e-4
-    assert nat.objective == pytest.approx(gen.objective, rel=1e-6)
-    assert gen.stats["solve_seconds"] < 5.0 and nat.stats["solve_seconds"] < 5.0
+    assert nat.objective == pytest.approx(gen.objective, rel=1e-9)
+    assert gen.stats["solve_seconds"] < 30.0 and nat.stats["solve_seconds"] < 30.0  # ~1-3 s, see the benchmark
 
 
 def test_api_solve_returns_the_common_result_keys(raw):
@@ -218,4 +237,6 @@ def test_study_reports_both_coordinate_systems(data):
     assert [row["coordinates"] for row in study["rows"]] == ["generalized", "natural"]
     assert study["rows"][0]["n_variables"] == 21 * 11 and study["rows"][1]["n_variables"] == 21 * 14
     assert study["max_force_difference_over_fmax"] <= 1e-4
-    assert len(lines) == 7
+    assert len(lines) == 8  # six solves, the force difference, the energy minimizer
+    assert study["energy_minimizer"]["nodes_with_nonunique_forces"] == 21
+    json.dumps(study)  # plain data, ready for `mrs study`
