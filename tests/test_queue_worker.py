@@ -62,8 +62,9 @@ def _finished(queue: Queue, job_id: str):
 
 
 def test_several_workers_run_each_of_many_jobs_exactly_once(queue: Queue, workers) -> None:
-    ids = [_enqueue(queue, SMALL) for _ in range(30)]
     workers(3)
+    wait_for(lambda: len(queue.recent_workers(30)) == 3, 60, 0.1, "3 workers")
+    ids = [_enqueue(queue, SMALL) for _ in range(30)]
     wait_for(lambda: queue.counts()["succeeded"] == len(ids), 120, 0.2, "all jobs to succeed")
     rows = [queue.get(i) for i in ids]
     assert all(r["status"] == "succeeded" and r["attempts"] == 1 and r["error"] is None for r in rows)

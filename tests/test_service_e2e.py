@@ -92,6 +92,15 @@ def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(se
         assert health["workers_active"] == 1 and health["queue"]["succeeded"] == 2
 
 
+def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> None:
+    problem = make_problem(n_frames=21, muscles=3)
+    with ServiceProcess(postgres_url, tmp_path / "serve-pg.log", workers=1) as service, service.client() as client:
+        assert client.get("/health").json()["database"] == "postgresql"
+        job = _wait(client, client.post("/jobs", json={"problem": problem, "formulation": "static"}).json()["id"])
+        assert job["status"] == "succeeded"
+        _check_physics(problem, client.get(f"/jobs/{job['id']}/result").json(), 21)
+
+
 def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> None:
     problem = make_problem(n_frames=201, muscles=6)
     with service.client() as client:
