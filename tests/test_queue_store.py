@@ -38,6 +38,14 @@ def test_models_and_migrations_agree(db_url: str) -> None:
     assert diff == []
 
 
+def test_plain_postgresql_urls_use_the_installed_psycopg_driver() -> None:
+    from app.db import normalize_url
+
+    assert normalize_url("postgresql://u:p@h:5432/db") == "postgresql+psycopg://u:p@h:5432/db"
+    assert normalize_url("postgres://u@h/db") == "postgresql+psycopg://u@h/db"
+    assert normalize_url("sqlite:///./mrs.db") == "sqlite:///./mrs.db"
+
+
 def test_codec_compresses_large_blobs_and_round_trips() -> None:
     small, large = {"a": [1, 2]}, {"a": list(range(5000))}
     assert codec.encode(small)[:1] == b"j" and codec.encode(large)[:1] == b"z"
