@@ -104,7 +104,11 @@ class ParameterNLP:
     def __init__(self, nodes: NodeData, geometry: LegGeometry, muscles: tuple[MuscleParameters, ...],
                  coordinates: str, cost: str, activation_dynamics: bool = False,
                  tau_a: float = mm.ACTIVATION_TIME_CONSTANT, tau_d: float = mm.DEACTIVATION_TIME_CONSTANT,
-                 smoothing: float = mm.ACTIVATION_SMOOTHING) -> None:
+                 smoothing: float = mm.ACTIVATION_SMOOTHING,
+                 natural_kinematics: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """``natural_kinematics`` (positions, accelerations [K, 8]) replaces the natural coordinates derived
+        from the generalized ones; only for experiments (e.g. the measured joint centres, which do not keep
+        the thigh length constant, so the two systems then describe different motions)."""
         if coordinates not in ("generalized", "natural"):
             raise ValueError(f"unknown coordinates {coordinates!r}")
         if cost not in COST_UNITS:
@@ -127,6 +131,8 @@ class ParameterNLP:
         self._q_nat = self._qdd_nat = None
         if self.natural is not None:
             self._q_nat, _, self._qdd_nat = self.generalized.natural_coordinates(nodes.q, nodes.qd, nodes.qdd)
+            if natural_kinematics is not None:
+                self._q_nat, self._qdd_nat = (np.asarray(a, float) for a in natural_kinematics)
 
     # --- layout ---------------------------------------------------------------------------------
 

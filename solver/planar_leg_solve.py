@@ -1,4 +1,9 @@
-"""IPOPT for the planar-leg NLP, and its two initial guesses (zero, static optimization)."""
+"""IPOPT for the planar-leg NLP, and its two initial guesses (zero, static optimization).
+
+IPOPT starts with barrier parameter ``MU_INIT`` = 1e-3 instead of its 0.1: on the near-linear
+energy cost it halves the iterations (with activation dynamics from the static guess 1075 -> 450
+at tol 1e-10) and changes nothing measurable for the quadratic costs.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,9 @@ from .planar_leg_nlp import ParameterNLP
 from .progress import IterationCallback, ProgressCallback
 
 
+MU_INIT = 1e-3
+
+
 def ipopt_options(settings: Mapping[str, Any], callback: Any = None) -> dict[str, Any]:
     opts: dict[str, Any] = {
         "ipopt.tol": settings["tolerance"],
@@ -20,6 +28,7 @@ def ipopt_options(settings: Mapping[str, Any], callback: Any = None) -> dict[str
         "ipopt.print_level": 0,
         "print_time": False,
         "ipopt.sb": "yes",
+        "ipopt.mu_init": MU_INIT,
     }
     if settings.get("max_wall_time") is not None:
         opts["ipopt.max_wall_time"] = settings["max_wall_time"]

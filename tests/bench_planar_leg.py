@@ -1,11 +1,12 @@
 """Benchmark of the planar-leg parameter optimization: the seed paper's table for the leg-raise data.
 
-Run: ``python tests/bench_planar_leg.py [--cost COST|all] [--nodes 61] [--repeats 3] [--optima]``.
+Run: ``python tests/bench_planar_leg.py [--cost COST|all] [--nodes 61] [--repeats 3] [--optima] [--measured-points]``.
 Not collected by pytest. For each coordinate system: number of variables and equations, cost,
 IPOPT solve time from the zero and from the static-optimization guess, and with activation
 dynamics from the static guess (median of the repeats); then the largest difference between the
-two systems' muscle forces. ``--optima`` also prints, for the mechanical-energy cost, the range
-of optimal forces at the nodes where every muscle-tendon velocity is zero.
+two systems' muscle forces. ``--optima`` also prints, for the mechanical-energy cost, how far the
+exact minimizer is from unique: ranges of optimal forces, simplex vertices in both systems,
+and the effect of the smoothing eps.
 """
 
 from __future__ import annotations
@@ -51,26 +52,100 @@ def table(data: GaitData, cost: str, nodes: int, repeats: int) -> None:
           f"all converged: {all(r['converged'] for r in study['rows'])}")
 
 
-def optima(data: GaitData, nodes: int) -> None:
-    """The energy minimizer is not unique where all v_MT = 0: range of each muscle's optimal force there."""
+def simplex_vertex(data: GaitData, coordinates: str, nodes: int) -> tuple[float, np.ndarray]:
+    """The exact (unsmoothed) energy problem as one LP in the given coordinates, solved by HiGHS dual simplex."""
+    import casadi as ca
+    import scipy.sparse as sp
     from scipy.optimize import linprog
 
-    settings = check_options("parameter-optimization", {"nodes": nodes})
+    settings = check_options("parameter-optimization", {"nodes": nodes, "coordinates": coordinates})
+    problem, node, _ = build_problem(data, settings)
+    nlp, bounds = problem.build()
+    x = nlp["x"]
+    jac = ca.Function("equation_jacobian", [x], [ca.jacobian(nlp["g"], x)])(0)
+    a_eq = sp.csc_matrix(jac.sparse())
+    g0 = np.asarray(ca.Function("equations", [x], [nlp["g"]])(0)).ravel()
+    n, (k_nodes, n_m) = problem.n_variables, node.muscle_tendon_velocities.shape
+    force_index = np.array([k * problem.block + problem.n_extra + m for k in range(k_nodes) for m in range(n_m)])
+    power = (problem.max_force * node.muscle_tendon_velocities).ravel()
+    rows = np.arange(2 * k_nodes * n_m)
+    cols = np.r_[np.repeat(force_index, 2), n + np.repeat(np.arange(k_nodes * n_m), 2)]
+    vals = np.r_[np.ravel(np.c_[power, -power]), -np.ones(2 * k_nodes * n_m)]
+    a_ub = sp.csc_matrix((vals, (np.r_[rows, rows], cols)), shape=(2 * k_nodes * n_m, n + k_nodes * n_m))
+    lower, upper = np.r_[bounds["lbx"], np.zeros(k_nodes * n_m)], np.r_[bounds["ubx"], np.full(k_nodes * n_m, np.inf)]
+    sol = linprog(np.r_[np.zeros(n), np.repeat(node.quadrature_weights, n_m)], A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]),
+                  A_eq=sp.hstack([a_eq, sp.csc_matrix((a_eq.shape[0], k_nodes * n_m))]), b_eq=-g0,
+                  bounds=[(None if np.isinf(lo) else lo, None if np.isinf(hi) else hi) for lo, hi in zip(lower, upper)],
+                  method="highs-ds")
+    return float(sol.fun), problem.decode(sol.x[:n])[1]
+
+
+def optima(data: GaitData, nodes: int) -> None:
+    """How far the mechanical-energy minimizer is from unique, with figures."""
+    import solver.planar_leg_nlp as nlp_module
+    from solver.planar_leg_optima import energy_optimal_ranges
+
+    settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10})
     result = solve_parameter_optimization(data, settings)
     problem, node, _ = build_problem(data, settings)
-    low, high = (b * problem.max_force for b in problem.state.force_bounds())
-    still = np.flatnonzero(np.abs(node.muscle_tendon_velocities).max(axis=1) < 1e-12)
-    print(f"\nmechanical energy: nodes where every v_MT = 0 (their forces do not change the cost): "
-          f"t = {', '.join(f'{node.time[k]:g}' for k in still)} s")
-    for k in still:
-        print(f" t = {node.time[k]:g} s: muscle, IPOPT force (N), [min, max] of optimal forces (N)")
+    exact = energy_optimal_ranges(problem, result.extra["joint_torques"])
+    ranges = exact["force_ranges"]
+    fmax = problem.max_force
+    width = (ranges[:, :, 1] - ranges[:, :, 0]) / fmax
+    print(f"\nmechanical energy, exact (unsmoothed) minimum by node-wise LPs: {exact['minimum_J']:.6f} J")
+    print(f" nodes whose optimal forces are not unique (some muscle's range > 1e-3 Fmax): "
+          f"{int(np.sum(width.max(axis=1) > 1e-3))} of {node.n_nodes}")
+    print(" widest range of optimal forces per node (Fmax):", " ".join(f"{w:.2f}" for w in width.max(axis=1)))
+    print(" per muscle: widest range (N), nodes with a range > 1% Fmax")
+    for m, name in enumerate(result.muscles):
+        print(f"   {name:13s} {np.max(ranges[:, m, 1] - ranges[:, m, 0]):8.1f} {int(np.sum(width[:, m] > 0.01)):4d}")
+    vertices = {c: simplex_vertex(data, c, nodes) for c in ("generalized", "natural")}
+    diff = np.abs(vertices["generalized"][1] - vertices["natural"][1]) / fmax
+    print(f" dual simplex (HiGHS) on the exact LP: generalized {vertices['generalized'][0]:.9f} J, natural "
+          f"{vertices['natural'][0]:.9f} J; forces differ by up to {diff.max():.3f} Fmax at "
+          f"{int(np.sum(diff.max(axis=1) > 1e-6))} of {node.n_nodes} nodes")
+    print(f" IPOPT, smoothed (eps {nlp_module.POWER_SMOOTHING:g} W, tol 1e-10): exact energy of its forces "
+          f"{result.extra['mechanical_energy_J']:.6f} J")
+    for k in (node.n_nodes // 4, node.n_nodes // 2):
+        print(f" t = {node.time[k]:g} s: muscle, IPOPT, simplex generalized, simplex natural, [min, max] optimal (N)")
         for m, name in enumerate(result.muscles):
-            c = np.zeros(len(result.muscles))
-            c[m] = 1.0
-            kw = {"A_eq": node.moment_arms[k], "b_eq": result.extra["joint_torques"][k],
-                  "bounds": list(zip(low[k], high[k]))}
-            lo, hi = linprog(c, **kw).fun, -linprog(-c, **kw).fun
-            print(f"   {name:13s} {result.tendon_forces[k, m]:8.1f}   [{lo:8.1f}, {hi:8.1f}]")
+            print(f"   {name:13s} {result.tendon_forces[k, m]:8.1f} {vertices['generalized'][1][k, m]:8.1f} "
+                  f"{vertices['natural'][1][k, m]:8.1f}   [{ranges[k, m, 0]:8.1f}, {ranges[k, m, 1]:8.1f}]")
+    default = nlp_module.POWER_SMOOTHING
+    try:
+        for eps in (1e-2, 1e-4):
+            nlp_module.POWER_SMOOTHING = eps
+            other = solve_parameter_optimization(data, settings)
+            print(f" eps {eps:g} W instead: exact energy {other.extra['mechanical_energy_J']:.6f} J, forces move by up to "
+                  f"{np.max(np.abs(other.tendon_forces - result.tendon_forces) / fmax):.3f} Fmax "
+                  f"({other.stats['iterations']} iterations)")
+    finally:
+        nlp_module.POWER_SMOOTHING = default
+
+
+def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
+    """Natural coordinates fed with the file's joint centres (thigh length not constant) instead of derived ones."""
+    from scipy.interpolate import CubicSpline
+
+    from solver.planar_leg_nlp import ParameterNLP
+    from solver.planar_leg_solve import run_ipopt
+
+    settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
+    _, node, geometry = build_problem(data, settings)
+    centres = raw["planar_leg"]["joint_positions"]
+    points = np.hstack([np.asarray(centres[k]) for k in ("hip_center", "knee_center", "ankle_center", "mtp")])
+    spline = CubicSpline(data.time, points, axis=0)
+    problem = ParameterNLP(node, geometry, data.muscles, "natural", "mechanical-energy",
+                           natural_kinematics=(spline(node.time), spline(node.time, 2)))
+    nlp, bounds = problem.build()
+    _, stats = run_ipopt(nlp, bounds, np.zeros(problem.n_variables), settings)
+    consistent = solve_parameter_optimization(data, {**settings, "coordinates": "generalized"})
+    _, torques = problem.inverse_dynamics()
+    print(f"\nnatural coordinates from the measured joint centres (not derived from the generalized ones): "
+          f"{stats['objective']:.4f} J ({stats['solver_status']}) vs generalized {consistent.objective:.4f} J; "
+          f"joint torques differ by up to", {d: round(float(v), 3) for d, v in
+                                              zip(node.dofs, np.abs(torques - consistent.extra['joint_torques']).max(0))},
+          "N*m")
 
 
 def main() -> None:
@@ -79,10 +154,13 @@ def main() -> None:
     parser.add_argument("--nodes", type=int, default=61)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--optima", action="store_true")
+    parser.add_argument("--measured-points", action="store_true",
+                        help="also solve natural coordinates fed with the file's (inconsistent) joint centres")
     args = parser.parse_args()
     if not DATA.exists():
         sys.exit(f"shared data not found at {DATA}")
-    data = GaitData.from_dict(json.loads(DATA.read_text()))
+    raw = json.loads(DATA.read_text())
+    data = GaitData.from_dict(raw)
     study = run_parameter_study(data, {"nodes": args.nodes})
     print("rigid planar leg vs OpenSim joint torques, max |difference| (N*m):",
           {k: round(v, 4) for k, v in study["opensim_torque_difference"].items()})
@@ -91,6 +169,8 @@ def main() -> None:
         table(data, cost, args.nodes, args.repeats)
     if args.optima:
         optima(data, args.nodes)
+    if args.measured_points:
+        measured_points(data, raw, args.nodes)
 
 
 if __name__ == "__main__":
