@@ -14,7 +14,7 @@ the knee fixed in the thigh frame):
 Bounds ``0 <= a <= 1`` on activations from the inverted rigid-tendon contraction dynamics, or
 with ``activation_dynamics`` also ``0 <= e <= 1`` on the excitations of the seed activation
 dynamics. Costs: ``mechanical-energy`` (integral of sum |F v_MT| dt in J, |P| smoothed as
-sqrt(P^2 + eps^2) - eps with eps = 0.01 W, see :mod:`solver.planar_leg_nlp`),
+sqrt(P^2 + eps^2) - eps with eps = 1e-3 W, see :mod:`solver.planar_leg_nlp`),
 ``activations-squared`` and ``forces-squared`` (integrals of sum a^2 and sum (F/Fmax)^2, in s).
 Modules: model (generalized), natural (natural coordinates), data (checks and nodes), nlp
 (layout, constraints, costs), solve (IPOPT and initial guesses); this one holds the entry points.

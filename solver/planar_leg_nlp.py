@@ -22,7 +22,7 @@ seed dynamics increases with e (checked in the tests), ``0 <= e <= 1`` is impose
 
 without inverting the dynamics inside the NLP. Costs, time integrals by the trapezoidal rule:
 
-    mechanical-energy:    sum_k w_k sum_m (sqrt((F v_MT)^2 + eps^2) - eps),  eps = POWER_SMOOTHING W (J)
+    mechanical-energy:    sum_k w_k sum_m (sqrt((F v_MT)^2 + eps^2) - eps),  eps = POWER_SMOOTHING = 1e-3 W (J)
     activations-squared:  sum_k w_k sum_m a^2   (s)
     forces-squared:       sum_k w_k sum_m (F / Fmax)^2   (s)
 

@@ -240,3 +240,24 @@ def test_study_reports_both_coordinate_systems(data):
     assert len(lines) == 8  # six solves, the force difference, the energy minimizer
     assert study["energy_minimizer"]["nodes_with_nonunique_forces"] == 21
     json.dumps(study)  # plain data, ready for `mrs study`
+
+
+def test_progress_callback_sees_iterations_and_can_stop_the_solve(data):
+    seen = []
+
+    def stop_at_five(info):
+        seen.append(info)
+        return info.iteration >= 5
+
+    result = solve_parameter_optimization(data, settings(nodes=21), stop_at_five)
+    assert not result.converged and result.solver_status == "User_Requested_Stop"
+    assert [i.iteration for i in seen] == list(range(6))
+    assert all(np.isfinite(i.objective) for i in seen)
+
+
+def test_velocities_and_accelerations_come_from_the_angle_spline_when_missing(raw, data):
+    reduced = GaitData.from_dict({k: v for k, v in raw.items() if k not in ("joint_velocities", "joint_accelerations")})
+    exact, _ = node_data(data, 61)
+    derived, _ = node_data(reduced, 61)
+    assert np.max(np.abs(derived.qd - exact.qd)) < 1e-3 * np.max(np.abs(exact.qd))
+    assert np.max(np.abs(derived.qdd - exact.qdd)) < 5e-2 * np.max(np.abs(exact.qdd))  # 2nd derivative of a spline
