@@ -62,6 +62,14 @@ def test_large_problem_is_stored_compressed(queue: Queue) -> None:
     assert queue.problem(job_id) == problem
 
 
+def test_sqlite_runs_in_wal_mode_with_a_busy_timeout(queue: Queue) -> None:
+    if queue.postgres:
+        pytest.skip("SQLite only")
+    with queue.engine.connect() as conn:
+        assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() >= 10_000
+
+
 def test_status_column_refuses_unknown_values(queue: Queue) -> None:
     job_id = _enqueue(queue)[0]
     with pytest.raises(IntegrityError):

@@ -19,9 +19,10 @@ from solver.synthetic import make_problem
 pytestmark = pytest.mark.slow
 
 SMALL = make_problem(n_frames=21, muscles=3)
-#: A dynamic solve that takes a few seconds, most of it before IPOPT's first iteration.
-MEDIUM = make_problem(n_frames=201, muscles=6)
-MEDIUM_OPTIONS = {"mesh_intervals": 400}
+#: A dynamic solve of a few seconds (about 5 s on 2 cores in 2026-12; about a third before IPOPT's first
+#: iteration), long enough to be caught running, cancelled, killed or timed out.
+MEDIUM = make_problem(n_frames=401, muscles=6)
+MEDIUM_OPTIONS = {"mesh_intervals": 1200}
 
 
 def _summary(problem: dict) -> dict:
@@ -148,3 +149,13 @@ def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm
     for w in seen:
         with pytest.raises(ProcessLookupError):
             os.kill(w["pid"], 0)
+
+
+def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease(queue: Queue, workers) -> None:
+    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    # Progress writes (which also renew the lease) are switched off; a second worker sweeps expired leases.
+    workers(2, MRS_LEASE_SECONDS="0.6", MRS_HEARTBEAT_SECONDS="0.1", MRS_PROGRESS_SECONDS="1000")
+    row = wait_for(lambda: _finished(queue, job_id), 120, 0.1, "the solve")
+    assert row["status"] == "succeeded" and row["attempts"] == 1
+    _, text = queue.result_json(job_id)
+    assert codec.decode(b"j" + text)["stats"]["total_seconds"] > 1.8  # three times the 0.6 s lease

@@ -20,6 +20,9 @@ from solver.synthetic import make_problem
 pytestmark = pytest.mark.slow
 
 FINISHED = ("succeeded", "failed", "cancelled")
+#: A dynamic solve of a few seconds (long enough to be caught running).
+LONG = {"problem": make_problem(n_frames=401, muscles=6), "formulation": "fiber-length-implicit",
+        "options": {"mesh_intervals": 1200}}
 
 
 def _wait(client, job_id: str, timeout: float = 120.0) -> dict:
@@ -102,10 +105,8 @@ def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> No
 
 
 def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> None:
-    problem = make_problem(n_frames=201, muscles=6)
     with service.client() as client:
-        job_id = client.post("/jobs", json={"problem": problem, "formulation": "fiber-length-implicit",
-                                            "options": {"mesh_intervals": 400}}).json()["id"]
+        job_id = client.post("/jobs", json=LONG).json()["id"]
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["status"] == "running", 60, 0.05, "running")
         assert client.post(f"/jobs/{job_id}/cancel").json()["cancel_requested"]
         job = _wait(client, job_id, 10)
@@ -114,10 +115,8 @@ def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> 
 
 
 def test_serve_restarts_a_killed_worker_and_its_job_is_retried(service: ServiceProcess) -> None:
-    problem = make_problem(n_frames=201, muscles=6)
     with service.client() as client:
-        job_id = client.post("/jobs", json={"problem": problem, "formulation": "fiber-length-implicit",
-                                            "options": {"mesh_intervals": 400}}).json()["id"]
+        job_id = client.post("/jobs", json=LONG).json()["id"]
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.02, "IPOPT iterations")
         (worker,) = client.get("/health").json()["workers"]
         assert worker["current_job_id"] == job_id and worker["pid"] != service.pid
@@ -139,14 +138,12 @@ def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess)
 def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'restart.db'}"
     small = make_problem(n_frames=21, muscles=3)
-    medium = make_problem(n_frames=201, muscles=6)
     log = tmp_path / "serve.log"
     ids: list[str] = []
     for stop_signal in (signal.SIGTERM, signal.SIGKILL):  # a clean stop, then a crash
         service = ServiceProcess(url, log, workers=1).start()
         with service.client() as client:
-            ids.append(client.post("/jobs", json={"problem": medium, "formulation": "fiber-length-implicit",
-                                                  "options": {"mesh_intervals": 400}}).json()["id"])
+            ids.append(client.post("/jobs", json=LONG).json()["id"])
             ids += [client.post("/jobs", json={"problem": small, "formulation": "static"}).json()["id"]
                     for _ in range(4)]
             wait_for(lambda: client.get(f"/jobs/{ids[-5]}").json()["status"] == "running", 60, 0.05, "running")
