@@ -158,7 +158,8 @@ class ParameterNLP:
         if self.natural is None:
             q, qd, qdd = self.nodes.q[k], self.nodes.qd[k], self.nodes.qdd[k]
             generalized = np.asarray(self.generalized.generalized_forces(q, qd, qdd)).ravel() / self.weight
-            return ca.vertcat(generalized[:2] - extra, generalized[2:] - ca.DM(JOINT_TO_SEGMENT @ torque_map) @ norm_forces)
+            joint_rows = generalized[2:] - ca.DM(JOINT_TO_SEGMENT @ torque_map) @ norm_forces
+            return ca.vertcat(generalized[:2] - extra, joint_rows)
         q, qdd = self._q_nat[k], self._qdd_nat[k]
         nat = self.natural
         inertial = (nat.mass_matrix @ qdd - nat.gravity_forces) / self.weight

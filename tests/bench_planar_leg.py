@@ -116,7 +116,8 @@ def optima(data: GaitData, nodes: int) -> None:
         for eps in (1e-2, 1e-4):
             nlp_module.POWER_SMOOTHING = eps
             other = solve_parameter_optimization(data, settings)
-            print(f" eps {eps:g} W instead: exact energy {other.extra['mechanical_energy_J']:.6f} J, forces move by up to "
+            print(f" eps {eps:g} W instead: exact energy {other.extra['mechanical_energy_J']:.6f} J, "
+                  f"forces move by up to "
                   f"{np.max(np.abs(other.tendon_forces - result.tendon_forces) / fmax):.3f} Fmax "
                   f"({other.stats['iterations']} iterations)")
     finally:
@@ -141,11 +142,10 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
     _, stats = run_ipopt(nlp, bounds, np.zeros(problem.n_variables), settings)
     consistent = solve_parameter_optimization(data, {**settings, "coordinates": "generalized"})
     _, torques = problem.inverse_dynamics()
+    gap = np.abs(torques - consistent.extra["joint_torques"]).max(axis=0)
     print(f"\nnatural coordinates from the measured joint centres (not derived from the generalized ones): "
           f"{stats['objective']:.4f} J ({stats['solver_status']}) vs generalized {consistent.objective:.4f} J; "
-          f"joint torques differ by up to", {d: round(float(v), 3) for d, v in
-                                              zip(node.dofs, np.abs(torques - consistent.extra['joint_torques']).max(0))},
-          "N*m")
+          f"joint torques differ by up to", {d: round(float(v), 3) for d, v in zip(node.dofs, gap)}, "N*m")
 
 
 def main() -> None:

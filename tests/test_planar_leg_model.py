@@ -113,7 +113,8 @@ def test_rigid_leg_inverse_dynamics_matches_opensim_up_to_the_moving_knee(leg_ra
     error = np.abs(torques - nodes.opensim_torques)
     peak = np.abs(nodes.opensim_torques).max(axis=0)
     print("rigid leg vs OpenSim, max |error| per joint (N*m):", per_joint(nodes.dofs, error.max(axis=0)),
-          "rms:", per_joint(nodes.dofs, np.sqrt(np.mean(error ** 2, axis=0))), "peak torque:", per_joint(nodes.dofs, peak))
+          "rms:", per_joint(nodes.dofs, np.sqrt(np.mean(error ** 2, axis=0))),
+          "peak torque:", per_joint(nodes.dofs, peak))
     assert error.max(axis=0) == pytest.approx([0.4632, 0.4570, 0.0028], abs=5e-4)
 
 
@@ -133,7 +134,8 @@ def test_leg_with_the_moving_knee_reproduces_opensim_torques(leg_raise):
             out = out * x + a
         return out
 
-    model = GeneralizedModel(geometry, knee=lambda angle: ca.vertcat(horner(coeffs[0], angle), horner(coeffs[1], angle)))
+    model = GeneralizedModel(geometry,
+                             knee=lambda angle: ca.vertcat(horner(coeffs[0], angle), horner(coeffs[1], angle)))
     _, torques = model.inverse_dynamics(nodes.q, nodes.qd, nodes.qdd)
     error = np.abs(torques - nodes.opensim_torques)
     print("moving-knee leg vs OpenSim, max / 95th percentile |error| per joint (N*m):",
