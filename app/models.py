@@ -5,7 +5,7 @@ from __future__ import annotations
 import enum
 from datetime import datetime, timezone
 
-from sqlalchemy import (Boolean, CheckConstraint, DateTime, Float, Index, Integer, JSON, LargeBinary, MetaData,
+from sqlalchemy import (Boolean, CheckConstraint, DateTime, Index, Integer, JSON, LargeBinary, MetaData,
                         String, Text)
 from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column
 

@@ -214,7 +214,7 @@ class Worker:
 
     def run(self, max_jobs: int | None = None) -> int:
         """Work until stopped; returns the number of jobs handled."""
-        import casadi  # noqa: F401 - pay the import before the first job, not during it
+        from solver import api  # noqa: F401 - pay the solver's imports (casadi) before the first job
 
         self._heartbeat_stop = threading.Event()
         beat = threading.Thread(target=self._heartbeat_loop, name="mrs-heartbeat", daemon=True)

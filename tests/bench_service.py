@@ -24,7 +24,6 @@ import time
 import uuid
 from pathlib import Path
 
-import httpx
 from sqlalchemy import create_engine, make_url, text
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,6 @@ import copy
 import csv
 import io
 import json
-from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
