@@ -25,7 +25,7 @@ import time
 import traceback
 import uuid
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 from .config import Settings
 from .db import make_engine
@@ -171,7 +171,7 @@ class Worker:
         self._current = running
         try:
             if running.cancel_requested:
-                self.queue.finish(claim, self.id, CANCELLED, None, "cancelled before the solve started")
+                self._finish(running, CANCELLED, None, "cancelled before the solve started")
                 return "cancelled"
             log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.formulation)
             try:
@@ -189,7 +189,7 @@ class Worker:
                 log.warning("worker %s: lost the lease of job %s; dropping its result", self.id, claim.id)
                 return "lost"
             if reason == "shutdown":
-                self.queue.release(claim, self.id)
+                self._with_retries(f"handing back job {claim.id}", lambda: self.queue.release(claim, self.id), 3)
                 log.info("worker %s: handed job %s back to the queue", self.id, claim.id)
                 return "released"
             if reason == "cancel":
@@ -206,9 +206,26 @@ class Worker:
         finally:
             self._current = None
 
+    def _with_retries(self, what: str, action: Callable[[], bool], attempts: int = 6) -> bool:
+        """Run a database write, retrying with backoff (1, 2, 4, ... s) so a short outage loses no result."""
+        for attempt in range(attempts):
+            try:
+                return action()
+            except Exception:  # noqa: BLE001 - retried, then the lease expiry takes over
+                if attempt == attempts - 1:
+                    log.exception("worker %s: %s failed; the job will be retried when its lease expires",
+                                  self.id, what)
+                    return False
+                log.warning("worker %s: %s failed; retrying", self.id, what, exc_info=True)
+                time.sleep(2.0 ** attempt)
+        return False
+
     def _finish(self, running: _Running, status: str, result: dict[str, Any] | None, error: str | None) -> None:
-        if not self.queue.finish(running.claim, self.id, status, result, error, running.last_progress):
-            log.warning("worker %s: job %s was taken from it before it finished", self.id, running.claim.id)
+        claim = running.claim
+        if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
+                claim, self.id, status, result, error, running.last_progress)):
+            log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
+                        self.id, claim.id, status)
 
     # --- the loop ------------------------------------------------------------------------------------------
 
