@@ -6,6 +6,7 @@ import copy
 import csv
 import io
 import json
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -17,8 +18,7 @@ from app.queue import Queue
 from solver import api
 from solver.synthetic import make_problem
 
-from conftest import SHARED_DATA
-
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SHARED_FILES = ("gait10dof18musc_walk_r.json", "gait10dof18musc_walk_both.json", "gait10dof18musc_legraise_r.json")
 PROBLEM = make_problem(n_frames=21, muscles=3)
 
