@@ -193,7 +193,7 @@ def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np
 
 
 def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray:
-    """The [rows, K] starting point: from static optimization, or constant activity (``constant``)."""
+    """The [rows, K] starting point: from static optimization, or constant activity 0.1 (``constant``)."""
     layout, muscles, n = problem.layout, problem.muscles, problem.n_points
     formulation = problem.formulation
     tiled = TiledMuscles.tile(muscles, n)
@@ -210,13 +210,13 @@ def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray
             rate = np.gradient(blocks["s"], problem.inputs.time, axis=1)
             lo, hi = formulation.control_bounds(muscles)
             blocks["v"] = np.clip(formulation.control_from_state_rate(rate, tiled), lo[:, None], hi[:, None])
-    else:  # a = e = 0.1, tendon force 0.1 Fmax (as a fiber length where that is the state), v = R = 0
+    else:  # a = e = 0.1, R = 0, contraction state isometric (fiber and tendon balance at zero velocity)
         blocks = {"a": np.full((muscles.size, n), 0.1), "e": np.full((muscles.size, n), 0.1),
                   "r": np.zeros((layout.n_dofs, n))}
         if layout.has_state:
             lo, hi = formulation.state_bounds(muscles)
-            state = formulation.state_from_force(np.full((muscles.size, n), 0.1),
-                                                 problem.inputs.muscle_tendon_lengths.T, tiled)
+            state = formulation.isometric_state(blocks["a"], problem.inputs.muscle_tendon_lengths.T, tiled,
+                                                lo[:, None], hi[:, None])
             blocks["s"] = np.clip(state, lo[:, None], hi[:, None])
         if layout.has_extra_control:
             blocks["v"] = np.zeros((muscles.size, n))

@@ -99,6 +99,29 @@ class Formulation:
         projected = np.maximum((lmt - lt * p.tendon_slack_length) / p.optimal_fiber_length, 1e-3)
         return mm.fiber_length_from_projection(projected, p.sin_alpha0)
 
+    def isometric_state(self, activation: np.ndarray, lmt: np.ndarray, p: TiledMuscles,
+                        lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """The state at which fiber and tendon balance with zero fiber velocity (NumPy bisection).
+
+        Used for the ``constant`` guess: it keeps the explicit formulations' velocity inversion finite.
+        """
+        low = np.broadcast_to(lower, activation.shape).astype(float).copy()
+        high = np.broadcast_to(upper, activation.shape).astype(float).copy()
+        if self.state_kind == "tendon_force":  # bisect on the fiber length, whatever the state
+            low = np.broadcast_to(np.maximum(p.sin_alpha0 * 1.001, 0.2), activation.shape).copy()
+            high = np.full(activation.shape, MAX_FIBER_LENGTH)
+        for _ in range(60):  # tendon force falls and fiber force rises with fiber length
+            middle = 0.5 * (low + high)
+            cos_alpha, tendon_force = _fiber_length_geometry(middle, lmt, p)
+            fiber_force = _equilibrium(activation, middle, 0.0, cos_alpha, 0.0)
+            excess = tendon_force + fiber_force  # fT - (a fact fv(0) + fpas) cos
+            low = np.where(excess > 0, middle, low)
+            high = np.where(excess > 0, high, middle)
+        fiber_length = 0.5 * (low + high)
+        if self.state_kind == "fiber_length":
+            return fiber_length
+        return _fiber_length_geometry(fiber_length, lmt, p)[1]
+
     def control_from_state_rate(self, sdot: np.ndarray, p: TiledMuscles) -> np.ndarray:
         """The extra control that produces a given ds/dt (implicit formulations; for guesses)."""
         if self.state_kind == "fiber_length":

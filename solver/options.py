@@ -82,7 +82,7 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
                                         help="collocation scheme"),
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
-                                        help="static: from the static-optimization solution; constant: a = e = 0.1 and tendon force 0.1 Fmax"),
+                                        help="static: from the static-optimization solution; constant: a = e = 0.1, isometric fibers"),
             "min_activation": OptionSpec(0.01, "float", minimum=0.0, maximum=0.5,
                                          help="lower bound of a for every formulation (explicit ones divide by a, so "
                                               "they need >= 0.001); one bound for all keeps the four equivalent"),
@@ -102,8 +102,11 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
         "activation_dynamics": OptionSpec(False, "bool", help="bound excitations (inverted activation dynamics)"),
         "nodes": OptionSpec(61, "int", minimum=3, maximum=MAX_NODES, help="number of time nodes"),
         "initial_guess": OptionSpec("static", "choice", ("static", "zero"), help="initial guess"),
-        **_MUSCLE_SPECS,
+        **{k: v for k, v in _MUSCLE_SPECS.items() if k != "tendon_stiffness"},  # rigid tendon: no effect
         **_SOLVER_SPECS,
+        "tolerance": OptionSpec(1e-10, "float", minimum=1e-14, maximum=1e-1,
+                                help="IPOPT tol; the energy minimizer is weakly determined (1e-6 leaves forces "
+                                     "~2% Fmax off, 1e-10 costs ~0.1 s more)"),
     },
 }
 
