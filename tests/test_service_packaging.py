@@ -84,3 +84,10 @@ def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> N
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "revision 0001" in done.stdout
+
+
+def test_readme_documents_every_setting() -> None:
+    from app.config import Settings
+
+    missing = [f"MRS_{name.upper()}" for name in Settings.model_fields if f"`MRS_{name.upper()}`" not in README]
+    assert missing == []
