@@ -7,14 +7,15 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from solver import api
+
 from .models import STATUS_VALUES
 
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
-#: Top-level keys of a problem (schema ``muscle-redundancy/gait-data@1``): required ones, then descriptive extras.
-PROBLEM_REQUIRED_KEYS = ("time", "dofs", "joint_torques", "muscles", "muscle_tendon_lengths", "moment_arms")
-PROBLEM_EXTRA_KEYS = ("schema", "name", "description", "source", "joint_angles", "joint_velocities",
-                      "joint_accelerations", "gait_events", "planar_leg", "metadata")
+#: Top-level keys of a problem (schema ``muscle-redundancy/gait-data@1``), as the solver defines them.
+PROBLEM_REQUIRED_KEYS = api.PROBLEM_REQUIRED_KEYS
+PROBLEM_EXTRA_KEYS = api.PROBLEM_EXTRA_KEYS
 
 _NUMBER_LIST = {"type": "array", "items": {"type": "number"}}
 _MATRIX = {"type": "array", "items": _NUMBER_LIST}

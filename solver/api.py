@@ -11,6 +11,8 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping
 
 from .options import FORMULATIONS, DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_formulation, check_options, describe_options
+from .problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
+from .problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
 from .problem import GaitData, ProblemError
 from .progress import IterationInfo, ProgressCallback
 
@@ -18,6 +20,8 @@ __all__ = [
     "FORMULATIONS",
     "GaitData",
     "IterationInfo",
+    "PROBLEM_EXTRA_KEYS",
+    "PROBLEM_REQUIRED_KEYS",
     "ProblemError",
     "ProgressCallback",
     "describe_options",

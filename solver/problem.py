@@ -7,6 +7,7 @@ and the reason, so the CLI and the HTTP API can report it without a traceback.
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -41,6 +42,7 @@ KNOWN_EXTRA_KEYS = (
     "joint_accelerations",
     "gait_events",
     "planar_leg",
+    "metadata",
 )
 
 
@@ -184,6 +186,12 @@ def _parse(data: Any) -> GaitData:
     schema = data.get("schema")
     if schema is not None and schema != SCHEMA:
         raise ProblemError("schema", f"unsupported schema {schema!r}; expected {SCHEMA!r}")
+    for key in data:  # an unknown key is usually a misspelling, so refuse it with a suggestion
+        if key not in REQUIRED_KEYS and key not in KNOWN_EXTRA_KEYS:
+            known = REQUIRED_KEYS + KNOWN_EXTRA_KEYS
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"
+            raise ProblemError(key, f"is not a key of gait data; {hint}")
     for key in REQUIRED_KEYS:
         if key not in data:
             raise ProblemError(key, "is required")

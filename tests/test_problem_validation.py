@@ -32,7 +32,7 @@ def mutate(problem: dict, change) -> dict:
 
 @pytest.mark.parametrize("change,field,reason", [
     (lambda p: p.pop("joint_torques"), "joint_torques", "required"),
-    (lambda p: p.update(joint_torque=p.pop("joint_torques")), "joint_torques", "required"),
+    (lambda p: p.update(joint_torque=p.pop("joint_torques")), "joint_torque", "did you mean 'joint_torques'"),
     (lambda p: p["time"].__setitem__(3, p["time"][2]), "time[3]", "strictly increasing"),
     (lambda p: p["joint_torques"].pop(), "joint_torques", "length 11"),
     (lambda p: p["joint_torques"][4].__setitem__(1, None), "joint_torques[4][1]", "finite"),

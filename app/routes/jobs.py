@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import json
 from typing import Annotated, Literal
 
@@ -15,12 +14,10 @@ from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
 from ..export import result_csv
 from ..models import STATUS_VALUES
-from ..schemas import (ErrorResponse, JobCreate, JobList, JobOut, JobStatusName, PROBLEM_EXTRA_KEYS,
-                       PROBLEM_REQUIRED_KEYS)
+from ..schemas import ErrorResponse, JobCreate, JobList, JobOut, JobStatusName
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
-_KNOWN_KEYS = PROBLEM_REQUIRED_KEYS + PROBLEM_EXTRA_KEYS
 _422 = {422: {"model": ErrorResponse, "description": "invalid request; `field` names the offending field",
               "content": {"application/json": {"example": {"detail": [{
                   "loc": ["body", "problem", "muscles", 2, "optimal_fiber_length"],
@@ -36,15 +33,6 @@ def _problem_field(field: str) -> str:
     return "problem" if field == "problem" else f"problem.{field}"
 
 
-def _unknown_key_error(problem: dict) -> JSONResponse | None:
-    for key in problem:
-        if key not in _KNOWN_KEYS:
-            close = difflib.get_close_matches(key, _KNOWN_KEYS, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else f"; known keys: {', '.join(_KNOWN_KEYS)}"
-            return field_error(f"problem.{key}", f"is not a key of gait data{hint}", "unknown_key")
-    return None
-
-
 def _not_found(job_id: str) -> HTTPException:
     return HTTPException(status_code=404, detail=f"job {job_id} not found")
 
@@ -57,8 +45,6 @@ def create_job(job: Annotated[JobCreate, Body(openapi_examples={
                                "value": JobCreate.model_config["json_schema_extra"]["examples"][1]}})],
                queue: QueueDep, settings: SettingsDep, response: Response) -> JobOut | JSONResponse:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
-    if (error := _unknown_key_error(job.problem)) is not None:
-        return error
     options = dict(job.options)
     limit = options.get("max_wall_time")
     cap = settings.max_time_limit
@@ -68,9 +54,6 @@ def create_job(job: Annotated[JobCreate, Body(openapi_examples={
         data, _settings = api.validate(job.problem, job.formulation, options)
     except api.ProblemError as exc:
         return field_error(_problem_field(exc.field), exc.reason, "problem_error")
-    except ImportError:
-        return field_error("formulation", f"{job.formulation!r} is not available in this installation yet",
-                           "unavailable")
     summary = {"name": data.name, "frames": data.n_frames, "dofs": data.n_dofs, "muscles": data.n_muscles}
     row = queue.enqueue(job.problem, job.formulation, options, summary,
                         max_attempts=job.max_attempts or settings.max_attempts)
