@@ -126,18 +126,27 @@ def _summary_stream(output: str | None) -> TextIO:
     return sys.stderr if output == "-" else sys.stdout
 
 
-def run_solve(args: argparse.Namespace) -> int:
-    """`mrs solve`: exit 0 when converged, 1 when the solver failed, 2 for bad input."""
+def _checked_input(args: argparse.Namespace, formulation: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The problem and options, validated for ``formulation``; None after printing why they are bad."""
     try:
         problem = read_problem(args.problem)
         options = collect_options(args)
-        api.validate(problem, args.formulation, options)
+        api.validate(problem, formulation, options)
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return None
     except api.ProblemError as exc:
         print(f"error: {args.problem}: {exc.field}: {exc.reason}", file=sys.stderr)
+        return None
+    return problem, options
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    """`mrs solve`: exit 0 when converged, 1 when the solver failed, 2 for bad input."""
+    checked = _checked_input(args, args.formulation)
+    if checked is None:
         return EXIT_BAD_INPUT
+    problem, options = checked
     result = api.solve(problem, args.formulation, options)
     print(summarize(result), file=_summary_stream(args.output))
     _write_json(result, args.output, sys.stdout)
@@ -146,22 +155,16 @@ def run_solve(args: argparse.Namespace) -> int:
 
 def run_study(args: argparse.Namespace) -> int:
     """`mrs study`: print the comparison table and optionally write it as JSON."""
-    try:
-        problem = read_problem(args.problem)
-        options = collect_options(args)
-        formulation = args.formulation
-        if formulation == "static":
-            raise CliInputError("--formulation static: the study always includes static as its reference row")
-        api.validate(problem, formulation or "fiber-length-implicit", options)
-    except CliInputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    formulation = args.formulation
+    if formulation == "static":
+        print("error: --formulation static: the study always includes static as its reference row", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except api.ProblemError as exc:
-        print(f"error: {args.problem}: {exc.field}: {exc.reason}", file=sys.stderr)
+    checked = _checked_input(args, formulation or "fiber-length-implicit")
+    if checked is None:
         return EXIT_BAD_INPUT
+    problem, options = checked
     stream = _summary_stream(args.output)
     study = api.study(problem, formulation, options, report=lambda line: print(line, file=stream, flush=True))
     print(api.format_study(study), file=stream)
     _write_json(study, args.output, sys.stdout)
     return 0
-

@@ -1,0 +1,61 @@
+"""`mrs solve` and `mrs study` as a user runs them: real processes on a synthesized problem file."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.synthetic import make_problem
+
+
+@pytest.fixture(scope="module")
+def problem_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cli") / "problem.json"
+    path.write_text(json.dumps(make_problem(n_frames=21, duration=0.5, muscles=4)))
+    return path
+
+
+def mrs(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_solve_writes_the_result_and_prints_a_summary(problem_file, tmp_path):
+    out = tmp_path / "result.json"
+    run = mrs("solve", str(problem_file), "--formulation", "tendon-force-implicit", "--mesh-intervals", "20",
+              "-o", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "converged        True" in run.stdout and "reserve hip_flexion" in run.stdout
+    result = json.loads(out.read_text())
+    assert result["converged"] and result["settings"]["mesh_intervals"] == 20
+    assert np.array(result["excitations"]).shape == (21, 4)
+
+
+def test_solve_to_stdout_keeps_the_summary_on_stderr(problem_file):
+    run = mrs("solve", str(problem_file), "--formulation", "static", "-o", "-")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["formulation"] == "static"
+    assert "objective" in run.stderr
+
+
+def test_unknown_option_is_a_clear_error(problem_file):
+    run = mrs("solve", str(problem_file), "--formulation", "static", "--option", "mesh_interval=5")
+    assert run.returncode == 2
+    assert "options.mesh_interval" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_study_prints_the_table_and_writes_rows(problem_file, tmp_path):
+    out = tmp_path / "study.json"
+    run = mrs("study", str(problem_file), "--formulation", "fiber-length-implicit", "--mesh-intervals", "10",
+              "-o", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "mesh_acc" in run.stdout and "robustness" in run.stdout
+    study = json.loads(out.read_text())
+    assert [row["formulation"] for row in study["rows"]] == ["fiber-length-implicit", "static"]
+    row = study["rows"][0]
+    assert row["converged"] and row["mesh_accuracy"] > 0 and row["initial_guess_robustness"] >= 0
+    assert study["settings"]["edge_seconds"] == 0.05
