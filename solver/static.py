@@ -71,7 +71,11 @@ def torque_scale(data: GaitData) -> np.ndarray:
 
 def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, Any],
                         on_iteration: ProgressCallback | None = None) -> StaticSolution:
-    """Solve static optimization at ``times`` (inside the data window)."""
+    """Solve static optimization at ``times`` (inside the data window).
+
+    Activations are bounded below by ``settings["min_activation"]`` when present (0 otherwise), so
+    that a dynamic formulation's guess and pinned a(t0) come from the same feasible set as its own.
+    """
     started = time.perf_counter()
     muscles = MuscleSet.from_data(data, settings)
     inputs = sample_inputs(data, times)
@@ -94,7 +98,8 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
     objective = ca.mtimes(integrand, ca.DM(weights))
     f_scaled = objective / mean_h
 
-    lbx = np.vstack([np.zeros((n_muscles, n_times)), np.full((n_dofs, n_times), -np.inf)])
+    lbx = np.vstack([np.full((n_muscles, n_times), float(settings.get("min_activation", 0.0))),
+                     np.full((n_dofs, n_times), -np.inf)])
     ubx = np.vstack([np.ones((n_muscles, n_times)), np.full((n_dofs, n_times), np.inf)])
     x0 = np.vstack([np.full((n_muscles, n_times), 0.1), np.zeros((n_dofs, n_times))])
     zero = np.zeros(g.numel())
