@@ -78,8 +78,9 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
         name: {
             "mesh_intervals": OptionSpec(200, "int", minimum=2, maximum=MAX_MESH_INTERVALS,
                                          help="number of collocation mesh intervals"),
-            "transcription": OptionSpec("trapezoidal", "choice", ("trapezoidal", "hermite-simpson"),
-                                        help="collocation scheme"),
+            "transcription": OptionSpec("hermite-simpson", "choice", ("hermite-simpson", "trapezoidal"),
+                                        help="collocation scheme: hermite-simpson (4th order, default, as in "
+                                             "Moco) or trapezoidal (2nd order; its fiber-length solutions ring)"),
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
                                         help="static: from the static-optimization solution; constant: a = e = 0.1, isometric fibers"),

@@ -32,7 +32,7 @@ def run(problem: dict, formulation: str, options: dict, repeats: int) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="only 50-200 intervals, one repeat")
-    parser.add_argument("--transcription", default="trapezoidal")
+    parser.add_argument("--transcription", default="hermite-simpson")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     right = DATA / "gait10dof18musc_walk_r.json"

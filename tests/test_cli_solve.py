@@ -32,7 +32,7 @@ def test_solve_writes_the_result_and_prints_a_summary(problem_file, tmp_path):
     assert "converged        True" in run.stdout and "reserve hip_flexion" in run.stdout
     result = json.loads(out.read_text())
     assert result["converged"] and result["settings"]["mesh_intervals"] == 20
-    assert np.array(result["excitations"]).shape == (21, 4)
+    assert np.array(result["excitations"]).shape == (41, 4)  # Hermite-Simpson: nodes and midpoints
 
 
 def test_solve_to_stdout_keeps_the_summary_on_stderr(problem_file):

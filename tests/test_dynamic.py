@@ -25,10 +25,20 @@ def problem() -> dict:
     return make_problem(n_frames=N_FRAMES, duration=0.8, muscles=6)
 
 
-@pytest.fixture(scope="module")
-def solutions(problem) -> dict[str, dict]:
-    return {name: api.solve(problem, name, {"mesh_intervals": MESH, "tolerance": 1e-8})
-            for name in DYNAMIC_FORMULATIONS}
+@pytest.fixture(scope="module", params=["hermite-simpson", "trapezoidal"])
+def solutions(problem, request) -> dict[str, dict]:
+    options = {"mesh_intervals": MESH, "tolerance": 1e-8, "transcription": request.param}
+    return {name: at_mesh_nodes(api.solve(problem, name, options)) for name in DYNAMIC_FORMULATIONS}
+
+
+def at_mesh_nodes(result: dict) -> dict:
+    """The result restricted to the mesh nodes (Hermite-Simpson also reports interval midpoints)."""
+    step = 2 if result["settings"]["transcription"] == "hermite-simpson" else 1
+    out = dict(result)
+    for key in ("time", "excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
+                "reserve_torques", "muscle_torques"):
+        out[key] = result[key][::step]
+    return out
 
 
 def params(problem: dict, key: str) -> np.ndarray:

@@ -87,7 +87,17 @@ def test_both_legs_solve_as_one_problem():
     problem = json.loads(BOTH_LEGS.read_text())
     result = api.solve(problem, "fiber-length-implicit", {"mesh_intervals": 200})
     assert result["converged"]
-    assert np.array(result["excitations"]).shape == (201, 18)
+    assert np.array(result["excitations"]).shape == (401, 18)  # 200 intervals: nodes and midpoints
     error = torque_error_at_frames(result, problem)
     peak = np.max(np.abs(problem["joint_torques"]), axis=0)
     assert np.all(np.sqrt(np.mean(error ** 2, axis=0)) < 0.005 * peak)
+
+
+def test_rigid_tendon_needs_no_reserves_at_the_pinned_initial_state(walking):
+    """a(t0) is pinned to static optimization with the same activation floor, so t0 needs no reserve."""
+    result = api.solve(walking, "fiber-length-implicit", {"tendon": "rigid"})
+    assert result["converged"]
+    peak_torque = np.max(np.abs(walking["joint_torques"]), axis=0)
+    assert np.all(np.max(np.abs(result["reserve_torques"]), axis=0) < 0.001 * peak_torque)
+    assert result["objective"] == pytest.approx(api.solve(walking, "tendon-force-explicit",
+                                                          {"tendon": "rigid"})["objective"], rel=1e-6)
