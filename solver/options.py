@@ -80,7 +80,7 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
                                          help="number of collocation mesh intervals"),
             "transcription": OptionSpec("hermite-simpson", "choice", ("hermite-simpson", "trapezoidal"),
                                         help="collocation scheme: hermite-simpson (4th order, default, as in "
-                                             "Moco) or trapezoidal (2nd order; its fiber-length solutions ring)"),
+                                             "Moco) or trapezoidal (2nd order, about 6x the mesh error here)"),
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
                                         help="static: from the static-optimization solution; constant: a = e = 0.1, isometric fibers"),
