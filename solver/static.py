@@ -14,6 +14,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
 from . import muscle as mm
 from .inputs import SampledInputs, sample_inputs, uniform_mesh
@@ -69,6 +70,27 @@ def torque_scale(data: GaitData) -> np.ndarray:
     return np.maximum(np.max(np.abs(data.joint_torques), axis=0), 1.0)
 
 
+def torque_balance_matrix(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
+                          reserve_scale: float) -> tuple[sparse.csc_matrix, np.ndarray]:
+    """The torque balance as A z = b for the node-major z = [a_k; R_k]_k, one row per (frame, dof).
+
+    Row (k, d): (sum_m r_kdm F_act,km a_km + s_R R_kd) / scale_d = (tau_kd - sum_m r_kdm F_pas,km) / scale_d.
+    Moment arms that are zero stay out of the sparsity pattern.
+    """
+    n_times, n_dofs, n_muscles = inputs.moment_arms.shape
+    per_point = n_muscles + n_dofs
+    k, d, m = np.nonzero(inputs.moment_arms)
+    rows = np.concatenate([k * n_dofs + d, np.arange(n_times * n_dofs)])
+    kk, dd = np.divmod(np.arange(n_times * n_dofs), n_dofs)
+    cols = np.concatenate([k * per_point + m, kk * per_point + n_muscles + dd])
+    values = np.concatenate([inputs.moment_arms[k, d, m] * f_active[k, m] / scale[d],
+                             np.full(n_times * n_dofs, reserve_scale) / scale[dd]])
+    matrix = sparse.csc_matrix((values, (rows, cols)), shape=(n_times * n_dofs, n_times * per_point))
+    passive_torque = np.einsum("kdm,km->kd", inputs.moment_arms, f_passive)
+    rhs = ((inputs.joint_torques - passive_torque) / scale[None, :]).ravel()
+    return matrix, rhs
+
+
 def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, Any],
                         on_iteration: ProgressCallback | None = None) -> StaticSolution:
     """Solve static optimization at ``times`` (inside the data window).
@@ -83,30 +105,25 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
     n_times, n_muscles, n_dofs = len(times), muscles.size, data.n_dofs
     scale = torque_scale(data)
 
-    z = ca.SX.sym("z", n_muscles + n_dofs, n_times)  # node-major: [a_k; R_k] per column
-    a, reserves = z[:n_muscles, :], z[n_muscles:, :]
-    forces = a * ca.DM(f_active.T) + ca.DM(f_passive.T)  # [M, K]
-    rows = []
-    for k in range(n_times):
-        muscle_torque = ca.mtimes(ca.DM(inputs.moment_arms[k]), forces[:, k])
-        rows.append((muscle_torque + reserves[:, k] * settings["reserve_scale"]
-                     - ca.DM(inputs.joint_torques[k])) / ca.DM(scale))
-    g = ca.vertcat(*rows)
+    rows_per_point = n_muscles + n_dofs
+    z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
+    matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings["reserve_scale"])
+    g = ca.mtimes(ca.DM(matrix), z) - ca.DM(rhs)
     weights = trapezoid_weights(times) if n_times > 1 else np.ones(1)
     mean_h = float(np.mean(np.diff(times))) if n_times > 1 else 1.0
-    integrand = ca.sum1(a ** 2) + settings["reserve_weight"] * ca.sum1(reserves ** 2)
-    objective = ca.mtimes(integrand, ca.DM(weights))
-    f_scaled = objective / mean_h
+    per_variable = np.vstack([np.ones((n_muscles, 1)), np.full((n_dofs, 1), settings["reserve_weight"])])
+    cost_weights = (per_variable * weights[None, :]).ravel(order="F") / mean_h
+    f_scaled = ca.dot(ca.DM(cost_weights), z ** 2)
 
     lbx = np.vstack([np.full((n_muscles, n_times), float(settings.get("min_activation", 0.0))),
                      np.full((n_dofs, n_times), -np.inf)])
     ubx = np.vstack([np.ones((n_muscles, n_times)), np.full((n_dofs, n_times), np.inf)])
     x0 = np.vstack([np.full((n_muscles, n_times), 0.1), np.zeros((n_dofs, n_times))])
     zero = np.zeros(g.numel())
-    outcome = solve_nlp(ca.vec(z), f_scaled, g, x0.ravel(order="F"), lbx.ravel(order="F"),
+    outcome = solve_nlp(z, f_scaled, g, x0.ravel(order="F"), lbx.ravel(order="F"),
                         ubx.ravel(order="F"), zero, zero, settings, on_iteration, objective_scale=mean_h,
                         ipopt_extra={"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
-    solution = outcome.x.reshape((n_muscles + n_dofs, n_times), order="F")
+    solution = outcome.x.reshape((rows_per_point, n_times), order="F")
     act, res = solution[:n_muscles].T, solution[n_muscles:].T * settings["reserve_scale"]
     return StaticSolution(
         inputs=inputs,
