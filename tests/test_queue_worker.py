@@ -22,7 +22,7 @@ SMALL = make_problem(n_frames=21, muscles=3)
 #: A dynamic solve of a few seconds (about 5 s on 2 cores in 2026-12; about a third before IPOPT's first
 #: iteration), long enough to be caught running, cancelled, killed or timed out.
 MEDIUM = make_problem(n_frames=401, muscles=6)
-MEDIUM_OPTIONS = {"mesh_intervals": 1200}
+MEDIUM_OPTIONS = {"mesh_intervals": 1200, "transcription": "trapezoidal"}  # first IPOPT iteration after ~2 s
 
 
 def _summary(problem: dict) -> dict:

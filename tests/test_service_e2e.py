@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 FINISHED = ("succeeded", "failed", "cancelled")
 #: A dynamic solve of a few seconds (long enough to be caught running).
 LONG = {"problem": make_problem(n_frames=401, muscles=6), "formulation": "fiber-length-implicit",
-        "options": {"mesh_intervals": 1200}}
+        "options": {"mesh_intervals": 1200, "transcription": "trapezoidal"}}
 
 
 def _wait(client, job_id: str, timeout: float = 120.0) -> dict:
