@@ -231,7 +231,20 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
     guess = initial_guess(problem, static)
     return solve_nlp(problem.z, problem.objective / problem.objective_scale, problem.constraints,
                      guess.ravel(order="F"), lower.ravel(order="F"), upper.ravel(order="F"), problem.lbg, problem.ubg,
-                     problem.settings, on_iteration, objective_scale=problem.objective_scale)
+                     problem.settings, on_iteration, objective_scale=problem.objective_scale,
+                     ipopt_extra=barrier_options(problem.settings["initial_guess"]))
+
+
+def barrier_options(initial_guess: str) -> dict[str, Any]:
+    """IPOPT's barrier strategy for a starting point.
+
+    From the static-optimization guess, which is close to the optimum, a small fixed barrier
+    (monotone, mu_init 1e-3) halves the iterations of most formulations on the walking data; from the
+    constant guess the adaptive strategy is far more robust (monotone needs 250-900 iterations there).
+    """
+    if initial_guess == "static":
+        return {"mu_strategy": "monotone", "mu_init": 1e-3}
+    return {"mu_strategy": "adaptive"}
 
 
 def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, static: StaticSolution) -> Result:

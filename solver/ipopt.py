@@ -45,6 +45,7 @@ def ipopt_options(settings: dict[str, Any], extra: dict[str, Any] | None = None)
         "sb": "yes",
         "mu_strategy": "adaptive",
         "nlp_scaling_method": "gradient-based",
+        "mumps_mem_percent": 5,  # MUMPS' default 1000% over-allocates (and zeroes) memory every factorization
     }
     if settings.get("max_wall_time") is not None:
         opts["max_wall_time"] = float(settings["max_wall_time"])

@@ -21,7 +21,7 @@ from .problem import GaitData
 
 EDGE_SECONDS = 0.05
 #: The study solves tightly so that differences measure the discretization, not the tolerance.
-STUDY_TOLERANCE = 1e-8
+STUDY_TOLERANCE = 1e-10
 
 
 def rms_difference(time_a: np.ndarray, values_a: np.ndarray, time_b: np.ndarray, values_b: np.ndarray,
