@@ -237,22 +237,16 @@ def main() -> None:
             databases.append(("postgresql", lambda: _postgres_schema_url(pg_base)))
         else:
             print("(PostgreSQL skipped: MRS_TEST_POSTGRES_URL is not set)")
-        print("latency:")
-        for label, make in databases:
-            url, schema = make()
-            try:
-                bench_latency(label, url, tmp, args.requests)
-            finally:
-                if schema:
-                    _drop_schema(pg_base, schema)
-        print("throughput:")
-        for label, make in databases:
-            url, schema = make()
-            try:
-                bench_throughput(label, url, tmp, args.jobs)
-            finally:
-                if schema:
-                    _drop_schema(pg_base, schema)
+        for title, bench, size in (("latency", bench_latency, args.requests),
+                                   ("throughput", bench_throughput, args.jobs)):
+            print(f"{title}:")
+            for label, make in databases:
+                url, schema = make()
+                try:
+                    bench(label, url, tmp, size)
+                finally:
+                    if schema:
+                        _drop_schema(pg_base, schema)
         print("overhead:")
         bench_overhead(tmp, args.repeats)
 

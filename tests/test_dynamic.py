@@ -93,30 +93,26 @@ def test_muscle_tendon_equilibrium_holds_on_the_solution(solutions, problem, nam
     np.testing.assert_allclose(fiber, tendon, atol=1e-6)
 
 
-def test_explicit_dynamics_reproduce_the_implicit_controls(solutions, problem):
-    """On the implicit solutions, the explicit formulations' state rates equal the implicit controls."""
-    data = GaitData.from_dict(problem)
-    muscles = MuscleSet.from_data(data, {"tendon_stiffness": None})
-    tiled = TiledMuscles.tile(muscles, N_FRAMES)
-    lmt = np.array(problem["muscle_tendon_lengths"]).T
+@pytest.mark.parametrize("implicit,explicit,state_key,state_scale", [
+    ("fiber-length-implicit", FiberLengthExplicit, "fiber_lengths", "optimal_fiber_length"),
+    ("tendon-force-implicit", TendonForceExplicit, "tendon_forces", "max_isometric_force"),
+])
+def test_explicit_dynamics_reproduce_the_implicit_controls(solutions, problem, implicit, explicit, state_key,
+                                                           state_scale):
+    """On an implicit solution, the explicit formulation's inverted equilibrium gives the same fiber velocity."""
     from scipy.interpolate import CubicSpline
+
+    data = GaitData.from_dict(problem)
+    tiled = TiledMuscles.tile(MuscleSet.from_data(data, {"tendon_stiffness": None}), N_FRAMES)
+    lmt = np.array(problem["muscle_tendon_lengths"]).T
     vmt = CubicSpline(problem["time"], lmt, axis=1)(problem["time"], 1)
-
-    fl = solutions["fiber-length-implicit"]
-    a = np.array(fl["activations"]).T
-    lm = (np.array(fl["fiber_lengths"]) / params(problem, "optimal_fiber_length")).T
-    vm = (np.array(fl["fiber_velocities"]) / (params(problem, "optimal_fiber_length")
-                                               * params(problem, "max_contraction_velocity"))).T
-    explicit = FiberLengthExplicit().contraction(a, lm, None, lmt, vmt, tiled)
-    np.testing.assert_allclose(explicit.norm_fiber_velocity, vm, atol=1e-5)
-
-    tf = solutions["tendon-force-implicit"]
-    a = np.array(tf["activations"]).T
-    ft = (np.array(tf["tendon_forces"]) / params(problem, "max_isometric_force")).T
-    vm = (np.array(tf["fiber_velocities"]) / (params(problem, "optimal_fiber_length")
-                                               * params(problem, "max_contraction_velocity"))).T
-    explicit = TendonForceExplicit().contraction(a, ft, None, lmt, vmt, tiled)
-    np.testing.assert_allclose(explicit.norm_fiber_velocity, vm, atol=1e-5)
+    result = solutions[implicit]
+    a = np.array(result["activations"]).T
+    state = (np.array(result[state_key]) / params(problem, state_scale)).T
+    velocity = (np.array(result["fiber_velocities"]) / (params(problem, "optimal_fiber_length")
+                                                         * params(problem, "max_contraction_velocity"))).T
+    contraction = explicit().contraction(a, state, None, lmt, vmt, tiled)
+    np.testing.assert_allclose(contraction.norm_fiber_velocity, velocity, atol=1e-5)
 
 
 def test_activations_reintegrate_from_the_excitations(problem):
