@@ -35,7 +35,7 @@ class CliInputError(Exception):
 def add_solve_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `mrs solve` (kept here so the CLI and its implementation agree)."""
     parser.add_argument("problem", help="gait-data JSON file (schema muscle-redundancy/gait-data@1)")
-    parser.add_argument("--formulation", required=True, choices=api.FORMULATIONS)
+    parser.add_argument("--formulation", required=True, choices=api.METHODS)
     parser.add_argument("--mesh-intervals", type=int, dest="mesh_intervals")
     parser.add_argument("--tendon", choices=("compliant", "rigid"))
     parser.add_argument("--initial-guess", dest="initial_guess", choices=("static", "constant", "zero"))
@@ -53,7 +53,7 @@ def add_solve_arguments(parser: argparse.ArgumentParser) -> None:
 def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `mrs study`."""
     parser.add_argument("problem", help="gait-data JSON file")
-    parser.add_argument("--formulation", choices=api.FORMULATIONS, default=None,
+    parser.add_argument("--formulation", choices=api.METHODS, default=None,
                         help="one formulation (default: all four dynamic ones), or parameter-optimization")
     parser.add_argument("--mesh-intervals", type=int, dest="mesh_intervals")
     parser.add_argument("--transcription", choices=("trapezoidal", "hermite-simpson"))
@@ -103,7 +103,7 @@ def summarize(result: dict[str, Any]) -> str:
     """A few lines a person reads: convergence, objective, iterations, times, reserves per dof."""
     stats = result["stats"]
     lines = [
-        f"formulation      {result['formulation']}",
+        f"method           {result['method']}",
         f"converged        {result['converged']} ({result['solver_status']})",
         f"objective        {result['objective']:.6g} {result.get('objective_unit', '')}".rstrip(),
         f"iterations       {stats.get('iterations')}",
@@ -147,7 +147,7 @@ def run_solve(args: argparse.Namespace) -> int:
     if checked is None:
         return EXIT_BAD_INPUT
     problem, options = checked
-    result = api.solve(problem, args.formulation, options)
+    result = api.solve(problem, args.formulation, options).to_dict()
     print(summarize(result), file=_summary_stream(args.output))
     _write_json(result, args.output, sys.stdout)
     return 0 if result["converged"] else 1

@@ -175,7 +175,8 @@ class Worker:
                 return "cancelled"
             log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.formulation)
             try:
-                result = api.solve(claim.problem, claim.formulation, options, on_iteration=self._on_iteration)
+                solution = api.solve(claim.problem, claim.formulation, options, on_iteration=self._on_iteration)
+                result = solution.to_dict()
             except api.ProblemError as exc:
                 self._finish(running, FAILED, None, f"invalid problem: {exc.field}: {exc.reason}")
                 return "failed"
@@ -185,6 +186,7 @@ class Worker:
                 return "failed"
             reason = running.stop_reason
             status = str(result.get("solver_status", ""))
+            time_limited = solution.status is api.SolveStatus.TIME_LIMIT
             if running.lost or reason == "lost":
                 log.warning("worker %s: lost the lease of job %s; dropping its result", self.id, claim.id)
                 return "lost"
@@ -195,7 +197,7 @@ class Worker:
             if reason == "cancel":
                 self._finish(running, CANCELLED, result, "cancelled while running")
                 return "cancelled"
-            if reason == "timelimit" or status == WALL_TIME_STATUS:
+            if reason == "timelimit" or time_limited:
                 self._finish(running, FAILED, result, f"time limit of {limit:g} s exceeded")
                 return "failed"
             if result.get("converged"):

@@ -1,30 +1,45 @@
-"""The solver's one door: ``validate``, ``solve`` and ``study``. The app imports nothing else of solver.
+"""The solver's one door: ``validate``, ``solve``, ``study``, the examples and the limits.
 
-``solve`` returns the result object as a JSON-ready dict (the HTTP API serves exactly this).
-Its keys are documented in :mod:`solver.result`. A solve that IPOPT does not finish with
-success is returned with ``converged: false`` and IPOPT's ``solver_status``; it never raises
-for numerical reasons. Bad input raises :class:`ProblemError` (field and reason).
+The app imports nothing else of ``solver``. ``solve`` returns a frozen :class:`Result` whose
+``status`` is a :class:`SolveStatus`; call ``Result.to_dict()`` at the edges (HTTP, CLI, storage).
+A solve that does not converge is returned with its status and last iterate; it never raises for
+numerical reasons. Bad input raises :class:`ProblemError` (field and reason).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
-from .options import FORMULATIONS, DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_formulation, check_options, describe_options
+from . import methods
+from .options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, describe_options
 from .problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
+from .problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
 from .problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
-from .problem import GaitData, ProblemError
+from .problem import SCHEMA, GaitData, ProblemError
 from .progress import IterationInfo, ProgressCallback
+from .result import Result, SolveStats, SolveStatus
 
 __all__ = [
-    "FORMULATIONS",
-    "GaitData",
-    "IterationInfo",
+    "DYNAMIC_FORMULATIONS",
+    "EXAMPLES",
+    "LIMITS",
+    "METHODS",
+    "MUSCLE_OPTIONAL_KEYS",
+    "MUSCLE_REQUIRED_KEYS",
     "PROBLEM_EXTRA_KEYS",
     "PROBLEM_REQUIRED_KEYS",
+    "SCHEMA",
+    "GaitData",
+    "IterationInfo",
+    "Limits",
     "ProblemError",
     "ProgressCallback",
+    "Result",
+    "SolveStats",
+    "SolveStatus",
     "describe_options",
+    "example",
     "format_study",
     "solve",
     "study",
@@ -32,43 +47,40 @@ __all__ = [
 ]
 
 
-def validate(problem: Mapping[str, Any] | GaitData, formulation: str, options: Mapping[str, Any] | None = None
+@dataclass(frozen=True)
+class Limits:
+    """Size limits of an accepted problem (the service refuses larger ones before queueing)."""
+
+    max_frames: int = MAX_FRAMES
+    max_muscles: int = MAX_MUSCLES
+    max_dofs: int = MAX_DOFS
+    max_mesh_intervals: int = MAX_MESH_INTERVALS
+    max_nodes: int = MAX_NODES
+
+
+LIMITS = Limits()
+
+
+def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None
              ) -> tuple[GaitData, dict[str, Any]]:
     """Check a problem, method and options without solving; returns the parsed data and full settings."""
-    check_formulation(formulation)
-    settings = check_options(formulation, options)
-    data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
-    if formulation == PARAMETER_OPTIMIZATION:
-        from .planar_leg import check_planar_leg_problem
-
-        check_planar_leg_problem(data)
-    return data, settings
+    return methods.prepare(problem, method, options)
 
 
-def solve(problem: Mapping[str, Any] | GaitData, formulation: str, options: Mapping[str, Any] | None = None,
-          on_iteration: ProgressCallback | None = None) -> dict[str, Any]:
+def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None,
+          on_iteration: ProgressCallback | None = None) -> Result:
     """Solve one problem with one method; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
-    data, settings = validate(problem, formulation, options)
-    if formulation == STATIC:
-        from .static import solve_static
-
-        return solve_static(data, settings, on_iteration).to_dict()
-    if formulation in DYNAMIC_FORMULATIONS:
-        from .dynamic import solve_dynamic
-
-        return solve_dynamic(data, formulation, settings, on_iteration).to_dict()
-    from .planar_leg import solve_parameter_optimization
-
-    return solve_parameter_optimization(data, settings, on_iteration).to_dict()
+    data, settings = methods.prepare(problem, method, options)
+    return methods.run(data, method, settings, on_iteration)
 
 
-def study(problem: Mapping[str, Any] | GaitData, formulation: str | None = None,
+def study(problem: Mapping[str, Any] | GaitData, method: str | None = None,
           options: Mapping[str, Any] | None = None,
           report: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The seed papers' comparison tables for this data (see :mod:`solver.study`)."""
     from .study import run_study
 
-    return run_study(problem, formulation, options, report)
+    return run_study(problem, method, options, report)
 
 
 def format_study(study_result: Mapping[str, Any]) -> str:
@@ -78,3 +90,18 @@ def format_study(study_result: Mapping[str, Any]) -> str:
     from .study import format_table
 
     return format_table(study_result)
+
+
+#: Problems the project synthesizes itself (name -> one-line description).
+EXAMPLES: dict[str, str] = {
+    "synthetic-2dof": "two joints, six muscles, torques from a chosen activation pattern (small, fast)",
+}
+
+
+def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
+    """A synthesized problem in the gait-data schema (see :data:`EXAMPLES`)."""
+    if name not in EXAMPLES:
+        raise ProblemError("example", f"unknown example {name!r}; choose one of {', '.join(EXAMPLES)}")
+    from .synthetic import make_problem
+
+    return make_problem(**parameters)

@@ -17,6 +17,18 @@ import casadi as ca
 import numpy as np
 
 
+def trapezoid_weights(times: np.ndarray) -> np.ndarray:
+    """Trapezoidal-rule weights w (s) with sum_k w_k f(t_k) ~ the integral of f over ``times``."""
+    times = np.asarray(times, dtype=float)
+    if len(times) < 2:
+        return np.ones(len(times))
+    h = np.diff(times)
+    w = np.zeros_like(times)
+    w[:-1] += h / 2
+    w[1:] += h / 2
+    return w
+
+
 class Transcription:
     """Interface of a collocation scheme over a given mesh (node times)."""
 
@@ -71,10 +83,7 @@ class Trapezoidal(Transcription):
         return x[:, 1:n + 1] - x[:, 0:n] - _scale_columns(xdot[:, 0:n] + xdot[:, 1:n + 1], self.h / 2)
 
     def quadrature_weights(self):
-        w = np.zeros(len(self.mesh))
-        w[:-1] += self.h / 2
-        w[1:] += self.h / 2
-        return w
+        return trapezoid_weights(self.mesh)
 
 
 class HermiteSimpson(Transcription):

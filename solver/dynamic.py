@@ -25,13 +25,13 @@ import numpy as np
 from . import muscle as mm
 from .collocation import Transcription, make_transcription
 from .formulations import Formulation, TiledMuscles, make_formulation
-from .inputs import SampledInputs, sample_inputs, uniform_mesh
+from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from .ipopt import IpoptOutcome, solve_nlp
 from .muscle_set import MuscleSet
 from .problem import GaitData
 from .progress import ProgressCallback
-from .result import Result
-from .static import StaticSolution, static_optimization, torque_scale
+from .result import Result, SolveStats
+from .static import StaticSolution, static_optimization
 
 
 @dataclass(frozen=True)
@@ -256,20 +256,15 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
     reserves = (values["r"] * problem.settings["reserve_scale"]).T
     muscle_torques = np.einsum("kdm,km->kd", problem.inputs.moment_arms, forces)
     torque_error = muscle_torques + reserves - problem.inputs.joint_torques
-    stats = {
-        "iterations": outcome.iterations,
-        "solve_seconds": outcome.solve_seconds,
-        "total_seconds": time.perf_counter() - started,
-        "build_seconds": outcome.build_seconds,
-        "n_variables": int(problem.z.numel()),
-        "n_constraints": int(problem.constraints.numel()),
-        "max_torque_error": float(np.max(np.abs(torque_error))),
-        "static_guess_iterations": static.iterations,
-    }
+    stats = SolveStats(iterations=outcome.iterations, solve_seconds=outcome.solve_seconds,
+                       total_seconds=time.perf_counter() - started, build_seconds=outcome.build_seconds,
+                       n_variables=int(problem.z.numel()), n_constraints=int(problem.constraints.numel()),
+                       max_torque_error=float(np.max(np.abs(torque_error))),
+                       extra={"static_guess_iterations": static.iterations})
     return Result(
-        formulation=problem.formulation.name if problem.settings["tendon"] == "compliant" else problem.settings["formulation"],
-        converged=outcome.success,
-        solver_status=outcome.status,
+        method=problem.settings["method"],
+        status=outcome.status,
+        solver_status=outcome.ipopt_status,
         objective=outcome.f * problem.objective_scale,
         objective_unit="s",
         time=problem.inputs.time,
@@ -283,7 +278,7 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
         reserve_torques=reserves,
         muscle_torques=muscle_torques,
         stats=stats,
-        settings={k: v for k, v in problem.settings.items() if k != "formulation"},
+        settings={k: v for k, v in problem.settings.items() if k != "method"},
     )
 
 
@@ -291,7 +286,7 @@ def solve_dynamic(data: GaitData, formulation_name: str, settings: dict[str, Any
                   on_iteration: ProgressCallback | None = None) -> Result:
     """Solve one dynamic formulation: static optimization at the points (guess, a(t0)), then the NLP."""
     started = time.perf_counter()
-    settings = {**settings, "formulation": formulation_name}
+    settings = {**settings, "method": formulation_name}
     problem = build_problem(data, formulation_name, settings)
     static_settings = {**settings, "tolerance": 1e-8, "max_wall_time": settings.get("max_wall_time")}
     static = static_optimization(data, problem.inputs.time, static_settings)

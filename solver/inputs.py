@@ -43,3 +43,8 @@ def sample_inputs(data: GaitData, times: np.ndarray) -> SampledInputs:
 def uniform_mesh(data: GaitData, intervals: int) -> np.ndarray:
     """``intervals + 1`` evenly spaced mesh points over the data's time window."""
     return np.linspace(data.time[0], data.time[-1], intervals + 1)
+
+
+def torque_scale(data: GaitData) -> np.ndarray:
+    """Per-dof scale of the torque-balance constraints: the peak |torque| (at least 1 N*m)."""
+    return np.maximum(np.max(np.abs(data.joint_torques), axis=0), 1.0)

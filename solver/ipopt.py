@@ -1,36 +1,61 @@
-"""One call into IPOPT through CasADi: options from the settings, progress callback, timing, outcome."""
+"""The only call into IPOPT (through CasADi), and the one mapping of IPOPT's return statuses.
+
+Every method builds its NLP and hands it to :func:`solve_nlp`; the outcome carries a
+:class:`~solver.result.SolveStatus`, so nothing outside this module reads IPOPT's status words.
+"""
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping
 
 import casadi as ca
 import numpy as np
 
 from .progress import IterationCallback, ProgressCallback
+from .result import SolveStatus
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # MUMPS gains nothing from threads at this size
+#: IPOPT's return status -> the result's status. Anything not listed is an ERROR.
+IPOPT_STATUS: dict[str, SolveStatus] = {
+    "Solve_Succeeded": SolveStatus.CONVERGED,
+    "Solved_To_Acceptable_Level": SolveStatus.NOT_CONVERGED,  # acceptable_iter is 0, so only on request
+    "Feasible_Point_Found": SolveStatus.NOT_CONVERGED,
+    "Maximum_Iterations_Exceeded": SolveStatus.NOT_CONVERGED,
+    "Search_Direction_Becomes_Too_Small": SolveStatus.NOT_CONVERGED,
+    "Restoration_Failed": SolveStatus.NOT_CONVERGED,
+    "Diverging_Iterates": SolveStatus.NOT_CONVERGED,
+    "Infeasible_Problem_Detected": SolveStatus.INFEASIBLE,
+    "Maximum_WallTime_Exceeded": SolveStatus.TIME_LIMIT,
+    "Maximum_CpuTime_Exceeded": SolveStatus.TIME_LIMIT,
+    "User_Requested_Stop": SolveStatus.STOPPED,
+    "Invalid_Number_Detected": SolveStatus.ERROR,
+}
+
+
+def status_from_ipopt(return_status: str) -> SolveStatus:
+    """The result status for one of IPOPT's return statuses."""
+    return IPOPT_STATUS.get(return_status, SolveStatus.ERROR)
 
 
 @dataclass(frozen=True)
 class IpoptOutcome:
-    """What IPOPT returned, as NumPy arrays plus its status and timings."""
+    """What IPOPT returned: the last iterate, the objective as passed in, status and timings."""
 
     x: np.ndarray
     f: float
-    g: np.ndarray
-    lam_g: np.ndarray
-    status: str
-    success: bool
+    status: SolveStatus
+    ipopt_status: str
     iterations: int
     solve_seconds: float
     build_seconds: float
 
+    @property
+    def success(self) -> bool:
+        return self.status is SolveStatus.CONVERGED
 
-def ipopt_options(settings: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
+
+def ipopt_options(settings: Mapping[str, Any], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """IPOPT options from the method settings (tolerance, iterations, wall time, linear solver)."""
     tol = float(settings.get("tolerance", 1e-6))
     opts: dict[str, Any] = {
@@ -54,30 +79,32 @@ def ipopt_options(settings: dict[str, Any], extra: dict[str, Any] | None = None)
 
 
 def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
-              lbg: np.ndarray, ubg: np.ndarray, settings: dict[str, Any],
+              lbg: np.ndarray, ubg: np.ndarray, settings: Mapping[str, Any],
               on_iteration: ProgressCallback | None = None, objective_scale: float = 1.0,
-              ipopt_extra: dict[str, Any] | None = None) -> IpoptOutcome:
-    """Build the solver for min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx and run it once."""
+              ipopt_extra: Mapping[str, Any] | None = None, name: str = "nlp") -> IpoptOutcome:
+    """Build the solver for min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx and run it once.
+
+    ``objective_scale`` converts ``f`` to the physical objective (physical = f * scale) for the
+    progress callback; ``IpoptOutcome.f`` stays in ``f``'s units.
+    """
     started = time.perf_counter()
     options: dict[str, Any] = {"ipopt": ipopt_options(settings, ipopt_extra), "print_time": False,
                                "error_on_fail": False}
-    callback = None
     if on_iteration is not None:
-        callback = IterationCallback(x.numel(), g.numel(), lbg, ubg, on_iteration, objective_scale)
-        options["iteration_callback"] = callback
-    solver = ca.nlpsol("nlp", "ipopt", {"x": x, "f": f, "g": g}, options)
+        options["iteration_callback"] = IterationCallback(x.numel(), g.numel(), lbg, ubg, on_iteration,
+                                                          objective_scale)
+    solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g}, options)
     build_seconds = time.perf_counter() - started
     started = time.perf_counter()
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     solve_seconds = time.perf_counter() - started
     stats = solver.stats()
+    ipopt_status = str(stats.get("return_status", "unknown"))
     return IpoptOutcome(
         x=np.asarray(sol["x"]).ravel(),
         f=float(sol["f"]),
-        g=np.asarray(sol["g"]).ravel(),
-        lam_g=np.asarray(sol["lam_g"]).ravel(),
-        status=str(stats.get("return_status", "unknown")),
-        success=bool(stats.get("success", False)),
+        status=status_from_ipopt(ipopt_status),
+        ipopt_status=ipopt_status,
         iterations=int(stats.get("iter_count", 0)),
         solve_seconds=solve_seconds,
         build_seconds=build_seconds,

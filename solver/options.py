@@ -7,6 +7,8 @@ naming ``options.<key>``. The normalized dict is what results report as ``settin
 
 from __future__ import annotations
 
+import ctypes.util
+import difflib
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -21,10 +23,19 @@ DYNAMIC_FORMULATIONS = (
     "tendon-force-implicit",
 )
 PARAMETER_OPTIMIZATION = "parameter-optimization"
-FORMULATIONS = (STATIC, *DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION)
+METHODS = (STATIC, *DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION)
 
 MAX_MESH_INTERVALS = 5000
 MAX_NODES = 2000
+
+
+def _linear_solvers() -> tuple[str, ...]:
+    """MUMPS ships in the CasADi wheel; HSL's ma27 is offered only when its library can be found."""
+    hsl = any(ctypes.util.find_library(name) for name in ("hsl", "coinhsl"))
+    return ("mumps", "ma27") if hsl else ("mumps",)
+
+
+LINEAR_SOLVERS = _linear_solvers()
 
 
 @dataclass(frozen=True)
@@ -45,7 +56,8 @@ _SOLVER_SPECS: dict[str, OptionSpec] = {
     "max_iterations": OptionSpec(3000, "int", minimum=1, maximum=100_000, help="IPOPT max_iter"),
     "max_wall_time": OptionSpec(None, "optional-float", minimum=0.01, maximum=7 * 24 * 3600.0,
                                 help="IPOPT max_wall_time in seconds (none: no limit)"),
-    "linear_solver": OptionSpec("mumps", "choice", ("mumps", "ma27"), help="IPOPT linear solver"),
+    "linear_solver": OptionSpec("mumps", "choice", LINEAR_SOLVERS,
+                                help="IPOPT linear solver (ma27 only where an HSL library is installed)"),
 }
 
 _MUSCLE_SPECS: dict[str, OptionSpec] = {
@@ -112,11 +124,11 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
 }
 
 
-def check_formulation(formulation: Any) -> str:
+def check_method(method: Any) -> str:
     """The method name, or a ProblemError listing the known ones."""
-    if formulation not in FORMULATIONS:
-        raise ProblemError("formulation", f"unknown method {formulation!r}; choose one of {', '.join(FORMULATIONS)}")
-    return formulation
+    if method not in METHODS:
+        raise ProblemError("method", f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    return method
 
 
 def _check_value(key: str, spec: OptionSpec, value: Any) -> Any:
@@ -151,21 +163,23 @@ def _check_value(key: str, spec: OptionSpec, value: Any) -> Any:
     return value
 
 
-def check_options(formulation: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
+def check_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
     """Defaults filled in, every value checked; unknown keys are an error naming the key."""
-    check_formulation(formulation)
-    options = dict(options or {})
-    if not isinstance(options, dict):
+    check_method(method)
+    if options is not None and not isinstance(options, Mapping):
         raise ProblemError("options", "must be an object")
-    specs = OPTION_SPECS[formulation]
+    options = dict(options or {})
+    specs = OPTION_SPECS[method]
     for key in options:
         if key not in specs:
+            hint = difflib.get_close_matches(str(key), specs, n=1)
             raise ProblemError(f"options.{key}",
-                               f"is not an option of {formulation!r}; known options: {', '.join(sorted(specs))}")
+                               (f"did you mean {hint[0]!r}? " if hint else "")
+                               + f"is not an option of {method!r}; known options: {', '.join(sorted(specs))}")
     settings = {key: _check_value(key, spec, options.get(key, spec.default)) for key, spec in specs.items()}
-    if formulation.endswith("-explicit") and settings["min_activation"] < 1e-3:
+    if method.endswith("-explicit") and settings["min_activation"] < 1e-3:
         raise ProblemError("options.min_activation",
-                           f"must be at least 0.001 for {formulation!r}: explicit formulations divide by the activation")
+                           f"must be at least 0.001 for {method!r}: explicit formulations divide by the activation")
     return settings
 
 

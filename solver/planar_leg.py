@@ -36,9 +36,11 @@ from .planar_leg_optima import energy_optimum_summary
 from .planar_leg_solve import initial_guess, run_ipopt
 from .problem import GaitData
 from .progress import ProgressCallback
-from .result import Result
+from .ipopt import status_from_ipopt
+from .result import Result, SolveStats
 
-__all__ = ["check_planar_leg_problem", "solve_parameter_optimization", "run_parameter_study", "build_problem"]
+__all__ = ["check", "solve", "study", "check_planar_leg_problem", "solve_parameter_optimization",
+           "run_parameter_study", "build_problem"]
 
 REACTION_NOTE = ("hip reaction force (N) of the pelvis on the thigh, [F_x, F_y] per node, ground frame "
                  "(x anterior, y up)")
@@ -81,18 +83,13 @@ def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
     vmax = data.muscle_array("max_contraction_velocity")
     muscle_torques = np.einsum("kdm,km->kd", nodes.moment_arms, forces)
     n_inequalities = int(nlp["g"].numel()) - problem.n_equations
-    result_stats = {
-        "iterations": stats["iterations"],
-        "solve_seconds": stats["solve_seconds"],
-        "total_seconds": time.perf_counter() - start,
-        "initial_guess_seconds": guess_stats["seconds"],
-        "n_variables": problem.n_variables,
-        "n_constraints": int(nlp["g"].numel()),
-        "n_equality_constraints": problem.n_equations,
-        "n_inequality_constraints": n_inequalities,
-        "max_torque_error": float(np.max(np.abs(muscle_torques - id_torques))),
-        **{k: v for k, v in guess_stats.items() if k != "seconds"},
-    }
+    result_stats = SolveStats(
+        iterations=stats["iterations"], solve_seconds=stats["solve_seconds"],
+        total_seconds=time.perf_counter() - start, n_variables=problem.n_variables,
+        n_constraints=int(nlp["g"].numel()), max_torque_error=float(np.max(np.abs(muscle_torques - id_torques))),
+        extra={"initial_guess_seconds": guess_stats["seconds"], "n_equality_constraints": problem.n_equations,
+               "n_inequality_constraints": n_inequalities,
+               **{k: v for k, v in guess_stats.items() if k != "seconds"}})
     natural = settings["coordinates"] == "natural"
     extra = {
         "coordinates": settings["coordinates"],
@@ -110,8 +107,8 @@ def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
     if settings["cost"] == "mechanical-energy":
         extra["power_smoothing_W"] = POWER_SMOOTHING
     return Result(
-        formulation=PARAMETER_OPTIMIZATION,
-        converged=stats["success"],
+        method=PARAMETER_OPTIMIZATION,
+        status=status_from_ipopt(stats["solver_status"]),
         solver_status=stats["solver_status"],
         objective=stats["objective"],
         objective_unit=COST_UNITS[settings["cost"]],
@@ -167,27 +164,27 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
             runs[coordinates, guess, dynamics] = result
             say(f"{coordinates:11s} guess={guess:6s} activation_dynamics={str(dynamics):5s} "
                 f"{result.solver_status}: {result.objective:.6g} {result.objective_unit} in "
-                f"{result.stats['solve_seconds']:.3f} s ({result.stats['iterations']} iterations)")
+                f"{result.stats.solve_seconds:.3f} s ({result.stats.iterations} iterations)")
     rows = []
     for coordinates in ("generalized", "natural"):
         zero, static, dyn = (runs[coordinates, "zero", False], runs[coordinates, "static", False],
                              runs[coordinates, "static", True])
         rows.append({
             "coordinates": coordinates,
-            "n_variables": static.stats["n_variables"],
-            "n_constraints": static.stats["n_constraints"],
-            "n_constraints_activation_dynamics": dyn.stats["n_constraints"],
+            "n_variables": static.stats.n_variables,
+            "n_constraints": static.stats.n_constraints,
+            "n_constraints_activation_dynamics": dyn.stats.n_constraints,
             "cost": static.objective,
             "cost_from_zero": zero.objective,
             "cost_activation_dynamics": dyn.objective,
             "cost_unit": static.objective_unit,
-            "seconds_from_zero": zero.stats["solve_seconds"],
-            "seconds_from_static": static.stats["solve_seconds"],
-            "seconds_activation_dynamics_from_static": dyn.stats["solve_seconds"],
-            "iterations_from_zero": zero.stats["iterations"],
-            "iterations_from_static": static.stats["iterations"],
-            "iterations_activation_dynamics": dyn.stats["iterations"],
-            "static_guess_seconds": static.stats["initial_guess_seconds"],
+            "seconds_from_zero": zero.stats.solve_seconds,
+            "seconds_from_static": static.stats.solve_seconds,
+            "seconds_activation_dynamics_from_static": dyn.stats.solve_seconds,
+            "iterations_from_zero": zero.stats.iterations,
+            "iterations_from_static": static.stats.iterations,
+            "iterations_activation_dynamics": dyn.stats.iterations,
+            "static_guess_seconds": static.stats.extra["initial_guess_seconds"],
             "converged": bool(zero.converged and static.converged and dyn.converged),
         })
     fmax = data.muscle_array("max_isometric_force")
@@ -229,3 +226,8 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
             f"{summary['nodes_with_nonunique_forces']} of {summary['nodes']} nodes (force ranges up to "
             f"{summary['max_range_over_fmax']:.2f} Fmax)")
     return out
+
+
+check = check_planar_leg_problem
+solve = solve_parameter_optimization
+study = run_parameter_study

@@ -1,21 +1,41 @@
-"""The result object and its JSON form (the HTTP API serves exactly ``Result.to_dict()``).
+"""The typed solution of every method (Moco's ``MocoSolution`` idea) and its JSON form.
 
-Keys (arrays are frames x muscles unless noted):
-``formulation``, ``converged``, ``solver_status``, ``objective``, ``objective_unit``, ``time`` [s],
-``dofs``, ``muscles``, ``excitations``, ``activations``, ``tendon_forces`` [N],
-``fiber_lengths`` [m], ``fiber_velocities`` [m/s], ``reserve_torques`` and ``muscle_torques``
-(frames x dofs, N*m), ``stats`` (``iterations``, ``solve_seconds``, ``total_seconds``,
-``n_variables``, ``n_constraints``, ``max_torque_error``, ...), ``settings`` (every setting used),
-and method-specific ``extra`` keys merged at the top level.
+``Result`` is frozen: it carries named columns, the outcome as a :class:`SolveStatus` and the
+solver's statistics. ``to_dict()`` is called only at the edges (HTTP, CLI, storage). JSON keys
+(arrays are frames x muscles unless noted):
+``method``, ``status``, ``converged``, ``solver_status`` (IPOPT's own word, for the curious),
+``objective``, ``objective_unit``, ``time`` [s], ``dofs``, ``muscles``, ``excitations``,
+``activations``, ``tendon_forces`` [N], ``fiber_lengths`` [m], ``fiber_velocities`` [m/s],
+``reserve_torques`` and ``muscle_torques`` (frames x dofs, N*m), ``stats`` (``iterations``,
+``solve_seconds``, ``total_seconds``, ``n_variables``, ``n_constraints``, ``max_torque_error``, ...),
+``settings`` (every setting used), ``warnings``, and method-specific ``extra`` keys at the top level.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+
+class SolveStatus(str, enum.Enum):
+    """How a solve ended; mapped from IPOPT's return status once, in :mod:`solver.ipopt`."""
+
+    #: The optimality conditions hold at the requested tolerance.
+    CONVERGED = "converged"
+    #: The iteration limit, a stall or restoration failure ended the solve; the last iterate is kept.
+    NOT_CONVERGED = "not_converged"
+    #: IPOPT found the constraints locally infeasible.
+    INFEASIBLE = "infeasible"
+    #: The wall-time limit (``max_wall_time``) ended the solve.
+    TIME_LIMIT = "time_limit"
+    #: The progress callback asked the solver to stop (a cancel or a shutdown).
+    STOPPED = "stopped"
+    #: The problem could not be evaluated (NaN or Inf in the model) or IPOPT itself failed.
+    ERROR = "error"
 
 
 def _jsonable(value: Any) -> Any:
@@ -26,6 +46,8 @@ def _jsonable(value: Any) -> Any:
         return [_jsonable(v) for v in value]
     if isinstance(value, dict):
         return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, enum.Enum):
+        return value.value
     if isinstance(value, (np.floating, float)):
         v = float(value)
         return v if math.isfinite(v) else None
@@ -36,12 +58,37 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-@dataclass
+@dataclass(frozen=True)
+class SolveStats:
+    """Counts and timings of one solve (``extra`` holds method-specific figures)."""
+
+    iterations: int
+    solve_seconds: float
+    total_seconds: float
+    n_variables: int
+    n_constraints: int
+    max_torque_error: float | None = None
+    build_seconds: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"iterations": self.iterations, "solve_seconds": self.solve_seconds,
+               "total_seconds": self.total_seconds, "n_variables": self.n_variables,
+               "n_constraints": self.n_constraints}
+        if self.max_torque_error is not None:
+            out["max_torque_error"] = self.max_torque_error
+        if self.build_seconds is not None:
+            out["build_seconds"] = self.build_seconds
+        out.update(self.extra)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
 class Result:
     """A solution (or the last iterate of a failed solve), with named columns and solver stats."""
 
-    formulation: str
-    converged: bool
+    method: str
+    status: SolveStatus
     solver_status: str
     objective: float
     time: np.ndarray
@@ -54,15 +101,22 @@ class Result:
     fiber_velocities: np.ndarray | None
     reserve_torques: np.ndarray | None
     muscle_torques: np.ndarray | None
-    stats: dict[str, Any]
+    stats: SolveStats
     settings: dict[str, Any]
     objective_unit: str = ""
+    warnings: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def converged(self) -> bool:
+        return self.status is SolveStatus.CONVERGED
+
     def to_dict(self) -> dict[str, Any]:
+        """The JSON form served by the API and written by the CLI."""
         out = {
-            "formulation": self.formulation,
-            "converged": bool(self.converged),
+            "method": self.method,
+            "status": self.status.value,
+            "converged": self.converged,
             "solver_status": self.solver_status,
             "objective": self.objective,
             "objective_unit": self.objective_unit,
@@ -76,8 +130,9 @@ class Result:
             "fiber_velocities": self.fiber_velocities,
             "reserve_torques": self.reserve_torques,
             "muscle_torques": self.muscle_torques,
-            "stats": self.stats,
+            "stats": self.stats.to_dict(),
             "settings": self.settings,
+            "warnings": list(self.warnings),
         }
         out.update(self.extra)
         return _jsonable(out)

@@ -17,12 +17,13 @@ import numpy as np
 from scipy import sparse
 
 from . import muscle as mm
-from .inputs import SampledInputs, sample_inputs, uniform_mesh
+from .collocation import trapezoid_weights
+from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from .ipopt import solve_nlp
 from .muscle_set import MuscleSet
 from .problem import GaitData
 from .progress import ProgressCallback
-from .result import Result
+from .result import Result, SolveStats, SolveStatus
 
 
 @dataclass(frozen=True)
@@ -36,22 +37,13 @@ class StaticSolution:
     norm_fiber_lengths: np.ndarray
     norm_fiber_velocities: np.ndarray
     objective: float
-    status: str
-    success: bool
+    status: SolveStatus
+    ipopt_status: str
     iterations: int
     solve_seconds: float
     build_seconds: float
     n_variables: int
     n_constraints: int
-
-
-def trapezoid_weights(times: np.ndarray) -> np.ndarray:
-    """Quadrature weights w with sum_k w_k f(t_k) ~ integral of f."""
-    h = np.diff(times)
-    w = np.zeros_like(times)
-    w[:-1] += h / 2
-    w[1:] += h / 2
-    return w
 
 
 def rigid_force_components(muscles: MuscleSet, inputs: SampledInputs) -> tuple[np.ndarray, ...]:
@@ -63,11 +55,6 @@ def rigid_force_components(muscles: MuscleSet, inputs: SampledInputs) -> tuple[n
     f_active = muscles.max_isometric_force * mm.active_force_length(lm) * mm.force_velocity(vm) * cos_a
     f_passive = muscles.max_isometric_force * mm.passive_force_length(lm) * cos_a
     return f_active.T, f_passive.T, lm.T, vm.T
-
-
-def torque_scale(data: GaitData) -> np.ndarray:
-    """Per-dof scale of the torque constraint: the peak |torque| (at least 1 N*m)."""
-    return np.maximum(np.max(np.abs(data.joint_torques), axis=0), 1.0)
 
 
 def torque_balance_matrix(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
@@ -109,7 +96,7 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
     z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
     matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings["reserve_scale"])
     g = ca.mtimes(ca.DM(matrix), z) - ca.DM(rhs)
-    weights = trapezoid_weights(times) if n_times > 1 else np.ones(1)
+    weights = trapezoid_weights(times)
     mean_h = float(np.mean(np.diff(times))) if n_times > 1 else 1.0
     per_variable = np.vstack([np.ones((n_muscles, 1)), np.full((n_dofs, 1), settings["reserve_weight"])])
     cost_weights = (per_variable * weights[None, :]).ravel(order="F") / mean_h
@@ -134,7 +121,7 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
         norm_fiber_velocities=vm,
         objective=outcome.f * mean_h,
         status=outcome.status,
-        success=outcome.success,
+        ipopt_status=outcome.ipopt_status,
         iterations=outcome.iterations,
         solve_seconds=outcome.solve_seconds,
         build_seconds=time.perf_counter() - started - outcome.solve_seconds,
@@ -152,18 +139,13 @@ def solve_static(data: GaitData, settings: dict[str, Any], on_iteration: Progres
     muscles = MuscleSet.from_data(data, settings)
     muscle_torques = np.einsum("kdm,km->kd", sol.inputs.moment_arms, sol.tendon_forces)
     torque_error = muscle_torques + sol.reserves - sol.inputs.joint_torques
-    stats = {
-        "iterations": sol.iterations,
-        "solve_seconds": sol.solve_seconds,
-        "total_seconds": time.perf_counter() - started,
-        "n_variables": sol.n_variables,
-        "n_constraints": sol.n_constraints,
-        "max_torque_error": float(np.max(np.abs(torque_error))),
-    }
+    stats = SolveStats(iterations=sol.iterations, solve_seconds=sol.solve_seconds,
+                       total_seconds=time.perf_counter() - started, n_variables=sol.n_variables,
+                       n_constraints=sol.n_constraints, max_torque_error=float(np.max(np.abs(torque_error))))
     return Result(
-        formulation="static",
-        converged=sol.success,
-        solver_status=sol.status,
+        method="static",
+        status=sol.status,
+        solver_status=sol.ipopt_status,
         objective=sol.objective,
         objective_unit="s",
         time=times,

@@ -16,8 +16,10 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from . import methods
 from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_options
 from .problem import GaitData
+from .result import Result
 
 EDGE_SECONDS = 0.05
 #: The study solves tightly so that differences measure the discretization, not the tolerance.
@@ -39,17 +41,15 @@ def rms_difference(time_a: np.ndarray, values_a: np.ndarray, time_b: np.ndarray,
     return float(np.sqrt(np.mean(diff ** 2)))
 
 
-def _timed_solve(data: GaitData, formulation: str, options: dict[str, Any]) -> tuple[dict[str, Any], float]:
-    from .api import solve
-
+def _timed_solve(data: GaitData, method: str, options: dict[str, Any]) -> tuple[Result, float]:
     cpu = time.process_time()
-    result = solve(data, formulation, options)
+    data, settings = methods.prepare(data, method, options)
+    result = methods.run(data, method, settings)
     return result, time.process_time() - cpu
 
 
-def _compare(a: dict[str, Any], b: dict[str, Any], window: tuple[float, float] | None) -> float:
-    return rms_difference(np.array(a["time"]), np.array(a["excitations"]), np.array(b["time"]),
-                          np.array(b["excitations"]), window)
+def _compare(a: Result, b: Result, window: tuple[float, float] | None) -> float:
+    return rms_difference(a.time, a.excitations, b.time, b.excitations, window)
 
 
 def formulation_row(data: GaitData, formulation: str, options: dict[str, Any], window: tuple[float, float]
@@ -60,17 +60,17 @@ def formulation_row(data: GaitData, formulation: str, options: dict[str, Any], w
                                                "mesh_intervals": 2 * options["mesh_intervals"]})
     constant, _ = _timed_solve(data, formulation, {**options, "initial_guess": "constant"})
     return {
-        "formulation": formulation,
-        "converged": base["converged"] and fine["converged"] and constant["converged"],
-        "objective": base["objective"],
+        "method": formulation,
+        "converged": base.converged and fine.converged and constant.converged,
+        "objective": base.objective,
         "mesh_accuracy": _compare(base, fine, window),
         "mesh_accuracy_full": _compare(base, fine, None),
         "cpu_seconds": cpu,
-        "iterations": base["stats"]["iterations"],
+        "iterations": base.stats.iterations,
         "initial_guess_robustness": _compare(base, constant, window),
-        "objective_constant_guess": constant["objective"],
-        "objective_2n": fine["objective"],
-        "peak_reserve_torques": np.max(np.abs(np.array(base["reserve_torques"])), axis=0).tolist(),
+        "objective_constant_guess": constant.objective,
+        "objective_2n": fine.objective,
+        "peak_reserve_torques": np.max(np.abs(base.reserve_torques), axis=0).tolist(),
     }
 
 
@@ -81,43 +81,42 @@ def static_row(data: GaitData, options: dict[str, Any], window: tuple[float, flo
     base, cpu = _timed_solve(data, STATIC, {**static_options, "mesh_intervals": n})
     fine, _ = _timed_solve(data, STATIC, {**static_options, "mesh_intervals": 2 * n})
     return {
-        "formulation": STATIC,
-        "converged": base["converged"] and fine["converged"],
-        "objective": base["objective"],
+        "method": STATIC,
+        "converged": base.converged and fine.converged,
+        "objective": base.objective,
         "mesh_accuracy": _compare(base, fine, window),
         "mesh_accuracy_full": _compare(base, fine, None),
         "cpu_seconds": cpu,
-        "iterations": base["stats"]["iterations"],
+        "iterations": base.stats.iterations,
         "initial_guess_robustness": None,
-        "peak_reserve_torques": np.max(np.abs(np.array(base["reserve_torques"])), axis=0).tolist(),
+        "peak_reserve_torques": np.max(np.abs(base.reserve_torques), axis=0).tolist(),
     }
 
 
 def format_table(study: dict[str, Any]) -> str:
     """The rows as a fixed-width text table."""
-    head = f"{'formulation':24s} {'conv':>5s} {'objective':>10s} {'mesh_acc':>9s} {'mesh_full':>9s} " \
+    head = f"{'method':24s} {'conv':>5s} {'objective':>10s} {'mesh_acc':>9s} {'mesh_full':>9s} " \
            f"{'cpu_s':>7s} {'iters':>5s} {'robustness':>10s}"
     lines = [head, "-" * len(head)]
     for row in study["rows"]:
         robust = row.get("initial_guess_robustness")
-        lines.append(f"{row['formulation']:24s} {str(row['converged']):>5s} {row['objective']:10.6f} "
+        lines.append(f"{row['method']:24s} {str(row['converged']):>5s} {row['objective']:10.6f} "
                      f"{row['mesh_accuracy']:9.2e} {row['mesh_accuracy_full']:9.2e} {row['cpu_seconds']:7.2f} "
                      f"{row['iterations']:5d} {('%.2e' % robust) if robust is not None else '-':>10s}")
     return "\n".join(lines)
 
 
-def run_study(problem: Mapping[str, Any] | GaitData, formulation: str | None = None,
+def run_study(problem: Mapping[str, Any] | GaitData, method: str | None = None,
               options: Mapping[str, Any] | None = None, report: Callable[[str], None] | None = None
               ) -> dict[str, Any]:
     """Table 1 of De Groote et al. (2016) for this data, or the planar-leg table for parameter optimization."""
     data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
-    if formulation == PARAMETER_OPTIMIZATION:
-        from .planar_leg import check_planar_leg_problem, run_parameter_study
+    if method == PARAMETER_OPTIMIZATION:
+        from . import planar_leg
 
-        check_planar_leg_problem(data)
-        settings = check_options(PARAMETER_OPTIMIZATION, options)
-        return run_parameter_study(data, settings, report)
-    formulations = [formulation] if formulation else list(DYNAMIC_FORMULATIONS)
+        planar_leg.check(data)
+        return planar_leg.study(data, check_options(PARAMETER_OPTIMIZATION, options), report)
+    formulations = [method] if method else list(DYNAMIC_FORMULATIONS)
     given = {"tolerance": STUDY_TOLERANCE, **dict(options or {})}
     rows = []
     window = (data.time[0] + EDGE_SECONDS, data.time[-1] - EDGE_SECONDS)

@@ -178,7 +178,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                 start = time.perf_counter()
                 result = api.solve(problem, formulation, {})
                 elapsed = time.perf_counter() - start
-                assert result["converged"]
+                assert result.converged
                 if run:
                     direct.append(elapsed)
                 start = time.perf_counter()

@@ -19,12 +19,12 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 FORMULATIONS = ("fiber-length-implicit", "tendon-force-implicit")
 
 
-def run(problem: dict, formulation: str, options: dict, repeats: int) -> dict:
+def run(problem: dict, formulation: str, options: dict, repeats: int) -> api.Result:
     """Best of ``repeats`` runs (by total seconds)."""
     best = None
     for _ in range(repeats):
         result = api.solve(problem, formulation, options)
-        if best is None or result["stats"]["total_seconds"] < best["stats"]["total_seconds"]:
+        if best is None or result.stats.total_seconds < best.stats.total_seconds:
             best = result
     return best
 
@@ -53,10 +53,10 @@ def main() -> int:
             options = {"mesh_intervals": n, "transcription": args.transcription}
             result = run(problems[name], formulation, options, repeats)
             tight = api.solve(problems[name], formulation, {**options, "tolerance": 1e-10})
-            gap = result["objective"] / tight["objective"] - 1
-            s = result["stats"]
-            print(f"{name:10s} {formulation:22s} {n:4d} {s['total_seconds']:8.3f} {s['solve_seconds']:8.3f} "
-                  f"{s['iterations']:5d} {result['objective']:10.6f} {gap:9.1e} {result['solver_status']}",
+            gap = result.objective / tight.objective - 1
+            s = result.stats
+            print(f"{name:10s} {formulation:22s} {n:4d} {s.total_seconds:8.3f} {s.solve_seconds:8.3f} "
+                  f"{s.iterations:5d} {result.objective:10.6f} {gap:9.1e} {result.solver_status}",
                   flush=True)
     return 0
 

@@ -38,7 +38,7 @@ def test_solve_writes_the_result_and_prints_a_summary(problem_file, tmp_path):
 def test_solve_to_stdout_keeps_the_summary_on_stderr(problem_file):
     run = mrs("solve", str(problem_file), "--formulation", "static", "-o", "-")
     assert run.returncode == 0, run.stderr
-    assert json.loads(run.stdout)["formulation"] == "static"
+    assert json.loads(run.stdout)["method"] == "static"
     assert "objective" in run.stderr
 
 
@@ -55,7 +55,7 @@ def test_study_prints_the_table_and_writes_rows(problem_file, tmp_path):
     assert run.returncode == 0, run.stderr
     assert "mesh_acc" in run.stdout and "robustness" in run.stdout
     study = json.loads(out.read_text())
-    assert [row["formulation"] for row in study["rows"]] == ["fiber-length-implicit", "static"]
+    assert [row["method"] for row in study["rows"]] == ["fiber-length-implicit", "static"]
     row = study["rows"][0]
     assert row["converged"] and row["mesh_accuracy"] > 0 and row["initial_guess_robustness"] >= 0
     assert study["settings"]["edge_seconds"] == 0.05

@@ -3,6 +3,8 @@ explicit-vs-implicit consistency and re-integration of the activation dynamics."
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -26,19 +28,17 @@ def problem() -> dict:
 
 
 @pytest.fixture(scope="module", params=["hermite-simpson", "trapezoidal"])
-def solutions(problem, request) -> dict[str, dict]:
+def solutions(problem, request) -> dict[str, api.Result]:
     options = {"mesh_intervals": MESH, "tolerance": 1e-8, "transcription": request.param}
     return {name: at_mesh_nodes(api.solve(problem, name, options)) for name in DYNAMIC_FORMULATIONS}
 
 
-def at_mesh_nodes(result: dict) -> dict:
+def at_mesh_nodes(result: api.Result) -> api.Result:
     """The result restricted to the mesh nodes (Hermite-Simpson also reports interval midpoints)."""
-    step = 2 if result["settings"]["transcription"] == "hermite-simpson" else 1
-    out = dict(result)
-    for key in ("time", "excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
-                "reserve_torques", "muscle_torques"):
-        out[key] = result[key][::step]
-    return out
+    step = 2 if result.settings["transcription"] == "hermite-simpson" else 1
+    keys = ("time", "excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
+            "reserve_torques", "muscle_torques")
+    return dataclasses.replace(result, **{key: getattr(result, key)[::step] for key in keys})
 
 
 def params(problem: dict, key: str) -> np.ndarray:
@@ -46,8 +46,8 @@ def params(problem: dict, key: str) -> np.ndarray:
 
 
 def test_all_four_formulations_converge_to_the_same_optimum(solutions):
-    objectives = {name: r["objective"] for name, r in solutions.items()}
-    assert all(r["converged"] for r in solutions.values()), {n: r["solver_status"] for n, r in solutions.items()}
+    objectives = {name: r.objective for name, r in solutions.items()}
+    assert all(r.converged for r in solutions.values()), {n: r.solver_status for n, r in solutions.items()}
     values = np.array(list(objectives.values()))
     assert values.max() / values.min() - 1 < 5e-3, objectives
     implicit = objectives["fiber-length-implicit"], objectives["tendon-force-implicit"]
@@ -58,7 +58,7 @@ def test_all_four_formulations_converge_to_the_same_optimum(solutions):
 
 
 def test_excitations_agree_between_formulations(solutions):
-    e = {name: np.array(r["excitations"]) for name, r in solutions.items()}
+    e = {name: np.array(r.excitations) for name, r in solutions.items()}
     reference = e["fiber-length-implicit"]
     for name, values in e.items():
         assert np.sqrt(np.mean((values - reference) ** 2)) < 0.02, name
@@ -67,13 +67,13 @@ def test_excitations_agree_between_formulations(solutions):
 @pytest.mark.parametrize("name", DYNAMIC_FORMULATIONS)
 def test_torque_balance_recomputed_from_the_input(solutions, problem, name):
     result = solutions[name]
-    np.testing.assert_allclose(result["time"], problem["time"], atol=1e-12)
-    torque = np.einsum("tdm,tm->td", np.array(problem["moment_arms"]), np.array(result["tendon_forces"]))
-    torque += np.array(result["reserve_torques"])
+    np.testing.assert_allclose(result.time, problem["time"], atol=1e-12)
+    torque = np.einsum("tdm,tm->td", np.array(problem["moment_arms"]), np.array(result.tendon_forces))
+    torque += np.array(result.reserve_torques)
     tau = np.array(problem["joint_torques"])
     rms = np.sqrt(np.mean((torque - tau) ** 2, axis=0))
     assert np.all(rms < 1e-6 * np.max(np.abs(tau), axis=0)), rms
-    assert np.max(np.abs(result["reserve_torques"])) < 0.05
+    assert np.max(np.abs(result.reserve_torques)) < 0.05
 
 
 @pytest.mark.parametrize("name", DYNAMIC_FORMULATIONS)
@@ -83,13 +83,13 @@ def test_muscle_tendon_equilibrium_holds_on_the_solution(solutions, problem, nam
     lopt, lts = params(problem, "optimal_fiber_length"), params(problem, "tendon_slack_length")
     fmax, vmax = params(problem, "max_isometric_force"), params(problem, "max_contraction_velocity")
     sin_a0 = np.sin(params(problem, "pennation_angle_at_optimal"))
-    lm = np.array(result["fiber_lengths"]) / lopt
-    vm = np.array(result["fiber_velocities"]) / (vmax * lopt)
-    a = np.array(result["activations"])
+    lm = np.array(result.fiber_lengths) / lopt
+    vm = np.array(result.fiber_velocities) / (vmax * lopt)
+    a = np.array(result.activations)
     lmt = np.array(problem["muscle_tendon_lengths"])
     tendon = mm.tendon_force_length((lmt - lm * lopt * mm.cos_pennation(lm, sin_a0)) / lts)
     fiber = mm.fiber_force_along_tendon(a, lm, vm, sin_a0)
-    np.testing.assert_allclose(tendon * fmax, np.array(result["tendon_forces"]), atol=1e-6 * fmax.max())
+    np.testing.assert_allclose(tendon * fmax, np.array(result.tendon_forces), atol=1e-6 * fmax.max())
     np.testing.assert_allclose(fiber, tendon, atol=1e-6)
 
 
@@ -107,9 +107,9 @@ def test_explicit_dynamics_reproduce_the_implicit_controls(solutions, problem, i
     lmt = np.array(problem["muscle_tendon_lengths"]).T
     vmt = CubicSpline(problem["time"], lmt, axis=1)(problem["time"], 1)
     result = solutions[implicit]
-    a = np.array(result["activations"]).T
-    state = (np.array(result[state_key]) / params(problem, state_scale)).T
-    velocity = (np.array(result["fiber_velocities"]) / (params(problem, "optimal_fiber_length")
+    a = np.array(result.activations).T
+    state = (np.array(getattr(result, state_key)) / params(problem, state_scale)).T
+    velocity = (np.array(result.fiber_velocities) / (params(problem, "optimal_fiber_length")
                                                          * params(problem, "max_contraction_velocity"))).T
     contraction = explicit().contraction(a, state, None, lmt, vmt, tiled)
     np.testing.assert_allclose(contraction.norm_fiber_velocity, velocity, atol=1e-5)
@@ -119,10 +119,10 @@ def test_activations_reintegrate_from_the_excitations(problem):
     """Integrate da/dt with an adaptive ODE solver from the optimal excitations (Hermite-Simpson)."""
     result = api.solve(problem, "fiber-length-implicit", {"mesh_intervals": 80, "transcription": "hermite-simpson",
                                                           "tolerance": 1e-8})
-    assert result["converged"]
-    t = np.array(result["time"])
-    e = np.array(result["excitations"])
-    a = np.array(result["activations"])
+    assert result.converged
+    t = np.array(result.time)
+    e = np.array(result.excitations)
+    a = np.array(result.activations)
     excitation = interp1d(t, e, axis=0, kind="quadratic")
     sol = solve_ivp(lambda s, y: mm.activation_derivative(excitation(s), y), (t[0], t[-1]), a[0], t_eval=t,
                     rtol=1e-10, atol=1e-12, max_step=0.002)
@@ -130,7 +130,7 @@ def test_activations_reintegrate_from_the_excitations(problem):
 
 
 def test_rigid_tendon_makes_the_four_formulations_identical(problem):
-    objectives = [api.solve(problem, name, {"mesh_intervals": 20, "tendon": "rigid", "tolerance": 1e-9})["objective"]
+    objectives = [api.solve(problem, name, {"mesh_intervals": 20, "tendon": "rigid", "tolerance": 1e-9}).objective
                   for name in DYNAMIC_FORMULATIONS]
     np.testing.assert_allclose(objectives, objectives[0], rtol=1e-7)
 
@@ -143,7 +143,7 @@ def test_progress_callback_sees_iterations_and_can_stop_the_solve(problem):
         return info.iteration >= 3
 
     result = api.solve(problem, "tendon-force-implicit", {"mesh_intervals": 20}, on_iteration=on_iteration)
-    assert not result["converged"] and result["solver_status"] == "User_Requested_Stop"
+    assert not result.converged and result.solver_status == "User_Requested_Stop"
     assert [i.iteration for i in seen] == [0, 1, 2, 3]
     assert all(np.isfinite(i.objective) and i.infeasibility >= 0 for i in seen)
 
@@ -151,5 +151,5 @@ def test_progress_callback_sees_iterations_and_can_stop_the_solve(problem):
 def test_wall_time_limit_stops_the_solve(problem):
     result = api.solve(problem, "fiber-length-implicit", {"mesh_intervals": 40, "max_wall_time": 0.01,
                                                           "initial_guess": "constant"})
-    assert not result["converged"]
-    assert result["solver_status"] == "Maximum_WallTime_Exceeded"
+    assert not result.converged
+    assert result.solver_status == "Maximum_WallTime_Exceeded"

@@ -168,7 +168,7 @@ def test_solution_balances_the_inverse_dynamics_within_the_activation_bounds(sol
         result = solutions[cost, "static", coordinates]
         assert np.max(np.abs(result.muscle_torques - result.extra["joint_torques"])) < 1e-6
         assert result.activations.min() > -1e-6 and result.activations.max() < 1 + 1e-6
-        assert result.stats["solve_seconds"] < 10.0  # about 0.3 s; tests/bench_planar_leg.py measures it
+        assert result.stats.solve_seconds < 10.0  # about 0.3 s; tests/bench_planar_leg.py measures it
 
 
 def test_hip_reaction_forces_equal_minus_the_hip_multipliers(solutions):
@@ -208,22 +208,22 @@ def test_activation_dynamics_keeps_excitations_in_bounds_and_agrees_between_syst
     for result in results.values():
         assert result.converged
         assert result.excitations.min() > -1e-6 and result.excitations.max() < 1 + 1e-6
-        assert result.stats["n_constraints"] == result.stats["n_equality_constraints"] + 61 * 9
+        assert result.stats.n_constraints == result.stats.extra["n_equality_constraints"] + 61 * 9
         # the excitation re-integrates to the activation rates it was inverted from
         rates = derivative_matrix(result.time) @ result.activations
         assert np.allclose(mm.activation_derivative(result.excitations, result.activations), rates, atol=1e-8)
     gen, nat = results["generalized"], results["natural"]
     assert np.max(np.abs(gen.tendon_forces - nat.tendon_forces) / fmax) <= 1e-4
     assert nat.objective == pytest.approx(gen.objective, rel=1e-9)
-    assert gen.stats["solve_seconds"] < 30.0 and nat.stats["solve_seconds"] < 30.0  # ~1-3 s, see the benchmark
+    assert gen.stats.solve_seconds < 30.0 and nat.stats.solve_seconds < 30.0  # ~1-3 s, see the benchmark
 
 
 def test_api_solve_returns_the_common_result_keys(raw):
     from solver.api import solve
 
-    result = solve(raw, "parameter-optimization", {"coordinates": "natural", "nodes": 31, "cost": "forces-squared"})
+    result = solve(raw, "parameter-optimization", {"coordinates": "natural", "nodes": 31, "cost": "forces-squared"}).to_dict()
     json.dumps(result)
-    assert result["formulation"] == "parameter-optimization" and result["converged"]
+    assert result["method"] == "parameter-optimization" and result["converged"]
     assert len(result["time"]) == 31 and result["reserve_torques"] is None
     assert np.asarray(result["muscle_forces"]).shape == (31, 9)
     assert np.asarray(result["constraint_forces"]).shape == (31, 5)

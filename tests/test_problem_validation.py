@@ -63,7 +63,7 @@ def test_bad_problem_names_the_field(good, change, field, reason):
     ("fiber-length-explicit", {"min_activation": 0.0}, "options.min_activation", "divide"),
     ("tendon-force-implicit", {"tolerance": float("nan")}, "options.tolerance", "finite"),
     ("static", {"max_wall_time": -1}, "options.max_wall_time", "at least"),
-    ("fibre-length", {}, "formulation", "unknown method"),
+    ("fibre-length", {}, "method", "unknown method"),
 ])
 def test_bad_options_name_the_option(good, formulation, options, field, reason):
     error = _error(good, formulation, options)

@@ -194,8 +194,8 @@ def test_parameter_optimization_needs_planar_leg_data(client: TestClient) -> Non
 
 def test_every_solver_method_is_accepted(client: TestClient) -> None:
     listed = client.get("/formulations").json()
-    assert listed["formulations"] == list(api.FORMULATIONS)
-    for formulation in api.FORMULATIONS:
+    assert listed["formulations"] == list(api.METHODS)
+    for formulation in api.METHODS:
         if formulation == "parameter-optimization":
             continue  # needs planar_leg data (tested with the shared leg-raise file)
         assert _post(client, formulation=formulation).status_code == 202, formulation
@@ -239,7 +239,7 @@ def test_finished_result_as_json_and_tidy_csv(client: TestClient, sqlite_url: st
     engine = make_engine(sqlite_url)
     queue = Queue(engine)
     claim = queue.claim_next("test-worker", 60)
-    result = api.solve(claim.problem, claim.formulation, claim.options)
+    result = api.solve(claim.problem, claim.formulation, claim.options).to_dict()
     assert queue.finish(claim, "test-worker", "succeeded", result, None)
     engine.dispose()
     body = client.get(f"/jobs/{job_id}/result").json()

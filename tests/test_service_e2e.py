@@ -84,7 +84,7 @@ def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(se
             assert job["status"] == "succeeded", job["error"]
             assert job["attempts"] == 1 and job["started_at"] and job["finished_at"] and job["progress"]
             result = client.get(f"/jobs/{job['id']}/result").json()
-            assert result["converged"] and result["formulation"] == job["formulation"]
+            assert result["converged"] and result["method"] == job["formulation"]
             _check_physics(problem, result, frames)
         dyn = client.get(f"/jobs/{dynamic.json()['id']}/result").json()
         assert np.asarray(dyn["excitations"]).shape == np.asarray(dyn["activations"]).shape

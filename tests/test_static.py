@@ -38,17 +38,17 @@ def rigid_force_parts(problem: dict) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_static_optimization_converges_at_every_frame(result, problem):
-    assert result["converged"] and result["solver_status"] == "Solve_Succeeded"
-    assert len(result["time"]) == len(problem["time"])
-    np.testing.assert_array_equal(result["excitations"], result["activations"])
-    a = np.array(result["activations"])
+    assert result.converged and result.solver_status == "Solve_Succeeded"
+    assert len(result.time) == len(problem["time"])
+    np.testing.assert_array_equal(result.excitations, result.activations)
+    a = np.array(result.activations)
     assert a.min() >= -1e-9 and a.max() <= 1 + 1e-9
 
 
 def test_static_torque_balance_holds_against_the_input(result, problem):
     r = np.array(problem["moment_arms"])
-    forces = np.array(result["tendon_forces"])
-    reserves = np.array(result["reserve_torques"])
+    forces = np.array(result.tendon_forces)
+    reserves = np.array(result.reserve_torques)
     torque = np.einsum("tdm,tm->td", r, forces) + reserves
     np.testing.assert_allclose(torque, np.array(problem["joint_torques"]), atol=1e-6)
     assert np.max(np.abs(reserves)) < 1e-3  # the synthetic torques are reachable by the muscles
@@ -58,8 +58,8 @@ def test_static_matches_bounded_least_squares_per_frame(result, problem):
     active, passive = rigid_force_parts(problem)
     r = np.array(problem["moment_arms"])
     tau = np.array(problem["joint_torques"])
-    weight = result["settings"]["reserve_weight"]
-    a = np.array(result["activations"])
+    weight = result.settings["reserve_weight"]
+    a = np.array(result.activations)
     for t in range(0, len(tau), 5):
         lever = r[t] * active[t][None, :]  # torque per unit activation
         target = tau[t] - r[t] @ passive[t]

@@ -30,4 +30,4 @@ def health(queue: QueueDep, settings: SettingsDep) -> Health | JSONResponse:
 @router.get("/formulations", summary="Methods and their options")
 def formulations() -> dict[str, Any]:
     """Every method the solver offers, with each option's default, kind and allowed values."""
-    return {"formulations": list(api.FORMULATIONS), "options": api.describe_options()}
+    return {"formulations": list(api.METHODS), "options": api.describe_options()}

@@ -28,7 +28,9 @@ _409 = {409: {"model": ErrorResponse, "description": "the job is not in a state 
 
 
 def _problem_field(field: str) -> str:
-    if field == "formulation" or field == "options" or field.startswith("options."):
+    if field == "method":
+        return "formulation"
+    if field == "options" or field.startswith("options."):
         return field
     return "problem" if field == "problem" else f"problem.{field}"
 

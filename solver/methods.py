@@ -1,0 +1,39 @@
+"""Method dispatch: which solver module runs a method. Both ``api.solve`` and the study call it."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_method, check_options
+from .problem import GaitData
+from .progress import ProgressCallback
+from .result import Result
+
+
+def prepare(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None
+            ) -> tuple[GaitData, dict[str, Any]]:
+    """Check a problem, a method and its options; returns the parsed data and the full settings."""
+    check_method(method)
+    settings = check_options(method, options)
+    data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
+    if method == PARAMETER_OPTIMIZATION:
+        from .planar_leg import check
+
+        check(data)
+    return data, settings
+
+
+def run(data: GaitData, method: str, settings: dict[str, Any],
+        on_iteration: ProgressCallback | None = None) -> Result:
+    """Solve checked data with one method and full settings (from :func:`prepare`)."""
+    if method == STATIC:
+        from .static import solve_static
+
+        return solve_static(data, settings, on_iteration)
+    if method in DYNAMIC_FORMULATIONS:
+        from .dynamic import solve_dynamic
+
+        return solve_dynamic(data, method, settings, on_iteration)
+    from .planar_leg import solve
+
+    return solve(data, settings, on_iteration)
