@@ -31,7 +31,7 @@ from .muscle_set import MuscleSet
 from .problem import GaitData
 from .progress import ProgressCallback
 from .result import Result, SolveStats
-from .static import StaticSolution, static_optimization
+from .static import StaticSolution, passive_share, static_optimization
 
 
 @dataclass(frozen=True)
@@ -181,8 +181,7 @@ def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np
     upper = {"a": np.ones((muscles.size, n)), "e": np.ones((muscles.size, n)),
              "r": np.full((layout.n_dofs, n), np.inf)}
     if layout.has_state:
-        lo, hi = problem.formulation.state_bounds(muscles)
-        lower["s"], upper["s"] = np.repeat(lo[:, None], n, 1), np.repeat(hi[:, None], n, 1)
+        lower["s"], upper["s"] = problem.formulation.state_bounds(muscles, problem.inputs.muscle_tendon_lengths.T)
     if layout.has_extra_control:
         lo, hi = problem.formulation.control_bounds(muscles)
         lower["v"], upper["v"] = np.repeat(lo[:, None], n, 1), np.repeat(hi[:, None], n, 1)
@@ -203,9 +202,13 @@ def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray
         blocks = {"a": activation, "e": activation, "r": static.reserves.T / problem.settings["reserve_scale"]}
         norm_force = static.tendon_forces.T / muscles.max_isometric_force
         if layout.has_state:
-            state = formulation.state_from_force(norm_force, problem.inputs.muscle_tendon_lengths.T, tiled)
-            lo, hi = formulation.state_bounds(muscles)
-            blocks["s"] = np.clip(state, lo[:, None], hi[:, None])
+            lmt = problem.inputs.muscle_tendon_lengths.T
+            lo, hi = formulation.state_bounds(muscles, lmt)
+            if formulation.implicit:
+                state = formulation.state_from_force(norm_force, lmt, tiled)
+            else:  # explicit ones invert the equilibrium for vM: start where it holds at rest, so vM = 0 is finite
+                state = formulation.isometric_state(activation, lmt, tiled, lo, hi)
+            blocks["s"] = np.clip(state, lo, hi)
         if layout.has_extra_control:
             rate = np.gradient(blocks["s"], problem.inputs.time, axis=1)
             lo, hi = formulation.control_bounds(muscles)
@@ -214,10 +217,9 @@ def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray
         blocks = {"a": np.full((muscles.size, n), 0.1), "e": np.full((muscles.size, n), 0.1),
                   "r": np.zeros((layout.n_dofs, n))}
         if layout.has_state:
-            lo, hi = formulation.state_bounds(muscles)
-            state = formulation.isometric_state(blocks["a"], problem.inputs.muscle_tendon_lengths.T, tiled,
-                                                lo[:, None], hi[:, None])
-            blocks["s"] = np.clip(state, lo[:, None], hi[:, None])
+            lo, hi = formulation.state_bounds(muscles, problem.inputs.muscle_tendon_lengths.T)
+            state = formulation.isometric_state(blocks["a"], problem.inputs.muscle_tendon_lengths.T, tiled, lo, hi)
+            blocks["s"] = np.clip(state, lo, hi)
         if layout.has_extra_control:
             blocks["v"] = np.zeros((muscles.size, n))
     guess = layout.assemble(blocks, n)
@@ -253,6 +255,8 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
     values = layout.split(outcome.x.reshape((layout.rows, problem.n_points), order="F"))
     norm_force, norm_length, norm_velocity = (np.asarray(o) for o in problem.outputs(outcome.x))
     forces = (norm_force * muscles.max_isometric_force).T
+    cos_alpha = mm.cos_pennation(norm_length, muscles.sin_alpha0)
+    passive = (muscles.max_isometric_force * muscles.passive_scale * mm.passive_force_length(norm_length) * cos_alpha).T
     reserves = (values["r"] * problem.settings["reserve_scale"]).T
     muscle_torques = np.einsum("kdm,km->kd", problem.inputs.moment_arms, forces)
     torque_error = muscle_torques + reserves - problem.inputs.joint_torques
@@ -260,11 +264,14 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
                        total_seconds=time.perf_counter() - started, build_seconds=outcome.build_seconds,
                        n_variables=int(problem.z.numel()), n_constraints=int(problem.constraints.numel()),
                        max_torque_error=float(np.max(np.abs(torque_error))),
-                       extra={"static_guess_iterations": static.iterations})
+                       extra={"static_guess_iterations": static.iterations,
+                              "passive_share": passive_share(passive, forces)})
     return Result(
         method=problem.settings["method"],
         status=outcome.status,
         solver_status=outcome.ipopt_status,
+        message=outcome.message,
+        passive_forces=passive,
         objective=outcome.f * problem.objective_scale,
         objective_unit="s",
         time=problem.inputs.time,

@@ -10,6 +10,14 @@ matrices (CasADi SX for the NLP, or NumPy for checks); parameters come tiled to 
 - tendon-force-explicit (2): s = fT;   ds/dt = dfT/dlT~ * vT / lTs with vM from the same inversion.
 - fiber-length-implicit (3): s = lM~, v = vM~ in [-1, 1]; ds/dt = vmax v; fT - (a fact fv(v) + fpas) cos = 0.
 - tendon-force-implicit (4): s = fT, v = dfT/dt / 10; ds/dt = 10 v; vM from vT; same equilibrium.
+
+One feasible set for all four (:func:`contraction_state_bounds`): at every point the fiber length
+lies in [lmin, 3] lMopt and the tendon force in [-0.05, 5] Fmax. Because fT falls monotonically
+with lM at a given lMT, each box maps onto a box of the other state, so the fiber-length
+formulations get the time-varying fiber-length bounds that the force box implies and the
+tendon-force ones the force bounds that the length box implies: a point feasible in one
+formulation is feasible in all. Where the data leave no room (lMT so short that even the
+shortest fiber needs a compressed tendon), the bound collapses to that single, shortest state.
 """
 
 from __future__ import annotations
@@ -22,9 +30,14 @@ import numpy as np
 from . import muscle as mm
 from .muscle_set import MuscleSet
 
-#: Normalized tendon-force bounds for the tendon-force states (the curve is defined for fT > -0.25).
-TENDON_FORCE_BOUNDS = (-0.2, 5.0)
-MAX_FIBER_LENGTH = 1.8
+#: Normalized tendon-force box of every compliant formulation. The model itself keeps fT >= 0 (the
+#: equilibrium gives fT = (a fL fv + fpas) cos(alpha), with fpas >= 0 and fv >= fv(-1) = 0.012 > 0),
+#: so the small negative margin is never used by a solution; it keeps the explicit formulations'
+#: velocity inversion away from the slack-tendon edge while IPOPT iterates (at 0 they fail from the
+#: static guess on the walking data).
+TENDON_FORCE_BOUNDS = (-0.05, 5.0)
+#: Longest admissible normalized fiber length (the plausibility check refuses data that need more).
+MAX_FIBER_LENGTH = 3.0
 #: Scale of the tendon-force derivative control of formulation 4: dfT/dt = TENDON_FORCE_RATE_SCALE * v.
 TENDON_FORCE_RATE_SCALE = 10.0
 TENDON_FORCE_RATE_BOUND = 100.0  # |v| bound, i.e. |dfT/dt| <= 1000 / s
@@ -39,6 +52,7 @@ class TiledMuscles:
     sin_alpha0: Any
     max_contraction_velocity: Any
     tendon_stiffness: Any
+    passive_scale: Any
 
     @classmethod
     def tile(cls, muscles: MuscleSet, n_points: int, wrap: Any = np.asarray) -> "TiledMuscles":
@@ -46,7 +60,40 @@ class TiledMuscles:
             return wrap(np.repeat(col, n_points, axis=1))
 
         return cls(rep(muscles.optimal_fiber_length), rep(muscles.tendon_slack_length), rep(muscles.sin_alpha0),
-                   rep(muscles.max_contraction_velocity), rep(muscles.tendon_stiffness))
+                   rep(muscles.max_contraction_velocity), rep(muscles.tendon_stiffness), rep(muscles.passive_scale))
+
+
+def passive_force(norm_fiber_length: Any, p: TiledMuscles) -> Any:
+    """The passive fiber force multiplier, zero where passive forces are ignored."""
+    return p.passive_scale * mm.passive_force_length(norm_fiber_length)
+
+
+def fiber_length_at_force(norm_tendon_force: Any, lmt: Any, p: TiledMuscles) -> Any:
+    """The normalized fiber length at which the tendon carries ``norm_tendon_force`` (NumPy)."""
+    tendon_length = mm.tendon_length_from_force(norm_tendon_force, p.tendon_stiffness)
+    projected = np.maximum((lmt - tendon_length * p.tendon_slack_length) / p.optimal_fiber_length, 0.0)
+    return mm.fiber_length_from_projection(projected, p.sin_alpha0)
+
+
+def tendon_force_at_length(norm_fiber_length: Any, lmt: Any, p: TiledMuscles) -> Any:
+    """The normalized tendon force when the fiber has length ``norm_fiber_length`` (NumPy)."""
+    return _fiber_length_geometry(norm_fiber_length, lmt, p)[1]
+
+
+def contraction_state_bounds(muscles: MuscleSet, lmt: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per-point bounds ([M, K]) of both contraction states that describe one feasible set.
+
+    ``lmt`` is [M, K]. Returns {"fiber_length": (lo, hi), "tendon_force": (lo, hi)}: the fiber
+    length box [lmin, 3] intersected with what the tendon-force box [-0.05, 5] allows at each lMT,
+    and the same set expressed in tendon force.
+    """
+    p = TiledMuscles.tile(muscles, lmt.shape[1])
+    lmin = np.broadcast_to(muscles.min_norm_fiber_length, lmt.shape)
+    f_low, f_high = TENDON_FORCE_BOUNDS
+    longest = np.clip(fiber_length_at_force(np.full(lmt.shape, f_low), lmt, p), lmin, MAX_FIBER_LENGTH)
+    shortest = np.clip(fiber_length_at_force(np.full(lmt.shape, f_high), lmt, p), lmin, MAX_FIBER_LENGTH)
+    return {"fiber_length": (shortest, longest),
+            "tendon_force": (tendon_force_at_length(longest, lmt, p), tendon_force_at_length(shortest, lmt, p))}
 
 
 @dataclass(frozen=True)
@@ -77,11 +124,9 @@ class Formulation:
         """
         return self.has_state and not (self.implicit and self.state_kind == "fiber_length")
 
-    def state_bounds(self, muscles: MuscleSet) -> tuple[np.ndarray, np.ndarray]:
-        if self.state_kind == "fiber_length":
-            return muscles.min_norm_fiber_length.ravel(), np.full(muscles.size, MAX_FIBER_LENGTH)
-        lo, hi = TENDON_FORCE_BOUNDS
-        return np.full(muscles.size, lo), np.full(muscles.size, hi)
+    def state_bounds(self, muscles: MuscleSet, lmt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[M, K] bounds of the contraction state at the points whose lMT is ``lmt`` ([M, K])."""
+        return contraction_state_bounds(muscles, lmt)[self.state_kind]
 
     def control_bounds(self, muscles: MuscleSet) -> tuple[np.ndarray, np.ndarray]:
         if self.state_kind == "fiber_length":
@@ -95,9 +140,7 @@ class Formulation:
         """The contraction state that goes with a tendon force (for initial guesses)."""
         if self.state_kind == "tendon_force":
             return norm_tendon_force
-        lt = mm.tendon_length_from_force(np.maximum(norm_tendon_force, TENDON_FORCE_BOUNDS[0]), p.tendon_stiffness)
-        projected = np.maximum((lmt - lt * p.tendon_slack_length) / p.optimal_fiber_length, 1e-3)
-        return mm.fiber_length_from_projection(projected, p.sin_alpha0)
+        return fiber_length_at_force(np.maximum(norm_tendon_force, TENDON_FORCE_BOUNDS[0]), lmt, p)
 
     def isometric_state(self, activation: np.ndarray, lmt: np.ndarray, p: TiledMuscles,
                         lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -105,15 +148,14 @@ class Formulation:
 
         Used for the ``constant`` guess: it keeps the explicit formulations' velocity inversion finite.
         """
+        if self.state_kind == "tendon_force":  # bisect on the fiber length, whatever the state
+            lower, upper = fiber_length_at_force(upper, lmt, p), fiber_length_at_force(lower, lmt, p)
         low = np.broadcast_to(lower, activation.shape).astype(float).copy()
         high = np.broadcast_to(upper, activation.shape).astype(float).copy()
-        if self.state_kind == "tendon_force":  # bisect on the fiber length, whatever the state
-            low = np.broadcast_to(np.maximum(p.sin_alpha0 * 1.001, 0.2), activation.shape).copy()
-            high = np.full(activation.shape, MAX_FIBER_LENGTH)
         for _ in range(60):  # tendon force falls and fiber force rises with fiber length
             middle = 0.5 * (low + high)
             cos_alpha, tendon_force = _fiber_length_geometry(middle, lmt, p)
-            fiber_force = _equilibrium(activation, middle, 0.0, cos_alpha, 0.0)
+            fiber_force = _equilibrium(activation, middle, 0.0, cos_alpha, 0.0, p)
             excess = tendon_force + fiber_force  # fT - (a fact fv(0) + fpas) cos
             low = np.where(excess > 0, middle, low)
             high = np.where(excess > 0, high, middle)
@@ -145,15 +187,16 @@ def _tendon_force_geometry(s: Any, lmt: Any, p: TiledMuscles) -> tuple[Any, Any]
     return fiber_length, projected / fiber_length
 
 
-def _velocity_from_force(a: Any, fiber_length: Any, cos_alpha: Any, tendon_force: Any) -> Any:
+def _velocity_from_force(a: Any, fiber_length: Any, cos_alpha: Any, tendon_force: Any, p: TiledMuscles) -> Any:
     """Invert the equilibrium for the normalized fiber velocity (explicit formulations; divides by a)."""
-    fv = (tendon_force / cos_alpha - mm.passive_force_length(fiber_length)) / (a * mm.active_force_length(fiber_length))
+    fv = (tendon_force / cos_alpha - passive_force(fiber_length, p)) / (a * mm.active_force_length(fiber_length))
     return mm.force_velocity_inverse(fv)
 
 
-def _equilibrium(a: Any, fiber_length: Any, velocity: Any, cos_alpha: Any, tendon_force: Any) -> Any:
+def _equilibrium(a: Any, fiber_length: Any, velocity: Any, cos_alpha: Any, tendon_force: Any,
+                 p: TiledMuscles) -> Any:
     return tendon_force - (a * mm.active_force_length(fiber_length) * mm.force_velocity(velocity)
-                           + mm.passive_force_length(fiber_length)) * cos_alpha
+                           + passive_force(fiber_length, p)) * cos_alpha
 
 
 class FiberLengthExplicit(Formulation):
@@ -161,7 +204,7 @@ class FiberLengthExplicit(Formulation):
 
     def contraction(self, a, s, v, lmt, vmt, p):
         cos_alpha, tendon_force = _fiber_length_geometry(s, lmt, p)
-        velocity = _velocity_from_force(a, s, cos_alpha, tendon_force)
+        velocity = _velocity_from_force(a, s, cos_alpha, tendon_force, p)
         return Contraction(p.max_contraction_velocity * velocity, None, tendon_force, s, velocity)
 
 
@@ -170,7 +213,7 @@ class FiberLengthImplicit(Formulation):
 
     def contraction(self, a, s, v, lmt, vmt, p):
         cos_alpha, tendon_force = _fiber_length_geometry(s, lmt, p)
-        return Contraction(p.max_contraction_velocity * v, _equilibrium(a, s, v, cos_alpha, tendon_force),
+        return Contraction(p.max_contraction_velocity * v, _equilibrium(a, s, v, cos_alpha, tendon_force, p),
                            tendon_force, s, v)
 
 
@@ -186,7 +229,7 @@ class TendonForceExplicit(Formulation):
 
     def contraction(self, a, s, v, lmt, vmt, p):
         fiber_length, cos_alpha = _tendon_force_geometry(s, lmt, p)
-        velocity = _velocity_from_force(a, fiber_length, cos_alpha, s)
+        velocity = _velocity_from_force(a, fiber_length, cos_alpha, s, p)
         return Contraction(_tendon_rate(s, vmt, velocity, cos_alpha, p), None, s, fiber_length, velocity)
 
 
@@ -199,7 +242,7 @@ class TendonForceImplicit(Formulation):
         tendon_velocity = rate * p.tendon_slack_length / mm.tendon_stiffness_from_force(s, p.tendon_stiffness)
         fiber_velocity = (vmt - tendon_velocity) * cos_alpha
         velocity = fiber_velocity / (p.max_contraction_velocity * p.optimal_fiber_length)
-        return Contraction(rate, _equilibrium(a, fiber_length, velocity, cos_alpha, s), s, fiber_length, velocity)
+        return Contraction(rate, _equilibrium(a, fiber_length, velocity, cos_alpha, s, p), s, fiber_length, velocity)
 
 
 class RigidTendon(Formulation):
@@ -216,7 +259,7 @@ class RigidTendon(Formulation):
         cos_alpha = projected / fiber_length
         velocity = vmt * cos_alpha / (p.max_contraction_velocity * p.optimal_fiber_length)
         tendon_force = (a * mm.active_force_length(fiber_length) * mm.force_velocity(velocity)
-                        + mm.passive_force_length(fiber_length)) * cos_alpha
+                        + passive_force(fiber_length, p)) * cos_alpha
         return Contraction(None, None, tendon_force, fiber_length, velocity)
 
 

@@ -38,6 +38,22 @@ def status_from_ipopt(return_status: str) -> SolveStatus:
     return IPOPT_STATUS.get(return_status, SolveStatus.ERROR)
 
 
+def describe(status: SolveStatus, ipopt_status: str, iterations: int) -> str:
+    """One sentence a person understands about how the solve ended."""
+    if status is SolveStatus.CONVERGED:
+        return f"converged in {iterations} iterations"
+    if status is SolveStatus.TIME_LIMIT:
+        return f"stopped by the time limit after {iterations} iterations"
+    if status is SolveStatus.STOPPED:
+        return f"stopped on request after {iterations} iterations"
+    if status is SolveStatus.INFEASIBLE:
+        return (f"the constraints could not be satisfied (IPOPT: {ipopt_status}, {iterations} iterations); "
+                "check that the muscles can produce the torques (reserves, bounds, fiber lengths)")
+    if status is SolveStatus.ERROR:
+        return f"the solver failed (IPOPT: {ipopt_status}) after {iterations} iterations"
+    return f"did not converge (IPOPT: {ipopt_status}) after {iterations} iterations"
+
+
 @dataclass(frozen=True)
 class IpoptOutcome:
     """What IPOPT returned: the last iterate, the objective as passed in, status and timings."""
@@ -49,6 +65,7 @@ class IpoptOutcome:
     iterations: int
     solve_seconds: float
     build_seconds: float
+    message: str
 
     @property
     def success(self) -> bool:
@@ -100,12 +117,12 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     solve_seconds = time.perf_counter() - started
     stats = solver.stats()
     ipopt_status = str(stats.get("return_status", "unknown"))
-    return IpoptOutcome(
-        x=np.asarray(sol["x"]).ravel(),
-        f=float(sol["f"]),
-        status=status_from_ipopt(ipopt_status),
-        ipopt_status=ipopt_status,
-        iterations=int(stats.get("iter_count", 0)),
-        solve_seconds=solve_seconds,
-        build_seconds=build_seconds,
-    )
+    x_opt, f_opt = np.asarray(sol["x"]).ravel(), float(sol["f"])
+    status, iterations = status_from_ipopt(ipopt_status), int(stats.get("iter_count", 0))
+    message = describe(status, ipopt_status, iterations)
+    if not (np.all(np.isfinite(x_opt)) and np.isfinite(f_opt)):
+        status = SolveStatus.ERROR
+        message = (f"the model evaluated to NaN or Inf (IPOPT: {ipopt_status}, {iterations} iterations); "
+                   "the input is probably implausible (units, muscle parameters)")
+    return IpoptOutcome(x=x_opt, f=f_opt, status=status, ipopt_status=ipopt_status, iterations=iterations,
+                        solve_seconds=solve_seconds, build_seconds=build_seconds, message=message)

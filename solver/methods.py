@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+import dataclasses
+
 from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_method, check_options
+from .plausibility import check_plausibility
 from .problem import GaitData
 from .progress import ProgressCallback
 from .result import Result
@@ -12,10 +15,11 @@ from .result import Result
 
 def prepare(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None
             ) -> tuple[GaitData, dict[str, Any]]:
-    """Check a problem, a method and its options; returns the parsed data and the full settings."""
+    """Check a problem (shape and plausibility), a method and its options; returns the data and full settings."""
     check_method(method)
     settings = check_options(method, options)
     data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
+    check_plausibility(data)
     if method == PARAMETER_OPTIMIZATION:
         from .planar_leg import check
 
@@ -25,7 +29,14 @@ def prepare(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping
 
 def run(data: GaitData, method: str, settings: dict[str, Any],
         on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve checked data with one method and full settings (from :func:`prepare`)."""
+    """Solve checked data with one method and full settings (from :func:`prepare`); plausibility warnings attached."""
+    result = _dispatch(data, method, settings, on_iteration)
+    warnings = tuple(check_plausibility(data)) + result.warnings
+    return dataclasses.replace(result, warnings=warnings) if warnings else result
+
+
+def _dispatch(data: GaitData, method: str, settings: dict[str, Any],
+              on_iteration: ProgressCallback | None) -> Result:
     if method == STATIC:
         from .static import solve_static
 

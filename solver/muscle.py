@@ -6,7 +6,14 @@ Lengths are normalized: fiber by the optimal fiber length, tendon by the slack l
 fiber velocity by ``max_contraction_velocity * optimal_fiber_length``.
 
 Constants are those of De Groote et al. (2016), Ann Biomed Eng 44(10), Supplementary
-material, as used by the KU Leuven Muscle Redundancy Solver.
+material, as used by the KU Leuven Muscle Redundancy Solver, with two shifts so that no slack
+element pushes (as OpenSim's DeGrooteFregly2016Muscle does):
+
+- tendon: fT(lT~) = c1 exp(kT (lT~ - c2)) - c1 exp(kT (1 - c2)), so fT(1) = 0 for every kT
+  (the seed's curve, minus c3 = 0.25, gives fT(1) = -0.0118 and falls towards -0.25);
+- passive fiber: fpas(lM~) = (exp(kpe (lM~ - 1) / e0) - o) / (exp(kpe) - o) with
+  o = exp(kpe (lmin - 1) / e0), lmin = 0.2, so fpas(0.2) = 0, fpas(1 + e0) = 1 and fpas >= 0 over
+  every admissible fiber length (the seed's curve is negative below lM~ = 1, down to -0.019).
 """
 
 from __future__ import annotations
@@ -16,10 +23,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-# Tendon force-length: fT = c1 exp(kT (lT - c2)) - c3
+# Tendon force-length: fT = c1 exp(kT (lT - c2)) - shift(kT), shift = c1 exp(kT (1 - c2)) so fT(1) = 0
 TENDON_C1 = 0.2
 TENDON_C2 = 0.995
-TENDON_C3 = 0.25
 DEFAULT_TENDON_STIFFNESS = 35.0
 
 # Active force-length: three Gaussians b1 exp(-0.5 (l - b2)^2 / (b3 + b4 l)^2)
@@ -29,9 +35,12 @@ ACTIVE_FL_COEFFICIENTS = (
     (0.1, 1.0, 0.353553390593274, 0.0),
 )
 
-# Passive force-length: (exp(kpe (l - 1) / e0) - 1) / (exp(kpe) - 1)
+# Passive force-length: (exp(kpe (l - 1) / e0) - o) / (exp(kpe) - o), o = exp(kpe (lmin - 1) / e0)
 PASSIVE_KPE = 4.0
 PASSIVE_E0 = 0.6
+#: The shortest admissible normalized fiber length; the passive curve is zero there.
+MIN_NORM_FIBER_LENGTH = 0.2
+PASSIVE_OFFSET = float(np.exp(PASSIVE_KPE * (MIN_NORM_FIBER_LENGTH - 1.0) / PASSIVE_E0))
 
 # Force-velocity: fv = d1 log(d2 v + d3 + sqrt((d2 v + d3)^2 + 1)) + d4
 FV_D1 = -0.318
@@ -71,9 +80,14 @@ def _tanh(x: Any) -> Any:
 
 # --- tendon -----------------------------------------------------------------------------------
 
+def tendon_shift(stiffness: Any = DEFAULT_TENDON_STIFFNESS) -> Any:
+    """The constant subtracted from the tendon curve so that fT(1) = 0 (0.2118 with kT = 35)."""
+    return TENDON_C1 * _exp(stiffness * (1.0 - TENDON_C2))
+
+
 def tendon_force_length(norm_tendon_length: Any, stiffness: Any = DEFAULT_TENDON_STIFFNESS) -> Any:
-    """Normalized tendon force fT(lT~) (1 at about 1.04 lT~ with kT = 35)."""
-    return TENDON_C1 * _exp(stiffness * (norm_tendon_length - TENDON_C2)) - TENDON_C3
+    """Normalized tendon force fT(lT~): 0 at slack length, 1 at about 1.04 lT~ with kT = 35."""
+    return TENDON_C1 * _exp(stiffness * (norm_tendon_length - TENDON_C2)) - tendon_shift(stiffness)
 
 
 def tendon_force_length_derivative(norm_tendon_length: Any, stiffness: Any = DEFAULT_TENDON_STIFFNESS) -> Any:
@@ -82,13 +96,13 @@ def tendon_force_length_derivative(norm_tendon_length: Any, stiffness: Any = DEF
 
 
 def tendon_length_from_force(norm_tendon_force: Any, stiffness: Any = DEFAULT_TENDON_STIFFNESS) -> Any:
-    """Inverse of the tendon curve: lT~ from fT (defined for fT > -c3)."""
-    return _log((norm_tendon_force + TENDON_C3) / TENDON_C1) / stiffness + TENDON_C2
+    """Inverse of the tendon curve: lT~ from fT (defined for fT > -shift)."""
+    return _log((norm_tendon_force + tendon_shift(stiffness)) / TENDON_C1) / stiffness + TENDON_C2
 
 
 def tendon_stiffness_from_force(norm_tendon_force: Any, stiffness: Any = DEFAULT_TENDON_STIFFNESS) -> Any:
-    """d fT / d lT~ written as a function of fT: kT (fT + c3)."""
-    return stiffness * (norm_tendon_force + TENDON_C3)
+    """d fT / d lT~ written as a function of fT: kT (fT + shift)."""
+    return stiffness * (norm_tendon_force + tendon_shift(stiffness))
 
 
 # --- fiber ------------------------------------------------------------------------------------
@@ -103,8 +117,9 @@ def active_force_length(norm_fiber_length: Any) -> Any:
 
 
 def passive_force_length(norm_fiber_length: Any) -> Any:
-    """Passive fiber force multiplier (0 at lM~ = 1, 1 at lM~ = 1 + e0)."""
-    return (_exp(PASSIVE_KPE * (norm_fiber_length - 1.0) / PASSIVE_E0) - 1.0) / (np.exp(PASSIVE_KPE) - 1.0)
+    """Passive fiber force multiplier (0 at lM~ = 0.2, 0.018 at lM~ = 1, 1 at lM~ = 1 + e0)."""
+    return ((_exp(PASSIVE_KPE * (norm_fiber_length - 1.0) / PASSIVE_E0) - PASSIVE_OFFSET)
+            / (np.exp(PASSIVE_KPE) - PASSIVE_OFFSET))
 
 
 def force_velocity(norm_fiber_velocity: Any) -> Any:

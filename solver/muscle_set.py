@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .muscle import MIN_NORM_FIBER_LENGTH
 from .problem import GaitData
 
 
@@ -21,6 +22,8 @@ class MuscleSet:
     sin_alpha0: np.ndarray
     max_contraction_velocity: np.ndarray
     tendon_stiffness: np.ndarray
+    #: 1 where passive fiber forces act, 0 where they are ignored (``passive_fiber_forces: false``).
+    passive_scale: np.ndarray
 
     @property
     def size(self) -> int:
@@ -29,7 +32,7 @@ class MuscleSet:
     @property
     def min_norm_fiber_length(self) -> np.ndarray:
         """Lower fiber-length bound: 0.2 lMopt, or above the pennation singularity (alpha < ~72 deg)."""
-        return np.maximum(0.2, self.sin_alpha0 / np.sin(np.deg2rad(72.0)))
+        return np.maximum(MIN_NORM_FIBER_LENGTH, self.sin_alpha0 / np.sin(np.deg2rad(72.0)))
 
     @classmethod
     def from_data(cls, data: GaitData, settings: dict[str, Any]) -> "MuscleSet":
@@ -47,4 +50,5 @@ class MuscleSet:
             sin_alpha0=col(np.sin(data.muscle_array("pennation_angle_at_optimal"))),
             max_contraction_velocity=col(data.muscle_array("max_contraction_velocity")),
             tendon_stiffness=col(stiffness),
+            passive_scale=np.full((data.n_muscles, 1), 1.0 if settings.get("passive_fiber_forces", True) else 0.0),
         )

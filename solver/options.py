@@ -70,6 +70,10 @@ _MUSCLE_SPECS: dict[str, OptionSpec] = {
 }
 
 _REDUNDANCY_SPECS: dict[str, OptionSpec] = {
+    "passive_fiber_forces": OptionSpec(True, "bool",
+                                       help="include passive fiber forces (false: ignore them, as Moco's "
+                                            "ModOpIgnorePassiveFiberForcesDGF; generic models often over-stretch "
+                                            "some fibers)"),
     "reserve_weight": OptionSpec(1000.0, "float", minimum=0.0, maximum=1e9,
                                  help="weight w of the reserve penalty w * sum (R_d / reserve_scale)^2"),
     "reserve_scale": OptionSpec(1.0, "float", minimum=1e-6, maximum=1e6, help="reserve torque scale (N*m)"),

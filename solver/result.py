@@ -6,7 +6,8 @@ solver's statistics. ``to_dict()`` is called only at the edges (HTTP, CLI, stora
 ``method``, ``status``, ``converged``, ``solver_status`` (IPOPT's own word, for the curious),
 ``objective``, ``objective_unit``, ``time`` [s], ``dofs``, ``muscles``, ``excitations``,
 ``activations``, ``tendon_forces`` [N], ``fiber_lengths`` [m], ``fiber_velocities`` [m/s],
-``reserve_torques`` and ``muscle_torques`` (frames x dofs, N*m), ``stats`` (``iterations``,
+``reserve_torques`` and ``muscle_torques`` (frames x dofs, N*m), ``passive_forces`` [N] (the
+passive fiber force along the tendon), ``message`` (how the solve ended), ``stats`` (``iterations``,
 ``solve_seconds``, ``total_seconds``, ``n_variables``, ``n_constraints``, ``max_torque_error``, ...),
 ``settings`` (every setting used), ``warnings``, and method-specific ``extra`` keys at the top level.
 """
@@ -104,6 +105,10 @@ class Result:
     stats: SolveStats
     settings: dict[str, Any]
     objective_unit: str = ""
+    #: One sentence on how the solve ended (the reason when it did not converge).
+    message: str = ""
+    #: Per frame and muscle, the passive fiber force along the tendon (N), where the method models it.
+    passive_forces: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -117,6 +122,7 @@ class Result:
             "method": self.method,
             "status": self.status.value,
             "converged": self.converged,
+            "message": self.message,
             "solver_status": self.solver_status,
             "objective": self.objective,
             "objective_unit": self.objective_unit,
@@ -130,6 +136,7 @@ class Result:
             "fiber_velocities": self.fiber_velocities,
             "reserve_torques": self.reserve_torques,
             "muscle_torques": self.muscle_torques,
+            "passive_forces": self.passive_forces,
             "stats": self.stats.to_dict(),
             "settings": self.settings,
             "warnings": list(self.warnings),

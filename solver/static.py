@@ -34,11 +34,13 @@ class StaticSolution:
     activations: np.ndarray
     reserves: np.ndarray
     tendon_forces: np.ndarray  # N
+    passive_forces: np.ndarray  # N, along the tendon
     norm_fiber_lengths: np.ndarray
     norm_fiber_velocities: np.ndarray
     objective: float
     status: SolveStatus
     ipopt_status: str
+    message: str
     iterations: int
     solve_seconds: float
     build_seconds: float
@@ -53,8 +55,14 @@ def rigid_force_components(muscles: MuscleSet, inputs: SampledInputs) -> tuple[n
     lm, vm, cos_a = mm.rigid_tendon_state(lmt, vmt, muscles.optimal_fiber_length, muscles.tendon_slack_length,
                                           muscles.sin_alpha0, muscles.max_contraction_velocity)
     f_active = muscles.max_isometric_force * mm.active_force_length(lm) * mm.force_velocity(vm) * cos_a
-    f_passive = muscles.max_isometric_force * mm.passive_force_length(lm) * cos_a
+    f_passive = muscles.max_isometric_force * muscles.passive_scale * mm.passive_force_length(lm) * cos_a
     return f_active.T, f_passive.T, lm.T, vm.T
+
+
+def passive_share(passive_forces: np.ndarray, tendon_forces: np.ndarray) -> list[float]:
+    """Per muscle, the passive part of its force over the window: sum |F_passive| / sum |F_tendon| ([K, M] in)."""
+    total = np.sum(np.abs(tendon_forces), axis=0)
+    return (np.sum(np.abs(passive_forces), axis=0) / np.maximum(total, 1e-12)).tolist()
 
 
 def torque_balance_matrix(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
@@ -117,11 +125,13 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
         activations=act,
         reserves=res,
         tendon_forces=act * f_active + f_passive,
+        passive_forces=f_passive,
         norm_fiber_lengths=lm,
         norm_fiber_velocities=vm,
         objective=outcome.f * mean_h,
         status=outcome.status,
         ipopt_status=outcome.ipopt_status,
+        message=outcome.message,
         iterations=outcome.iterations,
         solve_seconds=outcome.solve_seconds,
         build_seconds=time.perf_counter() - started - outcome.solve_seconds,
@@ -141,11 +151,14 @@ def solve_static(data: GaitData, settings: dict[str, Any], on_iteration: Progres
     torque_error = muscle_torques + sol.reserves - sol.inputs.joint_torques
     stats = SolveStats(iterations=sol.iterations, solve_seconds=sol.solve_seconds,
                        total_seconds=time.perf_counter() - started, n_variables=sol.n_variables,
-                       n_constraints=sol.n_constraints, max_torque_error=float(np.max(np.abs(torque_error))))
+                       n_constraints=sol.n_constraints, max_torque_error=float(np.max(np.abs(torque_error))),
+                       extra={"passive_share": passive_share(sol.passive_forces, sol.tendon_forces)})
     return Result(
         method="static",
         status=sol.status,
         solver_status=sol.ipopt_status,
+        message=sol.message,
+        passive_forces=sol.passive_forces,
         objective=sol.objective,
         objective_unit="s",
         time=times,

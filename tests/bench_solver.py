@@ -1,8 +1,10 @@
-"""Solver benchmark (a script, not a test): `python tests/bench_solver.py [--quick]`.
+"""Solver benchmark (a script, not a test): `python tests/bench_solver.py [--quick] [--method M]`.
 
-Prints, for fiber-length-implicit and tendon-force-implicit, total (build + solve) and IPOPT seconds
-and iterations at 50..800 mesh intervals on the right-leg walking file and at 200 on both legs,
-plus the objective's distance from the tight-tolerance optimum. Reads ../shared/data.
+Table 1, datasets as rows (9, 18, 43 and 86 muscles): method, mesh intervals, total (build + solve)
+seconds, IPOPT seconds, iterations, seconds per iteration, objective and status, at the defaults
+with ``passive_fiber_forces: false`` on the gait2392 files (their generic passive forces need
+large reserves otherwise). Table 2: 50 to 800 intervals at 43 muscles. Then the fitted exponents
+of time against muscles and against intervals (log-log least squares). Reads ../shared/data.
 """
 
 from __future__ import annotations
@@ -11,53 +13,64 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
+import numpy as np
+
+from shared_data import shared_path
 from solver import api
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-FORMULATIONS = ("fiber-length-implicit", "tendon-force-implicit")
+DATASETS = (("gait10dof18musc_walk_r", {}), ("gait10dof18musc_walk_both", {}),
+            ("gait2392_walk_r", {"passive_fiber_forces": False}),
+            ("gait2392_walk_both", {"passive_fiber_forces": False}))
+HEADER = (f"{'data':26s} {'M':>3s} {'method':22s} {'N':>4s} {'total_s':>8s} {'ipopt_s':>8s} {'iters':>5s} "
+          f"{'s/iter':>7s} {'objective':>10s} {'status'}")
 
 
-def run(problem: dict, formulation: str, options: dict, repeats: int) -> api.Result:
-    """Best of ``repeats`` runs (by total seconds)."""
-    best = None
-    for _ in range(repeats):
-        result = api.solve(problem, formulation, options)
-        if best is None or result.stats.total_seconds < best.stats.total_seconds:
-            best = result
-    return best
+def row(name: str, problem: dict, method: str, options: dict) -> api.Result:
+    """Solve once and print one line."""
+    result = api.solve(problem, method, options)
+    s = result.stats
+    print(f"{name:26s} {len(problem['muscles']):3d} {method:22s} {result.settings['mesh_intervals']:4d} "
+          f"{s.total_seconds:8.3f} {s.solve_seconds:8.3f} {s.iterations:5d} {s.solve_seconds / max(s.iterations, 1):7.3f} "
+          f"{result.objective:10.6f} {result.status.value}", flush=True)
+    return result
+
+
+def exponent(sizes: list[float], seconds: list[float]) -> float:
+    """The slope of log(seconds) against log(size)."""
+    return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="only 50-200 intervals, one repeat")
+    parser.add_argument("--quick", action="store_true", help="table 2 only at 50, 100 and 200 intervals")
+    parser.add_argument("--method", default="tendon-force-implicit")
     parser.add_argument("--transcription", default="hermite-simpson")
-    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    right = DATA / "gait10dof18musc_walk_r.json"
-    both = DATA / "gait10dof18musc_walk_both.json"
-    if not right.exists():
-        print(f"skipped: {right} not found", file=sys.stderr)
+    if not shared_path(DATASETS[0][0] + ".json").exists():
+        print(f"skipped: {shared_path(DATASETS[0][0] + '.json')} not found", file=sys.stderr)
         return 0
-    problems = {"walk_r": json.loads(right.read_text()), "walk_both": json.loads(both.read_text())}
-    api.solve(problems["walk_r"], "static")  # load IPOPT once, outside the timings
-    repeats = 1 if args.quick else args.repeats
+    problems = {name: json.loads(shared_path(name + ".json").read_text()) for name, _ in DATASETS}
+    api.solve(problems[DATASETS[0][0]], "static")  # load IPOPT once, outside the timings
+    base = {"transcription": args.transcription}
+    print(f"Table 1: datasets, {args.method}, {args.transcription}, 200 intervals, default tolerance")
+    print(HEADER)
+    muscles, seconds = [], []
+    for name, options in DATASETS:
+        result = row(name, problems[name], args.method, {**base, **options})
+        muscles.append(len(problems[name]["muscles"]))
+        seconds.append(result.stats.total_seconds)
+    print(f"Table 2: gait2392_walk_r (43 muscles), {args.method}, intervals")
+    print(HEADER)
     intervals = (50, 100, 200) if args.quick else (50, 100, 200, 400, 800)
-    cases = [("walk_r", n) for n in intervals] + [("walk_both", 200)]
-    print(f"transcription {args.transcription}, best of {repeats}; objective gap = objective / tight optimum - 1")
-    print(f"{'data':10s} {'formulation':22s} {'N':>4s} {'total_s':>8s} {'ipopt_s':>8s} {'iters':>5s} "
-          f"{'objective':>10s} {'gap':>9s} {'status'}")
-    for name, n in cases:
-        for formulation in FORMULATIONS:
-            options = {"mesh_intervals": n, "transcription": args.transcription}
-            result = run(problems[name], formulation, options, repeats)
-            tight = api.solve(problems[name], formulation, {**options, "tolerance": 1e-10})
-            gap = result.objective / tight.objective - 1
-            s = result.stats
-            print(f"{name:10s} {formulation:22s} {n:4d} {s.total_seconds:8.3f} {s.solve_seconds:8.3f} "
-                  f"{s.iterations:5d} {result.objective:10.6f} {gap:9.1e} {result.solver_status}",
-                  flush=True)
+    interval_seconds = []
+    for n in intervals:
+        result = row("gait2392_walk_r", problems["gait2392_walk_r"], args.method,
+                     {**base, **DATASETS[2][1], "mesh_intervals": n})
+        interval_seconds.append(result.stats.total_seconds)
+    print(f"exponent of total time vs muscles (9, 18, 43, 86): {exponent(muscles, seconds):.2f}")
+    print(f"exponent of total time vs intervals ({intervals[0]}-{intervals[-1]}, 43 muscles): "
+          f"{exponent(list(intervals), interval_seconds):.2f}")
     return 0
 
 

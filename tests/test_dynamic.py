@@ -129,10 +129,25 @@ def test_activations_reintegrate_from_the_excitations(problem):
     assert np.max(np.abs(sol.y.T - a)) < 5e-3
 
 
-def test_rigid_tendon_makes_the_four_formulations_identical(problem):
-    objectives = [api.solve(problem, name, {"mesh_intervals": 20, "tendon": "rigid", "tolerance": 1e-9}).objective
-                  for name in DYNAMIC_FORMULATIONS]
-    np.testing.assert_allclose(objectives, objectives[0], rtol=1e-7)
+def test_rigid_tendon_forces_approach_static_optimization_as_activation_dynamics_get_fast(problem):
+    """With rigid tendons, a -> e as tau_a, tau_d -> 0, so the dynamic optimum tends to static optimization's.
+
+    Both minimize the same trapezoidal integral of the squared activity with the same force model, so
+    a formulation whose rigid-tendon force or fiber velocity differed from static's would not converge to it.
+    """
+    n = 80
+    fmax = params(problem, "max_isometric_force")
+    static = api.solve(problem, "static", {"mesh_intervals": n})
+    rms = []
+    for factor in (1.0, 0.5, 0.25):
+        result = api.solve(problem, "tendon-force-implicit", {
+            "mesh_intervals": n, "tendon": "rigid", "transcription": "trapezoidal", "min_activation": 0.0,
+            "activation_time_constant": 0.01 * factor, "deactivation_time_constant": 0.04 * factor})
+        assert result.converged
+        difference = (result.tendon_forces - static.tendon_forces) / fmax
+        rms.append(float(np.sqrt(np.mean(difference ** 2))))
+    assert rms[0] > rms[1] > rms[2]
+    assert rms[-1] < 5e-4 and np.max(np.abs(difference)) < 0.01
 
 
 def test_progress_callback_sees_iterations_and_can_stop_the_solve(problem):
@@ -153,3 +168,34 @@ def test_wall_time_limit_stops_the_solve(problem):
                                                           "initial_guess": "constant"})
     assert not result.converged
     assert result.solver_status == "Maximum_WallTime_Exceeded"
+
+
+def test_state_bounds_of_both_states_describe_one_feasible_set(problem):
+    """The fiber-length box implied by the tendon-force box maps back onto it, point by point."""
+    from solver.formulations import TENDON_FORCE_BOUNDS, contraction_state_bounds, tendon_force_at_length
+
+    data = GaitData.from_dict(problem)
+    muscles = MuscleSet.from_data(data, {})
+    lmt = data.muscle_tendon_lengths.T
+    bounds = contraction_state_bounds(muscles, lmt)
+    (l_lo, l_hi), (f_lo, f_hi) = bounds["fiber_length"], bounds["tendon_force"]
+    tiled = TiledMuscles.tile(muscles, lmt.shape[1])
+    np.testing.assert_allclose(tendon_force_at_length(l_lo, lmt, tiled), f_hi, atol=1e-10)
+    np.testing.assert_allclose(tendon_force_at_length(l_hi, lmt, tiled), f_lo, atol=1e-10)
+    assert np.all(l_lo >= muscles.min_norm_fiber_length - 1e-12) and np.all(l_hi >= l_lo)
+    assert np.all(f_lo >= TENDON_FORCE_BOUNDS[0] - 1e-12) and np.all(f_hi <= TENDON_FORCE_BOUNDS[1] + 1e-12)
+
+
+def test_no_formulation_lets_a_slack_tendon_push(solutions, problem):
+    fmax = params(problem, "max_isometric_force")
+    for name, result in solutions.items():
+        assert np.min(result.tendon_forces / fmax) > -1e-6, name
+
+
+def test_ignoring_passive_fiber_forces_zeroes_them_in_every_method(problem):
+    for method in ("static", "tendon-force-implicit"):
+        with_passive = api.solve(problem, method, {"mesh_intervals": 20})
+        without = api.solve(problem, method, {"mesh_intervals": 20, "passive_fiber_forces": False})
+        assert without.converged and np.all(without.passive_forces == 0)
+        assert np.max(np.abs(with_passive.passive_forces)) > 0
+        assert without.stats.extra["passive_share"] == [0.0] * len(without.muscles)

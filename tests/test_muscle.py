@@ -11,7 +11,8 @@ from solver import muscle as mm
 
 def test_curve_landmarks_match_de_groote_2016():
     assert mm.active_force_length(1.0) == pytest.approx(1.0, abs=2e-3)
-    assert mm.passive_force_length(1.0) == pytest.approx(0.0, abs=1e-15)
+    assert mm.passive_force_length(mm.MIN_NORM_FIBER_LENGTH) == pytest.approx(0.0, abs=1e-15)
+    assert mm.passive_force_length(1.0) == pytest.approx(0.0182288, abs=1e-6)  # OpenSim's shifted curve
     assert mm.passive_force_length(1.0 + mm.PASSIVE_E0) == pytest.approx(1.0, rel=1e-12)
     assert mm.force_velocity(0.0) == pytest.approx(1.0023, abs=1e-4)  # the log form is 1.0023 at rest
     assert mm.force_velocity(-1.0) == pytest.approx(0.0, abs=2e-2)  # no force at max shortening
@@ -19,6 +20,20 @@ def test_curve_landmarks_match_de_groote_2016():
     # kT = 35: the tendon carries Fmax at about 4% strain
     strain_at_fmax = mm.tendon_length_from_force(1.0) - 1.0
     assert 0.035 < strain_at_fmax < 0.05
+
+
+@pytest.mark.parametrize("stiffness", [15.0, 20.0, 35.0, 50.0])
+def test_no_slack_element_pushes(stiffness):
+    """The shifted curves: fT(1) = 0 for any kT, fT < 0 only below slack length, fpas >= 0 for lM~ >= 0.2."""
+    assert mm.tendon_force_length(1.0, stiffness) == pytest.approx(0.0, abs=1e-15)
+    assert mm.tendon_length_from_force(0.0, stiffness) == pytest.approx(1.0, abs=1e-14)
+    assert np.all(mm.tendon_force_length(np.linspace(1.0, 1.1, 50), stiffness) >= 0)
+    assert np.all(mm.passive_force_length(np.linspace(mm.MIN_NORM_FIBER_LENGTH, 2.0, 200)) >= -1e-15)
+    # the shift leaves the stiffness curve and its inverse exact
+    length = np.linspace(0.99, 1.08, 40)
+    fd = (mm.tendon_force_length(length + 1e-7, stiffness) - mm.tendon_force_length(length - 1e-7, stiffness)) / 2e-7
+    np.testing.assert_allclose(mm.tendon_stiffness_from_force(mm.tendon_force_length(length, stiffness), stiffness),
+                               fd, rtol=1e-6)
 
 
 @pytest.mark.parametrize("stiffness", [20.0, 35.0, 50.0])

@@ -1,0 +1,136 @@
+"""Physical plausibility of gait data, checked before any solve (one implementation for CLI and API).
+
+Impossible values raise :class:`ProblemError` naming the field, the muscle or dof, the time, the
+value and a likely cause; borderline values become warnings carried in the result. The fiber
+length here is the rigid-tendon one, lM~ = sqrt(((lMT - lTs) / lMopt)^2 + sin^2 alpha0): a
+compliant tendon can only shorten it by its strain, so a value far outside [0, 3] means the
+lengths, the tendon slack lengths or the units are wrong.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import GaitData, ProblemError
+
+
+@dataclass(frozen=True)
+class Range:
+    """A quantity's refused and warned ranges: outside [refuse_low, refuse_high] is an error."""
+
+    refuse_low: float
+    warn_low: float
+    warn_high: float
+    refuse_high: float
+
+
+#: Normalized rigid-tendon fiber length lM / lMopt.
+FIBER_LENGTH = Range(0.0, 0.3, 1.8, 3.0)
+#: |moment arm| (m): the largest in the human lower limb are below 0.1 m.
+MOMENT_ARM = Range(-np.inf, -np.inf, 0.1, 0.2)
+#: |joint torque| (N*m, or N for a translational dof).
+JOINT_TORQUE = Range(-np.inf, -np.inf, 1000.0, 20000.0)
+#: Max isometric force (N): the strongest human muscles in scaled models stay below about 10 kN.
+MAX_ISOMETRIC_FORCE = Range(0.0, 1.0, 20000.0, 100000.0)
+#: Optimal fiber and tendon slack lengths (m).
+OPTIMAL_FIBER_LENGTH = Range(0.0, 0.005, 0.6, 2.0)
+TENDON_SLACK_LENGTH = Range(0.0, 0.0005, 1.0, 3.0)
+#: Max contraction velocity (optimal fiber lengths per second).
+MAX_CONTRACTION_VELOCITY = Range(0.0, 2.0, 20.0, 100.0)
+#: |joint angle| (rad): more than a full turn at a human joint means degrees read as radians.
+JOINT_ANGLE = Range(-np.inf, -np.inf, np.pi, 2 * np.pi)
+
+UNITS_HINT = "angles in degrees read as radians, lengths in mm or cm, or the wrong model's parameters?"
+PARAMETER_HINT = "check the model's muscle parameters and their units (N, m, optimal fiber lengths per second)"
+
+
+def rigid_fiber_lengths(data: GaitData) -> np.ndarray:
+    """Normalized rigid-tendon fiber lengths [N, M], signed by (lMT - lTs)."""
+    lts = data.muscle_array("tendon_slack_length")
+    lopt = data.muscle_array("optimal_fiber_length")
+    sin_a0 = np.sin(data.muscle_array("pennation_angle_at_optimal"))
+    projected = (data.muscle_tendon_lengths - lts) / lopt
+    return np.sign(projected) * np.sqrt(projected ** 2 + sin_a0 ** 2)
+
+
+def _first_outside(values: np.ndarray, low: float, high: float) -> tuple[int, ...] | None:
+    bad = np.argwhere((values < low) | (values > high))
+    return tuple(int(i) for i in bad[0]) if bad.size else None
+
+
+def _muscle_parameter_checks(data: GaitData) -> list[str]:
+    warnings = []
+    for key, limits in (("max_isometric_force", MAX_ISOMETRIC_FORCE), ("optimal_fiber_length", OPTIMAL_FIBER_LENGTH),
+                        ("tendon_slack_length", TENDON_SLACK_LENGTH),
+                        ("max_contraction_velocity", MAX_CONTRACTION_VELOCITY)):
+        values = data.muscle_array(key)
+        for m, value in enumerate(values):
+            name = data.muscle_names[m]
+            if not limits.refuse_low < value <= limits.refuse_high:
+                raise ProblemError(f"muscles[{m}].{key}",
+                                   f"{value:g} for muscle {name} is not physically possible (limit "
+                                   f"{limits.refuse_high:g}); {PARAMETER_HINT}")
+            if not limits.warn_low <= value <= limits.warn_high:
+                warnings.append(f"muscles[{m}].{key}: {value:g} for muscle {name} is unusual "
+                                f"(typical {limits.warn_low:g} to {limits.warn_high:g})")
+    return warnings
+
+
+def _fiber_length_checks(data: GaitData) -> list[str]:
+    lengths = rigid_fiber_lengths(data)
+    bad = _first_outside(lengths, FIBER_LENGTH.refuse_low, FIBER_LENGTH.refuse_high)
+    if bad is not None:
+        t, m = bad
+        raise ProblemError(
+            f"muscle_tendon_lengths[{t}][{m}]",
+            f"muscle {data.muscle_names[m]} at t = {data.time[t]:.4g} s: lMT = {data.muscle_tendon_lengths[t, m]:.4g} m "
+            f"needs a fiber of {lengths[t, m]:.3g} optimal lengths with a rigid tendon (possible: 0 to "
+            f"{FIBER_LENGTH.refuse_high:g}); {UNITS_HINT}")
+    warnings = []
+    for m, name in enumerate(data.muscle_names):
+        low, high = float(lengths[:, m].min()), float(lengths[:, m].max())
+        if low < FIBER_LENGTH.warn_low or high > FIBER_LENGTH.warn_high:
+            t = int(np.argmax(lengths[:, m])) if high > FIBER_LENGTH.warn_high else int(np.argmin(lengths[:, m]))
+            warnings.append(f"muscle {name}: rigid-tendon fiber length {low:.2f} to {high:.2f} lMopt (extreme at "
+                            f"t = {data.time[t]:.4g} s); outside {FIBER_LENGTH.warn_low:g} to "
+                            f"{FIBER_LENGTH.warn_high:g}, its passive or active force may be unphysiological")
+    return warnings
+
+
+def _signal_checks(data: GaitData) -> list[str]:
+    warnings = []
+    signals = [("moment_arms", np.abs(data.moment_arms), MOMENT_ARM, "m"),
+               ("joint_torques", np.abs(data.joint_torques), JOINT_TORQUE, "N*m")]
+    angles = data.extra.get("joint_angles")
+    if angles is not None:
+        array = np.asarray(angles, dtype=float)
+        if array.shape == (data.n_frames, data.n_dofs) and np.all(np.isfinite(array)):
+            signals.append(("joint_angles", np.abs(array), JOINT_ANGLE, "rad"))
+    for key, values, limits, unit in signals:
+        bad = _first_outside(values, -np.inf, limits.refuse_high)
+        index = bad or np.unravel_index(int(np.argmax(values)), values.shape)
+        where = _describe(data, key, index)
+        peak = float(values[tuple(index)])
+        if bad is not None:
+            raise ProblemError(f"{key}" + "".join(f"[{i}]" for i in index),
+                               f"|{peak:.4g}| {unit} {where} is not physically possible (limit "
+                               f"{limits.refuse_high:g} {unit}); {UNITS_HINT}")
+        if peak > limits.warn_high:
+            warnings.append(f"{key}: |{peak:.4g}| {unit} {where} is unusually large (typical below "
+                            f"{limits.warn_high:g} {unit})")
+    return warnings
+
+
+def _describe(data: GaitData, key: str, index: tuple[int, ...]) -> str:
+    t = index[0]
+    text = f"at t = {data.time[t]:.4g} s"
+    if key == "moment_arms":
+        return f"of muscle {data.muscle_names[index[2]]} about {data.dofs[index[1]]} {text}"
+    return f"for {data.dofs[index[1]]} {text}"
+
+
+def check_plausibility(data: GaitData) -> list[str]:
+    """Raise ProblemError for impossible values; return warnings for borderline ones."""
+    return _muscle_parameter_checks(data) + _signal_checks(data) + _fiber_length_checks(data)
