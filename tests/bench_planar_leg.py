@@ -22,7 +22,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from solver.options import check_options  # noqa: E402
-from solver.planar_leg import build_problem, run_parameter_study, solve_parameter_optimization  # noqa: E402
+from solver import planar_leg  # noqa: E402
+from solver.planar_leg.optimize import build_problem  # noqa: E402
 from solver.problem import GaitData  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
@@ -31,7 +32,7 @@ TIME_KEYS = ("seconds_from_zero", "seconds_from_static", "seconds_activation_dyn
 
 
 def table(data: GaitData, cost: str, nodes: int, repeats: int) -> None:
-    studies = [run_parameter_study(data, {"cost": cost, "nodes": nodes}) for _ in range(repeats)]
+    studies = [planar_leg.study(data, {"cost": cost, "nodes": nodes}) for _ in range(repeats)]
     study = studies[-1]
     unit = study["cost_unit"]
     print(f"\ncost {cost} ({unit}), {nodes} nodes, IPOPT tol {study['settings']['tolerance']:g}, "
@@ -82,11 +83,11 @@ def simplex_vertex(data: GaitData, coordinates: str, nodes: int) -> tuple[float,
 
 def optima(data: GaitData, nodes: int) -> None:
     """How far the mechanical-energy minimizer is from unique, with figures."""
-    import solver.planar_leg_nlp as nlp_module
-    from solver.planar_leg_optima import energy_optimal_ranges
+    import solver.planar_leg.nlp as nlp_module
+    from solver.planar_leg.optima import energy_optimal_ranges
 
     settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10})
-    result = solve_parameter_optimization(data, settings)
+    result = planar_leg.solve(data, settings)
     problem, node, _ = build_problem(data, settings)
     exact = energy_optimal_ranges(problem, result.extra["joint_torques"])
     ranges = exact["force_ranges"]
@@ -115,7 +116,7 @@ def optima(data: GaitData, nodes: int) -> None:
     try:
         for eps in (1e-2, 1e-4):
             nlp_module.POWER_SMOOTHING = eps
-            other = solve_parameter_optimization(data, settings)
+            other = planar_leg.solve(data, settings)
             print(f" eps {eps:g} W instead: exact energy {other.extra['mechanical_energy_J']:.6f} J, "
                   f"forces move by up to "
                   f"{np.max(np.abs(other.tendon_forces - result.tendon_forces) / fmax):.3f} Fmax "
@@ -128,8 +129,8 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
     """Natural coordinates fed with the file's joint centres (thigh length not constant) instead of derived ones."""
     from scipy.interpolate import CubicSpline
 
-    from solver.planar_leg_nlp import ParameterNLP
-    from solver.planar_leg_solve import run_ipopt
+    from solver.planar_leg.nlp import ParameterNLP
+    from solver.planar_leg.guess import run_ipopt
 
     settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
     _, node, geometry = build_problem(data, settings)
@@ -140,7 +141,7 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
                            natural_kinematics=(spline(node.time), spline(node.time, 2)))
     nlp, bounds = problem.build()
     _, stats = run_ipopt(nlp, bounds, np.zeros(problem.n_variables), settings)
-    consistent = solve_parameter_optimization(data, {**settings, "coordinates": "generalized"})
+    consistent = planar_leg.solve(data, {**settings, "coordinates": "generalized"})
     _, torques = problem.inverse_dynamics()
     gap = np.abs(torques - consistent.extra["joint_torques"]).max(axis=0)
     print(f"\nnatural coordinates from the measured joint centres (not derived from the generalized ones): "
@@ -161,7 +162,7 @@ def main() -> None:
         sys.exit(f"shared data not found at {DATA}")
     raw = json.loads(DATA.read_text())
     data = GaitData.from_dict(raw)
-    study = run_parameter_study(data, {"nodes": args.nodes})
+    study = planar_leg.study(data, {"nodes": args.nodes})
     print("rigid planar leg vs OpenSim joint torques, max |difference| (N*m):",
           {k: round(v, 4) for k, v in study["opensim_torque_difference"].items()})
     print("paper (SQP, Pentium IV):", study["paper_reference"])

@@ -12,15 +12,15 @@ import pytest
 
 from solver import muscle as mm
 from solver.options import check_options
-from solver.planar_leg import check_planar_leg_problem, run_parameter_study, solve_parameter_optimization
-from solver.planar_leg_data import node_data
-from solver.planar_leg_nlp import ParameterNLP, derivative_matrix
+from solver import planar_leg
+from solver.planar_leg.data import node_data
+from solver.planar_leg.nlp import ParameterNLP, derivative_matrix
 from solver.problem import GaitData, ProblemError
 from solver.synthetic import make_problem
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
-#: The energy minimizer is weakly determined (see solver.planar_leg_optima): compare converged solutions.
+#: The energy minimizer is weakly determined (see solver.planar_leg.optima): compare converged solutions.
 TIGHT = 1e-10
 
 
@@ -45,7 +45,7 @@ def settings(**options):
 def test_problem_without_planar_leg_block_is_rejected_with_the_reason():
     data = GaitData.from_dict(make_problem())
     with pytest.raises(ProblemError) as error:
-        check_planar_leg_problem(data)
+        planar_leg.check(data)
     assert error.value.field == "planar_leg"
     assert "required" in error.value.reason
 
@@ -62,7 +62,7 @@ def test_malformed_planar_leg_block_is_rejected(raw, mutate, words):
     broken = copy.deepcopy(raw)
     mutate(broken["planar_leg"])
     with pytest.raises(ProblemError) as error:
-        check_planar_leg_problem(GaitData.from_dict(broken))
+        planar_leg.check(GaitData.from_dict(broken))
     assert error.value.field == "planar_leg"
     assert words in error.value.reason
 
@@ -70,7 +70,7 @@ def test_malformed_planar_leg_block_is_rejected(raw, mutate, words):
 def test_missing_joint_angles_are_rejected(raw):
     broken = {k: v for k, v in raw.items() if k != "joint_angles"}
     with pytest.raises(ProblemError) as error:
-        check_planar_leg_problem(GaitData.from_dict(broken))
+        planar_leg.check(GaitData.from_dict(broken))
     assert error.value.field == "joint_angles"
 
 
@@ -143,7 +143,7 @@ def solutions(data):
     for cost in COSTS:
         for guess in ("zero", "static"):
             for coordinates in ("generalized", "natural"):
-                out[cost, guess, coordinates] = solve_parameter_optimization(
+                out[cost, guess, coordinates] = planar_leg.solve(
                     data, settings(cost=cost, initial_guess=guess, coordinates=coordinates, tolerance=TIGHT))
     return out
 
@@ -185,11 +185,11 @@ def test_mechanical_energy_objective_is_the_smoothed_integral_of_muscle_power(so
 
 def test_exact_energy_minimizer_is_not_unique_and_the_smoothed_one_lies_in_its_set(data):
     """The paper's question has a simple answer for the energy cost: the minimizer is a set, not a point."""
-    from solver.planar_leg import build_problem
-    from solver.planar_leg_optima import energy_optimum_summary
+    from solver.planar_leg.optimize import build_problem
+    from solver.planar_leg.optima import energy_optimum_summary
 
     chosen = settings(nodes=13, tolerance=TIGHT)
-    result = solve_parameter_optimization(data, chosen)
+    result = planar_leg.solve(data, chosen)
     problem, _, _ = build_problem(data, chosen)
     summary = energy_optimum_summary(problem, result.extra["joint_torques"], result.tendon_forces, result.muscles)
     assert summary["nodes_with_nonunique_forces"] == 13
@@ -201,7 +201,7 @@ def test_exact_energy_minimizer_is_not_unique_and_the_smoothed_one_lies_in_its_s
 
 
 def test_activation_dynamics_keeps_excitations_in_bounds_and_agrees_between_systems(data):
-    results = {c: solve_parameter_optimization(data, settings(activation_dynamics=True, coordinates=c,
+    results = {c: planar_leg.solve(data, settings(activation_dynamics=True, coordinates=c,
                                                               initial_guess="zero", tolerance=TIGHT))
                for c in ("generalized", "natural")}
     fmax = data.muscle_array("max_isometric_force")
@@ -233,7 +233,7 @@ def test_api_solve_returns_the_common_result_keys(raw):
 
 def test_study_reports_both_coordinate_systems(data):
     lines = []
-    study = run_parameter_study(data, {"nodes": 21}, lines.append)
+    study = planar_leg.study(data, {"nodes": 21}, lines.append)
     assert [row["coordinates"] for row in study["rows"]] == ["generalized", "natural"]
     assert study["rows"][0]["n_variables"] == 21 * 11 and study["rows"][1]["n_variables"] == 21 * 14
     assert study["max_force_difference_over_fmax"] <= 1e-4
@@ -249,7 +249,7 @@ def test_progress_callback_sees_iterations_and_can_stop_the_solve(data):
         seen.append(info)
         return info.iteration >= 5
 
-    result = solve_parameter_optimization(data, settings(nodes=21), stop_at_five)
+    result = planar_leg.solve(data, settings(nodes=21), stop_at_five)
     assert not result.converged and result.solver_status == "User_Requested_Stop"
     assert [i.iteration for i in seen] == list(range(6))
     assert all(np.isfinite(i.objective) for i in seen)

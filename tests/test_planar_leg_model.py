@@ -9,9 +9,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver.planar_leg_data import node_data
-from solver.planar_leg_model import GeneralizedModel, LegGeometry, Segment, joint_to_generalized, leg_geometry
-from solver.planar_leg_natural import NaturalModel
+from solver.planar_leg.data import node_data
+from solver.planar_leg.model import GeneralizedModel, LegGeometry, Segment, joint_to_generalized, leg_geometry
+from solver.planar_leg.natural import NaturalModel
 from solver.problem import GaitData
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"

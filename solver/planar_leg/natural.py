@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .planar_leg_model import LegGeometry
+from .model import LegGeometry
 
 PERP = np.array([[0.0, -1.0], [1.0, 0.0]])
 #: Constraint multipliers, in order, as the result's note describes them.

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linprog
 
-from .planar_leg_nlp import ParameterNLP
+from .nlp import ParameterNLP
 
 #: Relative slack on the node's optimal cost when exploring the optimal face.
 COST_SLACK = 1e-9

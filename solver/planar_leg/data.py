@@ -16,8 +16,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .planar_leg_model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
-from .problem import GaitData, ProblemError
+from .model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
+from ..problem import GaitData, ProblemError
 
 #: Joint coordinates of the planar leg, by the prefix of their OpenSim names, in model order.
 DOF_PREFIXES = ("hip_flexion", "knee_angle", "ankle_angle")
@@ -53,7 +53,7 @@ def dof_order(data: GaitData) -> list[int]:
     return order
 
 
-def check_planar_leg_problem(data: GaitData) -> None:
+def check(data: GaitData) -> None:
     """ProblemError('planar_leg', reason) unless the data hold a usable planar-leg block and kinematics."""
     block = data.extra.get(BLOCK)
     if block is None:
@@ -147,7 +147,7 @@ def _sampler(time: np.ndarray, nodes: np.ndarray):
 
 def node_data(data: GaitData, n_nodes: int) -> tuple[NodeData, LegGeometry]:
     """The data at ``n_nodes`` uniform nodes, and the rigid leg geometry."""
-    check_planar_leg_problem(data)
+    check(data)
     block = data.extra[BLOCK]
     order = dof_order(data)
     nodes = np.linspace(data.time[0], data.time[-1], n_nodes)

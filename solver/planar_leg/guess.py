@@ -13,8 +13,8 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
-from .planar_leg_nlp import ParameterNLP
-from .progress import IterationCallback, ProgressCallback
+from .nlp import ParameterNLP
+from ..progress import IterationCallback, ProgressCallback
 
 
 MU_INIT = 1e-3

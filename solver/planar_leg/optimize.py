@@ -1,23 +1,5 @@
-"""Inverse-dynamics parameter optimization of a planar leg in generalized and natural coordinates.
-
-The method of "Optimization solutions depend on the choice of coordinate system": the muscle
-forces at K nodes spread uniformly over the motion are the design variables, and the equations
-of motion at each node, written with the measured kinematics, are linear equality constraints
-(one block per node). Two coordinate systems describe the same rigid leg (thigh, shank, foot;
-the knee fixed in the thigh frame):
-
-- ``generalized``: q = (x_H, y_H, phi1, phi2, phi3); per node the two hip reaction forces and the
-  M muscle forces (2 + M variables) and 5 equations. 61 nodes, 9 muscles: 671 / 305.
-- ``natural``: x, y of hip, knee, ankle and MTP; per node 5 multipliers and M forces (5 + M) and
-  8 equations. 61 nodes, 9 muscles: 854 / 488.
-
-Bounds ``0 <= a <= 1`` on activations from the inverted rigid-tendon contraction dynamics, or
-with ``activation_dynamics`` also ``0 <= e <= 1`` on the excitations of the seed activation
-dynamics. Costs: ``mechanical-energy`` (integral of sum |F v_MT| dt in J, |P| smoothed as
-sqrt(P^2 + eps^2) - eps with eps = 1e-3 W, see :mod:`solver.planar_leg_nlp`),
-``activations-squared`` and ``forces-squared`` (integrals of sum a^2 and sum (F/Fmax)^2, in s).
-Modules: model (generalized), natural (natural coordinates), data (checks and nodes), nlp
-(layout, constraints, costs), solve (IPOPT and initial guesses); this one holds the entry points.
+"""The planar leg's entry points: build the NLP, solve it into a :class:`~solver.result.Result`, and
+the seed paper's table over both coordinate systems (see the package docstring for the method).
 """
 
 from __future__ import annotations
@@ -27,20 +9,18 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .options import PARAMETER_OPTIMIZATION, check_options
-from .planar_leg_data import NodeData, check_planar_leg_problem, node_data
-from .planar_leg_model import LegGeometry
-from .planar_leg_natural import MULTIPLIER_NOTE
-from .planar_leg_nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
-from .planar_leg_optima import energy_optimum_summary
-from .planar_leg_solve import initial_guess, run_ipopt
-from .problem import GaitData
-from .progress import ProgressCallback
-from .ipopt import status_from_ipopt
-from .result import Result, SolveStats
+from ..options import PARAMETER_OPTIMIZATION, check_options
+from ..problem import GaitData
+from ..progress import ProgressCallback
+from ..ipopt import status_from_ipopt
+from ..result import Result, SolveStats
+from .data import NodeData, check, node_data
+from .guess import initial_guess, run_ipopt
+from .model import LegGeometry
+from .natural import MULTIPLIER_NOTE
+from .nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
+from .optima import energy_optimum_summary
 
-__all__ = ["check", "solve", "study", "check_planar_leg_problem", "solve_parameter_optimization",
-           "run_parameter_study", "build_problem"]
 
 REACTION_NOTE = ("hip reaction force (N) of the pelvis on the thigh, [F_x, F_y] per node, ground frame "
                  "(x anterior, y up)")
@@ -66,7 +46,7 @@ def build_problem(data: GaitData, settings: Mapping[str, Any]) -> tuple[Paramete
     return problem, nodes, geometry
 
 
-def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
+def solve(data: GaitData, settings: Mapping[str, Any],
                                  on_iteration: ProgressCallback | None = None) -> Result:
     """Solve with checked settings (``check_options('parameter-optimization', ...)``); never raises for numerics."""
     start = time.perf_counter()
@@ -139,7 +119,7 @@ def _objective_note(cost: str) -> str:
     return "integral over the nodes (trapezoidal) of sum_m (F_m / Fmax_m)^2 (s)"
 
 
-def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None,
+def study(data: GaitData, options: Mapping[str, Any] | None = None,
                         report: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The paper's table: per coordinate system the number of variables and equations, the cost, the solve
     time from the zero and the static guess and with activation dynamics from the static guess; plus the
@@ -149,18 +129,18 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
     ``initial_guess`` and ``activation_dynamics`` are set by the study. The tolerance defaults to
     ``STUDY_TOLERANCE`` (1e-10): at 1e-6 the weakly determined energy minimizer is ~2% Fmax off.
     For the mechanical-energy cost, ``energy_minimizer`` tells how far the exact minimizer is from
-    unique (see :mod:`solver.planar_leg_optima`).
+    unique (see :mod:`solver.planar_leg.optima`).
     """
     say = report or (lambda message: None)
     given = {k: v for k, v in dict(options or {}).items()
              if k not in ("coordinates", "initial_guess", "activation_dynamics")}
     base = check_options(PARAMETER_OPTIMIZATION, {"tolerance": STUDY_TOLERANCE, **given})
-    check_planar_leg_problem(data)
+    check(data)
     runs: dict[tuple[str, str, bool], Result] = {}
     for coordinates in ("generalized", "natural"):
         for guess, dynamics in (("zero", False), ("static", False), ("static", True)):
             settings = {**base, "coordinates": coordinates, "initial_guess": guess, "activation_dynamics": dynamics}
-            result = solve_parameter_optimization(data, settings)
+            result = solve(data, settings)
             runs[coordinates, guess, dynamics] = result
             say(f"{coordinates:11s} guess={guess:6s} activation_dynamics={str(dynamics):5s} "
                 f"{result.solver_status}: {result.objective:.6g} {result.objective_unit} in "
@@ -227,7 +207,3 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
             f"{summary['max_range_over_fmax']:.2f} Fmax)")
     return out
 
-
-check = check_planar_leg_problem
-solve = solve_parameter_optimization
-study = run_parameter_study

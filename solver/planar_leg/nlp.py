@@ -35,7 +35,7 @@ The exact energy (|P| unsmoothed) is piecewise linear in the forces and its mini
 unique: any force distribution among the shortening muscles that balances the torques costs
 the same, since sum_m F_m v_MT,m = -q'.tau is fixed. The smoothing makes the minimizer unique
 (strictly convex cost), but weakly determined: at IPOPT tol 1e-6 the forces are ~2% Fmax from
-the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.planar_leg_optima`.
+the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.planar_leg.optima`.
 """
 
 from __future__ import annotations
@@ -45,11 +45,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import muscle as mm
-from .planar_leg_data import NodeData
-from .planar_leg_model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
-from .planar_leg_natural import NaturalModel
-from .problem import MuscleParameters
+from .. import muscle as mm
+from .data import NodeData
+from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
+from .natural import NaturalModel
+from ..problem import MuscleParameters
 
 #: eps (W) of the smoothed |power| sqrt(P^2 + eps^2) - eps.
 POWER_SMOOTHING = 1e-3
