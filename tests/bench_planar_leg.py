@@ -120,7 +120,7 @@ def optima(data: GaitData, nodes: int) -> None:
             print(f" eps {eps:g} W instead: exact energy {other.extra['mechanical_energy_J']:.6f} J, "
                   f"forces move by up to "
                   f"{np.max(np.abs(other.tendon_forces - result.tendon_forces) / fmax):.3f} Fmax "
-                  f"({other.stats['iterations']} iterations)")
+                  f"({other.stats.iterations} iterations)")
     finally:
         nlp_module.POWER_SMOOTHING = default
 
@@ -130,7 +130,6 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
     from scipy.interpolate import CubicSpline
 
     from solver.planar_leg.nlp import ParameterNLP
-    from solver.planar_leg.guess import run_ipopt
 
     settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
     _, node, geometry = build_problem(data, settings)
@@ -139,13 +138,12 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
     spline = CubicSpline(data.time, points, axis=0)
     problem = ParameterNLP(node, geometry, data.muscles, "natural", "mechanical-energy",
                            natural_kinematics=(spline(node.time), spline(node.time, 2)))
-    nlp, bounds = problem.build()
-    _, stats = run_ipopt(nlp, bounds, np.zeros(problem.n_variables), settings)
+    outcome = problem.solve(np.zeros(problem.n_variables), settings)
     consistent = planar_leg.solve(data, {**settings, "coordinates": "generalized"})
     _, torques = problem.inverse_dynamics()
     gap = np.abs(torques - consistent.extra["joint_torques"]).max(axis=0)
     print(f"\nnatural coordinates from the measured joint centres (not derived from the generalized ones): "
-          f"{stats['objective']:.4f} J ({stats['solver_status']}) vs generalized {consistent.objective:.4f} J; "
+          f"{outcome.f * problem.objective_scale:.4f} J ({outcome.ipopt_status}) vs generalized {consistent.objective:.4f} J; "
           f"joint torques differ by up to", {d: round(float(v), 3) for d, v in zip(node.dofs, gap)}, "N*m")
 
 

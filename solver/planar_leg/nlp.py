@@ -27,9 +27,10 @@ without inverting the dynamics inside the NLP. Costs, time integrals by the trap
     forces-squared:       sum_k w_k sum_m (F / Fmax)^2   (s)
 
 The smoothed energy lies within ``eps * M * duration`` below the exact integral of |F v_MT|.
-IPOPT sees the objective times :attr:`ParameterNLP.objective_scale` (1 for the energy in J,
-1e4 / duration for the two dimensionless costs, whose gradients are otherwise ~1e-2 and leave
-the forces inexact by ~1e-4 Fmax at tolerance 1e-6).
+IPOPT sees the objective divided by :attr:`ParameterNLP.objective_scale` (the shared convention
+of :func:`solver.ipopt.solve_nlp`: cost = f * objective_scale; 1 for the energy in J, duration / 1e4
+for the two dimensionless costs, whose gradients are otherwise ~1e-2 and leave the forces inexact
+by ~1e-4 Fmax at tolerance 1e-6). IPOPT runs with a small monotone barrier, ``IPOPT_EXTRA``.
 
 The exact energy (|P| unsmoothed) is piecewise linear in the forces and its minimizer is not
 unique: any force distribution among the shortening muscles that balances the torques costs
@@ -41,11 +42,14 @@ the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.pl
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 import casadi as ca
 import numpy as np
 
 from .. import muscle as mm
+from ..ipopt import IpoptOutcome, solve_nlp
+from ..progress import ProgressCallback
 from .data import NodeData
 from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
 from .natural import NaturalModel
@@ -54,6 +58,11 @@ from ..problem import MuscleParameters
 #: eps (W) of the smoothed |power| sqrt(P^2 + eps^2) - eps.
 POWER_SMOOTHING = 1e-3
 COST_UNITS = {"mechanical-energy": "J", "activations-squared": "s", "forces-squared": "s"}
+#: IPOPT options over the shared ones: IPOPT's own monotone barrier, started at 1e-3 instead of 0.1.
+#: On the near-linear energy cost, with activation dynamics from the static guess at tol 1e-10, this
+#: takes 397 iterations where mu_init 0.1 takes 1159 and the shared adaptive strategy 2327 (566 vs
+#: 151 from the zero guess); it changes nothing measurable for the quadratic costs.
+IPOPT_EXTRA: dict[str, Any] = {"mu_strategy": "monotone", "mu_init": 1e-3}
 
 
 @dataclass(frozen=True)
@@ -121,9 +130,11 @@ class ParameterNLP:
         self.block = self.n_extra + self.n_muscles
         self.n_variables = self.n_nodes * self.block
         self.n_equations = self.n_nodes * (5 if coordinates == "generalized" else 8)
+        #: The equations, and with activation dynamics one excitation-bound row per muscle and node.
+        self.n_constraints = self.n_equations + (self.n_nodes * self.n_muscles if activation_dynamics else 0)
         self.weight = geometry.weight
         duration = float(nodes.time[-1] - nodes.time[0])
-        self.objective_scale = 1.0 if cost == "mechanical-energy" else 1e4 / duration
+        self.objective_scale = 1.0 if cost == "mechanical-energy" else duration / 1e4
         self.max_force = np.array([m.max_isometric_force for m in muscles])
         self.state = muscle_state(nodes, muscles)
         self.generalized = GeneralizedModel(geometry)
@@ -199,8 +210,16 @@ class ParameterNLP:
             ubg.append(np.ones(self.n_nodes * self.n_muscles))
         lbx = np.hstack([np.full((self.n_nodes, self.n_extra), -np.inf), low]).ravel()
         ubx = np.hstack([np.full((self.n_nodes, self.n_extra), np.inf), high]).ravel()
-        nlp = {"x": x, "f": objective * self.objective_scale, "g": ca.vertcat(*rows)}
+        nlp = {"x": x, "f": objective / self.objective_scale, "g": ca.vertcat(*rows)}
         return nlp, {"lbx": lbx, "ubx": ubx, "lbg": np.hstack(lbg), "ubg": np.hstack(ubg)}
+
+    def solve(self, x0: np.ndarray, settings: Mapping[str, Any], on_iteration: ProgressCallback | None = None
+              ) -> IpoptOutcome:
+        """Build and run IPOPT from x0 through the shared door; the cost (J or s) is ``f * objective_scale``."""
+        nlp, bounds = self.build()
+        return solve_nlp(nlp["x"], nlp["f"], nlp["g"], x0, bounds["lbx"], bounds["ubx"], bounds["lbg"], bounds["ubg"],
+                         settings, on_iteration, objective_scale=self.objective_scale, ipopt_extra=IPOPT_EXTRA,
+                         name="planar_leg")
 
     # --- post-processing ------------------------------------------------------------------------
 

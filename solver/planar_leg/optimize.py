@@ -12,10 +12,9 @@ import numpy as np
 from ..options import PARAMETER_OPTIMIZATION, check_options
 from ..problem import GaitData
 from ..progress import ProgressCallback
-from ..ipopt import status_from_ipopt
 from ..result import Result, SolveStats
 from .data import NodeData, check, node_data
-from .guess import initial_guess, run_ipopt
+from .guess import initial_guess
 from .model import LegGeometry
 from .natural import MULTIPLIER_NOTE
 from .nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
@@ -46,27 +45,26 @@ def build_problem(data: GaitData, settings: Mapping[str, Any]) -> tuple[Paramete
     return problem, nodes, geometry
 
 
-def solve(data: GaitData, settings: Mapping[str, Any],
-                                 on_iteration: ProgressCallback | None = None) -> Result:
+def solve(data: GaitData, settings: Mapping[str, Any], on_iteration: ProgressCallback | None = None) -> Result:
     """Solve with checked settings (``check_options('parameter-optimization', ...)``); never raises for numerics."""
     start = time.perf_counter()
     settings = dict(settings)
     problem, nodes, _ = build_problem(data, settings)
-    nlp, bounds = problem.build()
     x0, guess_stats = initial_guess(problem, settings["initial_guess"], settings)
-    x, stats = run_ipopt(nlp, bounds, x0, settings, on_iteration, objective_scale=problem.objective_scale)
-    extra_forces, forces = problem.decode(x)
+    outcome = problem.solve(x0, settings, on_iteration)
+    extra_forces, forces = problem.decode(outcome.x)
     _, id_torques = problem.inverse_dynamics()
     activations = problem.activations(forces)
     state = problem.state
     lopt = data.muscle_array("optimal_fiber_length")
     vmax = data.muscle_array("max_contraction_velocity")
     muscle_torques = np.einsum("kdm,km->kd", nodes.moment_arms, forces)
-    n_inequalities = int(nlp["g"].numel()) - problem.n_equations
+    n_inequalities = problem.n_constraints - problem.n_equations
     result_stats = SolveStats(
-        iterations=stats["iterations"], solve_seconds=stats["solve_seconds"],
+        iterations=outcome.iterations, solve_seconds=outcome.solve_seconds,
         total_seconds=time.perf_counter() - start, n_variables=problem.n_variables,
-        n_constraints=int(nlp["g"].numel()), max_torque_error=float(np.max(np.abs(muscle_torques - id_torques))),
+        n_constraints=problem.n_constraints, max_torque_error=float(np.max(np.abs(muscle_torques - id_torques))),
+        build_seconds=outcome.build_seconds,
         extra={"initial_guess_seconds": guess_stats["seconds"], "n_equality_constraints": problem.n_equations,
                "n_inequality_constraints": n_inequalities,
                **{k: v for k, v in guess_stats.items() if k != "seconds"}})
@@ -88,9 +86,9 @@ def solve(data: GaitData, settings: Mapping[str, Any],
         extra["power_smoothing_W"] = POWER_SMOOTHING
     return Result(
         method=PARAMETER_OPTIMIZATION,
-        status=status_from_ipopt(stats["solver_status"]),
-        solver_status=stats["solver_status"],
-        objective=stats["objective"],
+        status=outcome.status,
+        solver_status=outcome.ipopt_status,
+        objective=outcome.f * problem.objective_scale,
         objective_unit=COST_UNITS[settings["cost"]],
         time=nodes.time,
         dofs=list(nodes.dofs),
@@ -120,7 +118,7 @@ def _objective_note(cost: str) -> str:
 
 
 def study(data: GaitData, options: Mapping[str, Any] | None = None,
-                        report: Callable[[str], None] | None = None) -> dict[str, Any]:
+          report: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The paper's table: per coordinate system the number of variables and equations, the cost, the solve
     time from the zero and the static guess and with activation dynamics from the static guess; plus the
     largest difference between the two systems' muscle forces.
