@@ -132,18 +132,19 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
     from solver.planar_leg.nlp import ParameterNLP
 
     settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
-    _, node, geometry = build_problem(data, settings)
+    derived, node, geometry = build_problem(data, settings)
     centres = raw["planar_leg"]["joint_positions"]
     points = np.hstack([np.asarray(centres[k]) for k in ("hip_center", "knee_center", "ankle_center", "mtp")])
     spline = CubicSpline(data.time, points, axis=0)
-    problem = ParameterNLP(node, geometry, data.muscles, "natural", "mechanical-energy",
+    problem = ParameterNLP(node, geometry, derived.muscles, "natural", "mechanical-energy",
                            natural_kinematics=(spline(node.time), spline(node.time, 2)))
     outcome = problem.solve(np.zeros(problem.n_variables), settings)
+    cost = outcome.f * problem.objective_scale
     consistent = planar_leg.solve(data, {**settings, "coordinates": "generalized"})
     _, torques = problem.inverse_dynamics()
     gap = np.abs(torques - consistent.extra["joint_torques"]).max(axis=0)
     print(f"\nnatural coordinates from the measured joint centres (not derived from the generalized ones): "
-          f"{outcome.f * problem.objective_scale:.4f} J ({outcome.ipopt_status}) vs generalized {consistent.objective:.4f} J; "
+          f"{cost:.4f} J ({outcome.ipopt_status}) vs generalized {consistent.objective:.4f} J; "
           f"joint torques differ by up to", {d: round(float(v), 3) for d, v in zip(node.dofs, gap)}, "N*m")
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from solver import muscle as mm
+from solver.muscle_set import MuscleSet
 from solver.options import check_options
 from solver import planar_leg
 from solver.planar_leg.data import node_data
@@ -79,7 +80,7 @@ def test_missing_joint_angles_are_rejected(raw):
 @pytest.mark.parametrize("coordinates, n_variables, n_equations", [("generalized", 671, 305), ("natural", 854, 488)])
 def test_variable_and_constraint_counts_at_61_nodes(data, coordinates, n_variables, n_equations):
     nodes, geometry = node_data(data, 61)
-    problem = ParameterNLP(nodes, geometry, data.muscles, coordinates, "mechanical-energy")
+    problem = ParameterNLP(nodes, geometry, MuscleSet.from_data(data, settings()), coordinates, "mechanical-energy")
     nlp, bounds = problem.build()
     assert nlp["x"].numel() == problem.n_variables == n_variables
     assert nlp["g"].numel() == problem.n_equations == n_equations
@@ -105,7 +106,7 @@ def test_nodes_coincide_with_frames_at_61_and_are_interpolated_otherwise(data):
 
 def test_activation_inversion_round_trips_with_the_forward_muscle_model(data):
     nodes, geometry = node_data(data, 61)
-    problem = ParameterNLP(nodes, geometry, data.muscles, "generalized", "mechanical-energy")
+    problem = ParameterNLP(nodes, geometry, MuscleSet.from_data(data, settings()), "generalized", "mechanical-energy")
     state = problem.state
     sin_alpha0 = np.sin(data.muscle_array("pennation_angle_at_optimal"))
     activation = np.random.default_rng(5).uniform(0, 1, size=state.slope.shape)

@@ -16,8 +16,9 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
+from ..collocation import trapezoid_weights
 from ..problem import GaitData, ProblemError
+from .model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
 
 #: Joint coordinates of the planar leg, by the prefix of their OpenSim names, in model order.
 DOF_PREFIXES = ("hip_flexion", "knee_angle", "ankle_angle")
@@ -125,11 +126,7 @@ class NodeData:
     @property
     def quadrature_weights(self) -> np.ndarray:
         """Trapezoidal weights (s) of a time integral over the nodes."""
-        step = np.diff(self.time)
-        w = np.zeros(self.n_nodes)
-        w[:-1] += step / 2
-        w[1:] += step / 2
-        return w
+        return trapezoid_weights(self.time)
 
 
 def _sampler(time: np.ndarray, nodes: np.ndarray):

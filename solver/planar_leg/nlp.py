@@ -49,11 +49,11 @@ import numpy as np
 
 from .. import muscle as mm
 from ..ipopt import IpoptOutcome, solve_nlp
+from ..muscle_set import MuscleSet
 from ..progress import ProgressCallback
 from .data import NodeData
 from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
 from .natural import NaturalModel
-from ..problem import MuscleParameters
 
 #: eps (W) of the smoothed |power| sqrt(P^2 + eps^2) - eps.
 POWER_SMOOTHING = 1e-3
@@ -83,14 +83,15 @@ class MuscleState:
         return -self.offset / self.slope, (1.0 - self.offset) / self.slope
 
 
-def muscle_state(nodes: NodeData, muscles: tuple[MuscleParameters, ...]) -> MuscleState:
-    """Fiber length, velocity and pennation from the muscle-tendon kinematics (rigid tendon)."""
-    par = {k: np.array([getattr(m, k) for m in muscles]) for k in
-           ("optimal_fiber_length", "tendon_slack_length", "pennation_angle_at_optimal", "max_contraction_velocity")}
-    sin_alpha0 = np.sin(par["pennation_angle_at_optimal"])
+def muscle_state(nodes: NodeData, muscles: MuscleSet) -> MuscleState:
+    """Fiber length, velocity and pennation from the muscle-tendon kinematics (rigid tendon).
+
+    The node arrays are [K, M], so the muscle set's [M, 1] columns enter as [1, M] rows.
+    """
+    sin_alpha0 = muscles.sin_alpha0.T
     length, velocity, cos_alpha = mm.rigid_tendon_state(
-        nodes.muscle_tendon_lengths, nodes.muscle_tendon_velocities, par["optimal_fiber_length"],
-        par["tendon_slack_length"], sin_alpha0, par["max_contraction_velocity"])
+        nodes.muscle_tendon_lengths, nodes.muscle_tendon_velocities, muscles.optimal_fiber_length.T,
+        muscles.tendon_slack_length.T, sin_alpha0, muscles.max_contraction_velocity.T)
     offset = mm.activation_from_force(0.0, length, velocity, sin_alpha0)
     slope = mm.activation_from_force(1.0, length, velocity, sin_alpha0) - offset
     return MuscleState(length, velocity, cos_alpha, slope, offset)
@@ -110,7 +111,7 @@ def derivative_matrix(time: np.ndarray) -> np.ndarray:
 class ParameterNLP:
     """The NLP of one coordinate system, cost and activation-dynamics choice on given nodes."""
 
-    def __init__(self, nodes: NodeData, geometry: LegGeometry, muscles: tuple[MuscleParameters, ...],
+    def __init__(self, nodes: NodeData, geometry: LegGeometry, muscles: MuscleSet,
                  coordinates: str, cost: str, activation_dynamics: bool = False,
                  tau_a: float = mm.ACTIVATION_TIME_CONSTANT, tau_d: float = mm.DEACTIVATION_TIME_CONSTANT,
                  smoothing: float = mm.ACTIVATION_SMOOTHING,
@@ -125,7 +126,7 @@ class ParameterNLP:
         self.nodes, self.geometry, self.muscles = nodes, geometry, muscles
         self.coordinates, self.cost, self.activation_dynamics = coordinates, cost, activation_dynamics
         self.tau_a, self.tau_d, self.smoothing = tau_a, tau_d, smoothing
-        self.n_nodes, self.n_muscles = nodes.n_nodes, len(muscles)
+        self.n_nodes, self.n_muscles = nodes.n_nodes, muscles.size
         self.n_extra = 2 if coordinates == "generalized" else 5
         self.block = self.n_extra + self.n_muscles
         self.n_variables = self.n_nodes * self.block
@@ -135,7 +136,7 @@ class ParameterNLP:
         self.weight = geometry.weight
         duration = float(nodes.time[-1] - nodes.time[0])
         self.objective_scale = 1.0 if cost == "mechanical-energy" else duration / 1e4
-        self.max_force = np.array([m.max_isometric_force for m in muscles])
+        self.max_force = muscles.max_isometric_force.ravel()  # [M], against [K, M] node arrays
         self.state = muscle_state(nodes, muscles)
         self.generalized = GeneralizedModel(geometry)
         self.natural = NaturalModel(geometry) if coordinates == "natural" else None

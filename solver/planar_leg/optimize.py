@@ -9,6 +9,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from ..muscle_set import MuscleSet
 from ..options import PARAMETER_OPTIMIZATION, check_options
 from ..problem import GaitData
 from ..progress import ProgressCallback
@@ -39,7 +40,8 @@ PAPER_REFERENCE = {
 def build_problem(data: GaitData, settings: Mapping[str, Any]) -> tuple[ParameterNLP, NodeData, LegGeometry]:
     """The NLP of the settings' coordinates, cost and activation-dynamics choice."""
     nodes, geometry = node_data(data, settings["nodes"])
-    problem = ParameterNLP(nodes, geometry, data.muscles, settings["coordinates"], settings["cost"],
+    muscles = MuscleSet.from_data(data, dict(settings))
+    problem = ParameterNLP(nodes, geometry, muscles, settings["coordinates"], settings["cost"],
                            settings["activation_dynamics"], settings["activation_time_constant"],
                            settings["deactivation_time_constant"], settings["activation_smoothing"])
     return problem, nodes, geometry
@@ -56,8 +58,8 @@ def solve(data: GaitData, settings: Mapping[str, Any], on_iteration: ProgressCal
     _, id_torques = problem.inverse_dynamics()
     activations = problem.activations(forces)
     state = problem.state
-    lopt = data.muscle_array("optimal_fiber_length")
-    vmax = data.muscle_array("max_contraction_velocity")
+    lopt = problem.muscles.optimal_fiber_length.T
+    vmax = problem.muscles.max_contraction_velocity.T
     muscle_torques = np.einsum("kdm,km->kd", nodes.moment_arms, forces)
     n_inequalities = problem.n_constraints - problem.n_equations
     result_stats = SolveStats(
@@ -165,7 +167,7 @@ def study(data: GaitData, options: Mapping[str, Any] | None = None,
             "static_guess_seconds": static.stats.extra["initial_guess_seconds"],
             "converged": bool(zero.converged and static.converged and dyn.converged),
         })
-    fmax = data.muscle_array("max_isometric_force")
+    fmax = MuscleSet.from_data(data, base).max_isometric_force.ravel()
 
     def difference(key: tuple[str, bool]) -> float:
         a = runs["generalized", key[0], key[1]].tendon_forces
