@@ -21,12 +21,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from solver.options import check_options  # noqa: E402
+from shared_data import shared_path  # noqa: E402
 from solver import planar_leg  # noqa: E402
+from solver.options import check_options  # noqa: E402
 from solver.planar_leg.optimize import build_problem  # noqa: E402
 from solver.problem import GaitData  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
+DATA = shared_path("gait10dof18musc_legraise_r.json")
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
 TIME_KEYS = ("seconds_from_zero", "seconds_from_static", "seconds_activation_dynamics_from_static")
 

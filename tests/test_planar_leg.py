@@ -4,32 +4,31 @@ from __future__ import annotations
 
 import copy
 import json
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from shared_data import load_shared, needs_shared_data
 from solver import muscle as mm
+from solver import planar_leg
 from solver.muscle_set import MuscleSet
 from solver.options import check_options
-from solver import planar_leg
 from solver.planar_leg.data import node_data
 from solver.planar_leg.nlp import ParameterNLP, derivative_matrix
 from solver.problem import GaitData, ProblemError
 from solver.synthetic import make_problem
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
+LEG_RAISE = "gait10dof18musc_legraise_r.json"
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
 #: The energy minimizer is weakly determined (see solver.planar_leg.optima): compare converged solutions.
 TIGHT = 1e-10
 
 
-@pytest.fixture(scope="module")
-def raw():
-    if not DATA.exists():
-        pytest.skip(f"shared test data not found at {DATA}")
-    return json.loads(DATA.read_text())
+@pytest.fixture(scope="module", params=[pytest.param(LEG_RAISE, id="leg-raise", marks=needs_shared_data)])
+def raw(request):
+    """The shared leg-raise file; its marks (``shared_data``, skip where absent) go to every test using it."""
+    return load_shared(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -169,7 +168,6 @@ def test_solution_balances_the_inverse_dynamics_within_the_activation_bounds(sol
         result = solutions[cost, "static", coordinates]
         assert np.max(np.abs(result.muscle_torques - result.extra["joint_torques"])) < 1e-6
         assert result.activations.min() > -1e-6 and result.activations.max() < 1 + 1e-6
-        assert result.stats.solve_seconds < 10.0  # about 0.3 s; tests/bench_planar_leg.py measures it
 
 
 def test_hip_reaction_forces_equal_minus_the_hip_multipliers(solutions):
@@ -216,13 +214,13 @@ def test_activation_dynamics_keeps_excitations_in_bounds_and_agrees_between_syst
     gen, nat = results["generalized"], results["natural"]
     assert np.max(np.abs(gen.tendon_forces - nat.tendon_forces) / fmax) <= 1e-4
     assert nat.objective == pytest.approx(gen.objective, rel=1e-9)
-    assert gen.stats.solve_seconds < 30.0 and nat.stats.solve_seconds < 30.0  # ~1-3 s, see the benchmark
 
 
 def test_api_solve_returns_the_common_result_keys(raw):
     from solver.api import solve
 
-    result = solve(raw, "parameter-optimization", {"coordinates": "natural", "nodes": 31, "cost": "forces-squared"}).to_dict()
+    options = {"coordinates": "natural", "nodes": 31, "cost": "forces-squared"}
+    result = solve(raw, "parameter-optimization", options).to_dict()
     json.dumps(result)
     assert result["method"] == "parameter-optimization" and result["converged"]
     assert len(result["time"]) == 31 and result["reserve_torques"] is None

@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 import pytest
 
+from shared_data import load_shared, needs_shared_data
 from solver.planar_leg.data import node_data
 from solver.planar_leg.model import GeneralizedModel, LegGeometry, Segment, joint_to_generalized, leg_geometry
 from solver.planar_leg.natural import NaturalModel
 from solver.problem import GaitData
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait10dof18musc_legraise_r.json"
-needs_data = pytest.mark.skipif(not DATA.exists(), reason=f"shared test data not found at {DATA}")
+LEG_RAISE = "gait10dof18musc_legraise_r.json"
 
 
 def synthetic_geometry() -> LegGeometry:
@@ -31,25 +28,24 @@ def synthetic_geometry() -> LegGeometry:
     )
 
 
-@pytest.fixture(scope="module")
-def leg_raise():
-    if not DATA.exists():
-        pytest.skip(f"shared test data not found at {DATA}")
-    return json.loads(DATA.read_text())
+@pytest.fixture(scope="module", params=[pytest.param(LEG_RAISE, id="leg-raise", marks=needs_shared_data)])
+def leg_raise(request):
+    """The shared leg-raise file; its marks (``shared_data``, skip where absent) go to every test using it."""
+    return load_shared(request.param)
+
+
+@pytest.fixture(params=[pytest.param("synthetic"), pytest.param("leg-raise", marks=needs_shared_data)])
+def geometry(request):
+    """The synthetic leg, and the leg-raise file's rigid leg (``shared_data``)."""
+    if request.param == "synthetic":
+        return synthetic_geometry()
+    return leg_geometry(load_shared(LEG_RAISE)["planar_leg"])
 
 
 def per_joint(dofs, values) -> dict[str, float]:
     return {dof: round(float(v), 4) for dof, v in zip(dofs, values)}
 
 
-def geometries(leg_raise_available: bool = DATA.exists()):
-    out = [synthetic_geometry()]
-    if leg_raise_available:
-        out.append(leg_geometry(json.loads(DATA.read_text())["planar_leg"]))
-    return out
-
-
-@pytest.mark.parametrize("geometry", geometries(), ids=lambda g: f"L={g.lengths[0]:.4f}")
 def test_natural_mass_matrix_reproduces_generalized_kinetic_energy(geometry):
     gen, nat = GeneralizedModel(geometry), NaturalModel(geometry)
     rng = np.random.default_rng(1)
@@ -62,7 +58,6 @@ def test_natural_mass_matrix_reproduces_generalized_kinetic_energy(geometry):
     assert np.all(np.linalg.eigvalsh(nat.mass_matrix) > 0)
 
 
-@pytest.mark.parametrize("geometry", geometries(), ids=lambda g: f"L={g.lengths[0]:.4f}")
 def test_natural_kinematics_derived_from_generalized_satisfy_the_constraints(geometry):
     gen, nat = GeneralizedModel(geometry), NaturalModel(geometry)
     rng = np.random.default_rng(2)
@@ -77,7 +72,6 @@ def test_natural_kinematics_derived_from_generalized_satisfy_the_constraints(geo
         assert np.allclose(nat.torque_jacobian(p[k]) @ v[k], joint_rates, atol=1e-12)
 
 
-@pytest.mark.parametrize("geometry", geometries(), ids=lambda g: f"L={g.lengths[0]:.4f}")
 def test_inverse_dynamics_agree_between_coordinate_systems(geometry):
     gen, nat = GeneralizedModel(geometry), NaturalModel(geometry)
     rng = np.random.default_rng(3)
@@ -104,7 +98,6 @@ def test_leg_at_rest_hangs_from_the_hip_with_the_gravity_torques():
     assert np.allclose(torques[:, 2], foot.mass * 9.80665 * offset_x, rtol=1e-12)
 
 
-@needs_data
 def test_rigid_leg_inverse_dynamics_matches_opensim_up_to_the_moving_knee(leg_raise):
     """Rigid leg (knee fixed at its mean position in the thigh) vs the file's OpenSim torques, per joint."""
     data = GaitData.from_dict(leg_raise)
@@ -118,7 +111,6 @@ def test_rigid_leg_inverse_dynamics_matches_opensim_up_to_the_moving_knee(leg_ra
     assert error.max(axis=0) == pytest.approx([0.4632, 0.4570, 0.0028], abs=5e-4)
 
 
-@needs_data
 def test_leg_with_the_moving_knee_reproduces_opensim_torques(leg_raise):
     """With the knee centre k(knee angle) fitted to the file, the Lagrangian model matches OpenSim."""
     data = GaitData.from_dict(leg_raise)
@@ -143,7 +135,6 @@ def test_leg_with_the_moving_knee_reproduces_opensim_torques(leg_raise):
     assert np.all(error.max(axis=0) < [0.05, 0.02, 0.001])
 
 
-@needs_data
 def test_generalized_coordinates_rebuild_the_file_joint_centres(leg_raise):
     """Forward kinematics of the rigid leg vs the file's joint centres: off only by the knee's sliding (<= 1 cm)."""
     block = leg_raise["planar_leg"]
