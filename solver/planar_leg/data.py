@@ -5,13 +5,14 @@ frame (within 1e-9 s) the frame values are used as they are; otherwise each arra
 interpolated with a not-a-knot cubic spline. Joint velocities and accelerations come from the
 file's ``joint_velocities``/``joint_accelerations`` when present, else from the derivatives of
 the spline through ``joint_angles``. Muscle-tendon velocities are ``v_MT = -sum_d r_d q'_d``
-(r = -dL/dq).
+(r = -dL/dq). Not :func:`solver.inputs.sample_inputs`, which splines even at the frames, takes
+v_MT = dlMT/dt and samples neither the joint angles nor the hip path this model is driven by.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -129,7 +130,8 @@ class NodeData:
         return trapezoid_weights(self.time)
 
 
-def _sampler(time: np.ndarray, nodes: np.ndarray):
+def _sampler(time: np.ndarray, nodes: np.ndarray) -> Callable[..., np.ndarray]:
+    """sample(values [frames, ...], derivative=0) -> values at the nodes."""
     frames = np.searchsorted(time, nodes - 1e-9).clip(0, time.size - 1)
     on_frames = np.all(np.abs(time[frames] - nodes) < 1e-9)
 
