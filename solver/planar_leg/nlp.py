@@ -61,7 +61,9 @@ COST_UNITS = {"mechanical-energy": "J", "activations-squared": "s", "forces-squa
 #: IPOPT options over the shared ones: IPOPT's own monotone barrier, started at 1e-3 instead of 0.1.
 #: On the near-linear energy cost, with activation dynamics from the static guess at tol 1e-10, this
 #: takes 397 iterations where mu_init 0.1 takes 1159 and the shared adaptive strategy 2327 (566 vs
-#: 151 from the zero guess); it changes nothing measurable for the quadratic costs.
+#: 151 from the zero guess); it changes nothing measurable for the quadratic costs. The shared
+#: constr_viol_tol (tol / 100) also caps IPOPT's bound relaxation (1e-8 by default), so at tol 1e-10
+#: 0 <= a <= 1 holds to 1e-12: the costs are 1e-7 to 4e-7 (relative) above IPOPT's default settings'.
 IPOPT_EXTRA: dict[str, Any] = {"mu_strategy": "monotone", "mu_init": 1e-3}
 
 
