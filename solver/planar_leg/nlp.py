@@ -27,33 +27,44 @@ without inverting the dynamics inside the NLP. Costs, time integrals by the trap
     forces-squared:       sum_k w_k sum_m (F / Fmax)^2   (s)
 
 The smoothed energy lies within ``eps * M * duration`` below the exact integral of |F v_MT|.
-IPOPT sees the objective times :attr:`ParameterNLP.objective_scale` (1 for the energy in J,
-1e4 / duration for the two dimensionless costs, whose gradients are otherwise ~1e-2 and leave
-the forces inexact by ~1e-4 Fmax at tolerance 1e-6).
+IPOPT sees the objective divided by :attr:`ParameterNLP.objective_scale` (the shared convention
+of :func:`solver.ipopt.solve_nlp`: cost = f * objective_scale; 1 for the energy in J, duration / 1e4
+for the two dimensionless costs, whose gradients are otherwise ~1e-2 and leave the forces inexact
+by ~1e-4 Fmax at tolerance 1e-6). IPOPT runs with a small monotone barrier, ``IPOPT_EXTRA``.
 
 The exact energy (|P| unsmoothed) is piecewise linear in the forces and its minimizer is not
 unique: any force distribution among the shortening muscles that balances the torques costs
 the same, since sum_m F_m v_MT,m = -q'.tau is fixed. The smoothing makes the minimizer unique
 (strictly convex cost), but weakly determined: at IPOPT tol 1e-6 the forces are ~2% Fmax from
-the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.planar_leg_optima`.
+the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.planar_leg.optima`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 import casadi as ca
 import numpy as np
 
-from . import muscle as mm
-from .planar_leg_data import NodeData
-from .planar_leg_model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
-from .planar_leg_natural import NaturalModel
-from .problem import MuscleParameters
+from .. import muscle as mm
+from ..ipopt import IpoptOutcome, solve_nlp
+from ..muscle_set import MuscleSet
+from ..progress import ProgressCallback
+from .data import NodeData
+from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
+from .natural import NaturalModel
 
 #: eps (W) of the smoothed |power| sqrt(P^2 + eps^2) - eps.
 POWER_SMOOTHING = 1e-3
 COST_UNITS = {"mechanical-energy": "J", "activations-squared": "s", "forces-squared": "s"}
+#: IPOPT options over the shared ones: IPOPT's own monotone barrier, started at 1e-3 instead of 0.1.
+#: On the near-linear energy cost, with activation dynamics from the static guess at tol 1e-10, this
+#: takes 397 iterations where mu_init 0.1 takes 1159 and the shared adaptive strategy 2327 (566 vs
+#: 151 from the zero guess); it changes nothing measurable for the quadratic costs. The shared
+#: constr_viol_tol (tol / 100) also caps IPOPT's bound relaxation (1e-8 by default), so at tol 1e-10
+#: 0 <= a <= 1 holds to 1e-12: the costs are 1e-7 to 4e-7 (relative) above IPOPT's default settings'.
+IPOPT_EXTRA: dict[str, Any] = {"mu_strategy": "monotone", "mu_init": 1e-3}
 
 
 @dataclass(frozen=True)
@@ -74,14 +85,15 @@ class MuscleState:
         return -self.offset / self.slope, (1.0 - self.offset) / self.slope
 
 
-def muscle_state(nodes: NodeData, muscles: tuple[MuscleParameters, ...]) -> MuscleState:
-    """Fiber length, velocity and pennation from the muscle-tendon kinematics (rigid tendon)."""
-    par = {k: np.array([getattr(m, k) for m in muscles]) for k in
-           ("optimal_fiber_length", "tendon_slack_length", "pennation_angle_at_optimal", "max_contraction_velocity")}
-    sin_alpha0 = np.sin(par["pennation_angle_at_optimal"])
+def muscle_state(nodes: NodeData, muscles: MuscleSet) -> MuscleState:
+    """Fiber length, velocity and pennation from the muscle-tendon kinematics (rigid tendon).
+
+    The node arrays are [K, M], so the muscle set's [M, 1] columns enter as [1, M] rows.
+    """
+    sin_alpha0 = muscles.sin_alpha0.T
     length, velocity, cos_alpha = mm.rigid_tendon_state(
-        nodes.muscle_tendon_lengths, nodes.muscle_tendon_velocities, par["optimal_fiber_length"],
-        par["tendon_slack_length"], sin_alpha0, par["max_contraction_velocity"])
+        nodes.muscle_tendon_lengths, nodes.muscle_tendon_velocities, muscles.optimal_fiber_length.T,
+        muscles.tendon_slack_length.T, sin_alpha0, muscles.max_contraction_velocity.T)
     offset = mm.activation_from_force(0.0, length, velocity, sin_alpha0)
     slope = mm.activation_from_force(1.0, length, velocity, sin_alpha0) - offset
     return MuscleState(length, velocity, cos_alpha, slope, offset)
@@ -101,7 +113,7 @@ def derivative_matrix(time: np.ndarray) -> np.ndarray:
 class ParameterNLP:
     """The NLP of one coordinate system, cost and activation-dynamics choice on given nodes."""
 
-    def __init__(self, nodes: NodeData, geometry: LegGeometry, muscles: tuple[MuscleParameters, ...],
+    def __init__(self, nodes: NodeData, geometry: LegGeometry, muscles: MuscleSet,
                  coordinates: str, cost: str, activation_dynamics: bool = False,
                  tau_a: float = mm.ACTIVATION_TIME_CONSTANT, tau_d: float = mm.DEACTIVATION_TIME_CONSTANT,
                  smoothing: float = mm.ACTIVATION_SMOOTHING,
@@ -116,15 +128,17 @@ class ParameterNLP:
         self.nodes, self.geometry, self.muscles = nodes, geometry, muscles
         self.coordinates, self.cost, self.activation_dynamics = coordinates, cost, activation_dynamics
         self.tau_a, self.tau_d, self.smoothing = tau_a, tau_d, smoothing
-        self.n_nodes, self.n_muscles = nodes.n_nodes, len(muscles)
+        self.n_nodes, self.n_muscles = nodes.n_nodes, muscles.size
         self.n_extra = 2 if coordinates == "generalized" else 5
         self.block = self.n_extra + self.n_muscles
         self.n_variables = self.n_nodes * self.block
         self.n_equations = self.n_nodes * (5 if coordinates == "generalized" else 8)
+        #: The equations, and with activation dynamics one excitation-bound row per muscle and node.
+        self.n_constraints = self.n_equations + (self.n_nodes * self.n_muscles if activation_dynamics else 0)
         self.weight = geometry.weight
         duration = float(nodes.time[-1] - nodes.time[0])
-        self.objective_scale = 1.0 if cost == "mechanical-energy" else 1e4 / duration
-        self.max_force = np.array([m.max_isometric_force for m in muscles])
+        self.objective_scale = 1.0 if cost == "mechanical-energy" else duration / 1e4
+        self.max_force = muscles.max_isometric_force.ravel()  # [M], against [K, M] node arrays
         self.state = muscle_state(nodes, muscles)
         self.generalized = GeneralizedModel(geometry)
         self.natural = NaturalModel(geometry) if coordinates == "natural" else None
@@ -199,8 +213,16 @@ class ParameterNLP:
             ubg.append(np.ones(self.n_nodes * self.n_muscles))
         lbx = np.hstack([np.full((self.n_nodes, self.n_extra), -np.inf), low]).ravel()
         ubx = np.hstack([np.full((self.n_nodes, self.n_extra), np.inf), high]).ravel()
-        nlp = {"x": x, "f": objective * self.objective_scale, "g": ca.vertcat(*rows)}
+        nlp = {"x": x, "f": objective / self.objective_scale, "g": ca.vertcat(*rows)}
         return nlp, {"lbx": lbx, "ubx": ubx, "lbg": np.hstack(lbg), "ubg": np.hstack(ubg)}
+
+    def solve(self, x0: np.ndarray, settings: Mapping[str, Any], on_iteration: ProgressCallback | None = None
+              ) -> IpoptOutcome:
+        """Build and run IPOPT from x0 through the shared door; the cost (J or s) is ``f * objective_scale``."""
+        nlp, bounds = self.build()
+        return solve_nlp(nlp["x"], nlp["f"], nlp["g"], x0, bounds["lbx"], bounds["ubx"], bounds["lbg"], bounds["ubg"],
+                         settings, on_iteration, objective_scale=self.objective_scale, ipopt_extra=IPOPT_EXTRA,
+                         name="planar_leg")
 
     # --- post-processing ------------------------------------------------------------------------
 

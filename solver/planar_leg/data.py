@@ -5,19 +5,21 @@ frame (within 1e-9 s) the frame values are used as they are; otherwise each arra
 interpolated with a not-a-knot cubic spline. Joint velocities and accelerations come from the
 file's ``joint_velocities``/``joint_accelerations`` when present, else from the derivatives of
 the spline through ``joint_angles``. Muscle-tendon velocities are ``v_MT = -sum_d r_d q'_d``
-(r = -dL/dq).
+(r = -dL/dq). Not :func:`solver.inputs.sample_inputs`, which splines even at the frames, takes
+v_MT = dlMT/dt and samples neither the joint angles nor the hip path this model is driven by.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .planar_leg_model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
-from .problem import GaitData, ProblemError
+from ..collocation import trapezoid_weights
+from ..problem import GaitData, ProblemError
+from .model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
 
 #: Joint coordinates of the planar leg, by the prefix of their OpenSim names, in model order.
 DOF_PREFIXES = ("hip_flexion", "knee_angle", "ankle_angle")
@@ -53,7 +55,7 @@ def dof_order(data: GaitData) -> list[int]:
     return order
 
 
-def check_planar_leg_problem(data: GaitData) -> None:
+def check(data: GaitData) -> None:
     """ProblemError('planar_leg', reason) unless the data hold a usable planar-leg block and kinematics."""
     block = data.extra.get(BLOCK)
     if block is None:
@@ -125,14 +127,11 @@ class NodeData:
     @property
     def quadrature_weights(self) -> np.ndarray:
         """Trapezoidal weights (s) of a time integral over the nodes."""
-        step = np.diff(self.time)
-        w = np.zeros(self.n_nodes)
-        w[:-1] += step / 2
-        w[1:] += step / 2
-        return w
+        return trapezoid_weights(self.time)
 
 
-def _sampler(time: np.ndarray, nodes: np.ndarray):
+def _sampler(time: np.ndarray, nodes: np.ndarray) -> Callable[..., np.ndarray]:
+    """sample(values [frames, ...], derivative=0) -> values at the nodes."""
     frames = np.searchsorted(time, nodes - 1e-9).clip(0, time.size - 1)
     on_frames = np.all(np.abs(time[frames] - nodes) < 1e-9)
 
@@ -147,7 +146,7 @@ def _sampler(time: np.ndarray, nodes: np.ndarray):
 
 def node_data(data: GaitData, n_nodes: int) -> tuple[NodeData, LegGeometry]:
     """The data at ``n_nodes`` uniform nodes, and the rigid leg geometry."""
-    check_planar_leg_problem(data)
+    check(data)
     block = data.extra[BLOCK]
     order = dof_order(data)
     nodes = np.linspace(data.time[0], data.time[-1], n_nodes)

@@ -1,23 +1,5 @@
-"""Inverse-dynamics parameter optimization of a planar leg in generalized and natural coordinates.
-
-The method of "Optimization solutions depend on the choice of coordinate system": the muscle
-forces at K nodes spread uniformly over the motion are the design variables, and the equations
-of motion at each node, written with the measured kinematics, are linear equality constraints
-(one block per node). Two coordinate systems describe the same rigid leg (thigh, shank, foot;
-the knee fixed in the thigh frame):
-
-- ``generalized``: q = (x_H, y_H, phi1, phi2, phi3); per node the two hip reaction forces and the
-  M muscle forces (2 + M variables) and 5 equations. 61 nodes, 9 muscles: 671 / 305.
-- ``natural``: x, y of hip, knee, ankle and MTP; per node 5 multipliers and M forces (5 + M) and
-  8 equations. 61 nodes, 9 muscles: 854 / 488.
-
-Bounds ``0 <= a <= 1`` on activations from the inverted rigid-tendon contraction dynamics, or
-with ``activation_dynamics`` also ``0 <= e <= 1`` on the excitations of the seed activation
-dynamics. Costs: ``mechanical-energy`` (integral of sum |F v_MT| dt in J, |P| smoothed as
-sqrt(P^2 + eps^2) - eps with eps = 1e-3 W, see :mod:`solver.planar_leg_nlp`),
-``activations-squared`` and ``forces-squared`` (integrals of sum a^2 and sum (F/Fmax)^2, in s).
-Modules: model (generalized), natural (natural coordinates), data (checks and nodes), nlp
-(layout, constraints, costs), solve (IPOPT and initial guesses); this one holds the entry points.
+"""The planar leg's entry points: build the NLP, solve it into a :class:`~solver.result.Result`, and
+the seed paper's table over both coordinate systems (see the package docstring for the method).
 """
 
 from __future__ import annotations
@@ -27,20 +9,18 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .options import PARAMETER_OPTIMIZATION, check_options
-from .planar_leg_data import NodeData, check_planar_leg_problem, node_data
-from .planar_leg_model import LegGeometry
-from .planar_leg_natural import MULTIPLIER_NOTE
-from .planar_leg_nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
-from .planar_leg_optima import energy_optimum_summary
-from .planar_leg_solve import initial_guess, run_ipopt
-from .problem import GaitData
-from .progress import ProgressCallback
-from .ipopt import status_from_ipopt
-from .result import Result, SolveStats
+from ..muscle_set import MuscleSet
+from ..options import PARAMETER_OPTIMIZATION, check_options
+from ..problem import GaitData
+from ..progress import ProgressCallback
+from ..result import Result, SolveStats
+from .data import NodeData, check, node_data
+from .guess import initial_guess
+from .model import LegGeometry
+from .natural import MULTIPLIER_NOTE
+from .nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
+from .optima import energy_optimum_summary
 
-__all__ = ["check", "solve", "study", "check_planar_leg_problem", "solve_parameter_optimization",
-           "run_parameter_study", "build_problem"]
 
 REACTION_NOTE = ("hip reaction force (N) of the pelvis on the thigh, [F_x, F_y] per node, ground frame "
                  "(x anterior, y up)")
@@ -60,33 +40,33 @@ PAPER_REFERENCE = {
 def build_problem(data: GaitData, settings: Mapping[str, Any]) -> tuple[ParameterNLP, NodeData, LegGeometry]:
     """The NLP of the settings' coordinates, cost and activation-dynamics choice."""
     nodes, geometry = node_data(data, settings["nodes"])
-    problem = ParameterNLP(nodes, geometry, data.muscles, settings["coordinates"], settings["cost"],
+    muscles = MuscleSet.from_data(data, dict(settings))
+    problem = ParameterNLP(nodes, geometry, muscles, settings["coordinates"], settings["cost"],
                            settings["activation_dynamics"], settings["activation_time_constant"],
                            settings["deactivation_time_constant"], settings["activation_smoothing"])
     return problem, nodes, geometry
 
 
-def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
-                                 on_iteration: ProgressCallback | None = None) -> Result:
+def solve(data: GaitData, settings: Mapping[str, Any], on_iteration: ProgressCallback | None = None) -> Result:
     """Solve with checked settings (``check_options('parameter-optimization', ...)``); never raises for numerics."""
     start = time.perf_counter()
     settings = dict(settings)
     problem, nodes, _ = build_problem(data, settings)
-    nlp, bounds = problem.build()
     x0, guess_stats = initial_guess(problem, settings["initial_guess"], settings)
-    x, stats = run_ipopt(nlp, bounds, x0, settings, on_iteration, objective_scale=problem.objective_scale)
-    extra_forces, forces = problem.decode(x)
+    outcome = problem.solve(x0, settings, on_iteration)
+    extra_forces, forces = problem.decode(outcome.x)
     _, id_torques = problem.inverse_dynamics()
     activations = problem.activations(forces)
     state = problem.state
-    lopt = data.muscle_array("optimal_fiber_length")
-    vmax = data.muscle_array("max_contraction_velocity")
+    lopt = problem.muscles.optimal_fiber_length.T
+    vmax = problem.muscles.max_contraction_velocity.T
     muscle_torques = np.einsum("kdm,km->kd", nodes.moment_arms, forces)
-    n_inequalities = int(nlp["g"].numel()) - problem.n_equations
+    n_inequalities = problem.n_constraints - problem.n_equations
     result_stats = SolveStats(
-        iterations=stats["iterations"], solve_seconds=stats["solve_seconds"],
+        iterations=outcome.iterations, solve_seconds=outcome.solve_seconds,
         total_seconds=time.perf_counter() - start, n_variables=problem.n_variables,
-        n_constraints=int(nlp["g"].numel()), max_torque_error=float(np.max(np.abs(muscle_torques - id_torques))),
+        n_constraints=problem.n_constraints, max_torque_error=float(np.max(np.abs(muscle_torques - id_torques))),
+        build_seconds=outcome.build_seconds,
         extra={"initial_guess_seconds": guess_stats["seconds"], "n_equality_constraints": problem.n_equations,
                "n_inequality_constraints": n_inequalities,
                **{k: v for k, v in guess_stats.items() if k != "seconds"}})
@@ -108,9 +88,9 @@ def solve_parameter_optimization(data: GaitData, settings: Mapping[str, Any],
         extra["power_smoothing_W"] = POWER_SMOOTHING
     return Result(
         method=PARAMETER_OPTIMIZATION,
-        status=status_from_ipopt(stats["solver_status"]),
-        solver_status=stats["solver_status"],
-        objective=stats["objective"],
+        status=outcome.status,
+        solver_status=outcome.ipopt_status,
+        objective=outcome.f * problem.objective_scale,
         objective_unit=COST_UNITS[settings["cost"]],
         time=nodes.time,
         dofs=list(nodes.dofs),
@@ -139,8 +119,8 @@ def _objective_note(cost: str) -> str:
     return "integral over the nodes (trapezoidal) of sum_m (F_m / Fmax_m)^2 (s)"
 
 
-def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None,
-                        report: Callable[[str], None] | None = None) -> dict[str, Any]:
+def study(data: GaitData, options: Mapping[str, Any] | None = None,
+          report: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The paper's table: per coordinate system the number of variables and equations, the cost, the solve
     time from the zero and the static guess and with activation dynamics from the static guess; plus the
     largest difference between the two systems' muscle forces.
@@ -149,18 +129,18 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
     ``initial_guess`` and ``activation_dynamics`` are set by the study. The tolerance defaults to
     ``STUDY_TOLERANCE`` (1e-10): at 1e-6 the weakly determined energy minimizer is ~2% Fmax off.
     For the mechanical-energy cost, ``energy_minimizer`` tells how far the exact minimizer is from
-    unique (see :mod:`solver.planar_leg_optima`).
+    unique (see :mod:`solver.planar_leg.optima`).
     """
     say = report or (lambda message: None)
     given = {k: v for k, v in dict(options or {}).items()
              if k not in ("coordinates", "initial_guess", "activation_dynamics")}
     base = check_options(PARAMETER_OPTIMIZATION, {"tolerance": STUDY_TOLERANCE, **given})
-    check_planar_leg_problem(data)
+    check(data)
     runs: dict[tuple[str, str, bool], Result] = {}
     for coordinates in ("generalized", "natural"):
         for guess, dynamics in (("zero", False), ("static", False), ("static", True)):
             settings = {**base, "coordinates": coordinates, "initial_guess": guess, "activation_dynamics": dynamics}
-            result = solve_parameter_optimization(data, settings)
+            result = solve(data, settings)
             runs[coordinates, guess, dynamics] = result
             say(f"{coordinates:11s} guess={guess:6s} activation_dynamics={str(dynamics):5s} "
                 f"{result.solver_status}: {result.objective:.6g} {result.objective_unit} in "
@@ -187,7 +167,7 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
             "static_guess_seconds": static.stats.extra["initial_guess_seconds"],
             "converged": bool(zero.converged and static.converged and dyn.converged),
         })
-    fmax = data.muscle_array("max_isometric_force")
+    fmax = MuscleSet.from_data(data, base).max_isometric_force.ravel()
 
     def difference(key: tuple[str, bool]) -> float:
         a = runs["generalized", key[0], key[1]].tendon_forces
@@ -227,7 +207,3 @@ def run_parameter_study(data: GaitData, options: Mapping[str, Any] | None = None
             f"{summary['max_range_over_fmax']:.2f} Fmax)")
     return out
 
-
-check = check_planar_leg_problem
-solve = solve_parameter_optimization
-study = run_parameter_study
