@@ -1,0 +1,210 @@
+"""OpenSim Storage files (``.sto``/``.mot``) in plain Python: a writer, a reader and result tables.
+
+``write_sto`` writes the header OpenSim's ``STOFileAdapter`` expects (``name``, ``version=1``,
+``nRows``, ``nColumns`` counting the time column, ``inDegrees``, ``endheader``) and a tab-separated
+``time`` table; ``read_sto`` parses that layout and OpenSim's own files, including the old
+SIMM-style headers and the header-only files OpenSim's ``STOFileAdapter`` writes. ``result_tables``
+turns a solver result (its JSON form) into named tables, ``states`` labelled with OpenSim state paths,
+so that OpenSim can load a solution. No OpenSim here.
+
+Gaps (JSON nulls) are written as ``nan``: ``TimeSeriesTable`` reads them, but OpenSim's older
+``Storage`` reader (used by the GUI and the classic tools) drops or zeroes a row that holds one.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import IO, Any, Iterable, Mapping, Sequence, Union
+
+import numpy as np
+
+from .problem import ProblemError
+
+PathOrStream = Union[str, Path, IO[str]]
+#: A table as written: column labels (without ``time``) and a [frames, columns] matrix.
+Table = tuple[list[str], np.ndarray]
+Columns = Union[Mapping[str, Any], tuple[Sequence[str], Any]]
+
+#: Methods whose contraction state is the fiber length (Millard2012EquilibriumMuscle's ``fiber_length``).
+FIBER_LENGTH_METHODS = ("fiber-length-explicit", "fiber-length-implicit")
+#: Methods whose contraction state is the normalized tendon force (DeGrooteFregly2016Muscle's state).
+TENDON_FORCE_METHODS = ("tendon-force-explicit", "tendon-force-implicit")
+#: Result keys written as plain tables: table name -> (result key, what names the columns).
+PLAIN_TABLES = {
+    "activations": ("activations", "muscles"),
+    "excitations": ("excitations", "muscles"),
+    "tendon_forces": ("tendon_forces", "muscles"),
+    "fiber_lengths": ("fiber_lengths", "muscles"),
+    "reserves": ("reserve_torques", "dofs"),
+}
+
+
+def _as_table(columns: Columns, n_rows: int) -> Table:
+    """Labels and a float matrix [n_rows, C] from a dict of columns or a (labels, matrix) pair."""
+    if isinstance(columns, Mapping):
+        labels = [str(k) for k in columns]
+        matrix = np.column_stack([np.asarray(v, dtype=float).reshape(-1) for v in columns.values()]) \
+            if labels else np.zeros((n_rows, 0))
+    else:
+        labels, values = [str(k) for k in columns[0]], columns[1]
+        matrix = np.asarray(values, dtype=float).reshape(-1, len(labels)) if labels else np.zeros((n_rows, 0))
+    if matrix.shape != (n_rows, len(labels)):
+        raise ValueError(f"columns must be [{n_rows} frames, {len(labels)} labels], got {list(matrix.shape)}")
+    return labels, matrix
+
+
+def _number(value: float) -> str:
+    """The shortest text that reads back to the same double; gaps as ``nan`` (as OpenSim writes them)."""
+    return repr(float(value)) if math.isfinite(value) else ("nan" if math.isnan(value) else
+                                                            ("inf" if value > 0 else "-inf"))
+
+
+def _lines(time: np.ndarray, labels: list[str], matrix: np.ndarray, name: str, in_degrees: bool) -> Iterable[str]:
+    """Every line of the file, header first."""
+    yield name
+    yield "version=1"
+    yield f"nRows={len(time)}"
+    yield f"nColumns={len(labels) + 1}"
+    yield f"inDegrees={'yes' if in_degrees else 'no'}"
+    yield "endheader"
+    yield "\t".join(["time", *labels])
+    for t, row in zip(time, matrix):
+        yield "\t".join([_number(t), *map(_number, row)])
+
+
+def write_sto(path_or_stream: PathOrStream, time: Any, columns: Columns, name: str = "table",
+              in_degrees: bool = False) -> None:
+    """Write an OpenSim Storage file: the standard header, then a tab-separated ``time`` table."""
+    times = np.asarray(time, dtype=float).reshape(-1)
+    labels, matrix = _as_table(columns, len(times))
+    if "\n" in name or not name.strip():
+        raise ValueError("the table name must be one non-empty line")
+    text = "\n".join(_lines(times, labels, matrix, name.strip(), in_degrees)) + "\n"
+    if hasattr(path_or_stream, "write"):
+        path_or_stream.write(text)
+    else:
+        Path(path_or_stream).write_text(text)
+
+
+def _split_header(lines: Iterable[str], source: str) -> tuple[dict[str, str], int]:
+    """The ``key=value`` header entries (plus ``name``, the first line) and the index after ``endheader``."""
+    header: dict[str, str] = {}
+    for index, raw in enumerate(lines):
+        line = raw.strip()
+        if line.lower() == "endheader":
+            return header, index + 1
+        if "=" in line:
+            key, _, value = line.partition("=")
+            header[key.strip()] = value.strip()
+        elif index == 0:
+            header["name"] = line
+    raise ProblemError(source, "has no 'endheader' line: not an OpenSim Storage file")
+
+
+def read_header(path: str | Path) -> dict[str, str]:
+    """Only the header entries of a Storage file (reads no further than ``endheader``)."""
+    with open(path, encoding="utf-8", errors="replace") as lines:
+        return _split_header(lines, str(path))[0]
+
+
+def read_sto(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
+    """Read a Storage file: (labels without time, time [N], matrix [N, C], header entries)."""
+    source = str(path)
+    lines = Path(path).read_text().splitlines()
+    header, start = _split_header(lines, source)
+    body = [(number, line) for number, line in enumerate(lines[start:], start=start + 1) if line.strip()]
+    if not body:
+        raise ProblemError(source, "has no column labels after 'endheader'")
+    first = body[0][1]
+    labels = [label.strip() for label in (first.split("\t") if "\t" in first else first.split())]
+    if labels[0].lower() != "time":
+        raise ProblemError(source, f"the first column must be 'time', got {labels[0]!r}")
+    rows = [_row(line, len(labels), source, number) for number, line in body[1:]]
+    data = np.array(rows, dtype=float).reshape(len(rows), len(labels))
+    return labels[1:], data[:, 0], data[:, 1:], header
+
+
+def _row(line: str, width: int, source: str, line_number: int) -> list[float]:
+    """One data row as floats, with the file and line named when it does not parse."""
+    fields = line.split()
+    if len(fields) != width:
+        raise ProblemError(source, f"line {line_number} has {len(fields)} values for {width} columns")
+    try:
+        return [float(f) for f in fields]
+    except ValueError:
+        raise ProblemError(source, f"line {line_number} holds a value that is not a number") from None
+
+
+def _result_array(result: Mapping[str, Any], key: str, n_columns: int) -> np.ndarray | None:
+    """A result array [frames, columns] as floats (JSON nulls become NaN), or None when absent."""
+    value = result.get(key)
+    if value is None:
+        return None
+    array = np.array([[np.nan if v is None else v for v in row] for row in value], dtype=float) \
+        if isinstance(value, list) else np.asarray(value, dtype=float)
+    return array.reshape(len(result["time"]), n_columns)
+
+
+def _max_isometric_forces(problem: Mapping[str, Any] | None, muscles: list[str], method: str) -> np.ndarray:
+    """The muscles' Fmax from the problem, needed to normalize the tendon force states."""
+    if problem is None:
+        raise ProblemError("problem", f"a {method!r} result's normalized tendon forces need the problem "
+                                      "(the muscles' max_isometric_force)")
+    by_name = {m["name"]: float(m["max_isometric_force"]) for m in problem["muscles"]}
+    missing = [m for m in muscles if m not in by_name]
+    if missing:
+        raise ProblemError("problem.muscles", f"has no muscle named {missing[0]!r} of the result")
+    return np.array([by_name[m] for m in muscles])
+
+
+def _state_columns(result: Mapping[str, Any], problem: Mapping[str, Any] | None,
+                   tables: dict[str, Table]) -> dict[str, np.ndarray]:
+    """Contraction-state columns per suffix: fiber_length (m) or normalized_tendon_force, or none."""
+    method = str(result.get("method", ""))
+    rigid = (result.get("settings") or {}).get("tendon") == "rigid"
+    muscles = tables["activations"][0]
+    if method in FIBER_LENGTH_METHODS and not rigid and "fiber_lengths" in tables:
+        return {"fiber_length": tables["fiber_lengths"][1]}
+    if method in TENDON_FORCE_METHODS and not rigid:
+        return {"normalized_tendon_force": tables["tendon_forces"][1]
+                / _max_isometric_forces(problem, muscles, method)}
+    return {}
+
+
+def _states_table(result: Mapping[str, Any], problem: Mapping[str, Any] | None, tables: dict[str, Table]) -> Table:
+    """Activations and contraction states labelled ``/forceset/<muscle>/<state>``, grouped per muscle."""
+    muscles, activations = tables["activations"]
+    states = {"activation": activations, **_state_columns(result, problem, tables)}
+    labels = [f"/forceset/{m}/{s}" for m in muscles for s in states]
+    matrix = np.stack([states[s] for s in states], axis=2).reshape(activations.shape[0], -1)
+    return labels, matrix
+
+
+def result_tables(result: Mapping[str, Any], problem: Mapping[str, Any] | None = None) -> dict[str, Table]:
+    """A solver result as tables: activations, excitations, tendon_forces, fiber_lengths, reserves, states.
+
+    Tables whose arrays the result lacks are left out. ``states`` has ``/forceset/<m>/activation`` and,
+    for compliant fiber-length methods, ``/forceset/<m>/fiber_length`` (m), or for compliant tendon-force
+    methods ``/forceset/<m>/normalized_tendon_force``, which needs ``problem`` for Fmax.
+    """
+    tables: dict[str, Table] = {}
+    for table, (key, names_key) in PLAIN_TABLES.items():
+        names = [str(n) for n in result[names_key]]
+        array = _result_array(result, key, len(names))
+        if array is not None:
+            tables[table] = (names, array)
+    tables["states"] = _states_table(result, problem, tables)
+    return tables
+
+
+def write_result_sto(result: Mapping[str, Any], directory: str | Path, problem: Mapping[str, Any] | None = None,
+                     prefix: str = "") -> dict[str, Path]:
+    """Write every table of :func:`result_tables` as ``<prefix><table>.sto`` in a directory."""
+    folder = Path(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for table, columns in result_tables(result, problem).items():
+        paths[table] = folder / f"{prefix}{table}.sto"
+        write_sto(paths[table], result["time"], columns, name=f"{result.get('method', 'result')} {table}")
+    return paths
