@@ -29,7 +29,7 @@ from sqlalchemy import create_engine, make_url, text
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.testing import ServiceProcess, wait_for  # noqa: E402
+from harness import ServiceProcess, wait_for  # noqa: E402
 from solver.synthetic import make_problem  # noqa: E402
 
 WALK_R = ROOT.parent / "shared" / "data" / "gait10dof18musc_walk_r.json"

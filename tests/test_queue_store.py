@@ -11,10 +11,10 @@ from alembic.runtime.migration import MigrationContext
 from sqlalchemy import select, text, update
 from sqlalchemy.exc import IntegrityError
 
-from app import codec
-from app.db import make_engine
-from app.models import Base, Job, utcnow
-from app.queue import Queue
+from app.store import jsontype as codec
+from app.store.db import make_engine
+from app.store.models import Base, Job, utcnow
+from app.store.queue import Queue
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
@@ -39,7 +39,7 @@ def test_models_and_migrations_agree(db_url: str) -> None:
 
 
 def test_plain_postgresql_urls_use_the_installed_psycopg_driver() -> None:
-    from app.db import normalize_url
+    from app.store.db import normalize_url
 
     assert normalize_url("postgresql://u:p@h:5432/db") == "postgresql+psycopg://u:p@h:5432/db"
     assert normalize_url("postgres://u@h/db") == "postgresql+psycopg://u@h/db"

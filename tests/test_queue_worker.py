@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import codec
-from app.db import make_engine
-from app.queue import Queue
-from app.testing import WorkerProcess, wait_for
+from app.store import jsontype as codec
+from app.store.db import make_engine
+from app.store.queue import Queue
+from harness import WorkerProcess, wait_for
 from solver.synthetic import make_problem
 
 pytestmark = pytest.mark.slow

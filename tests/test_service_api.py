@@ -12,9 +12,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.config import Settings
-from app.db import make_engine
-from app.main import create_app
-from app.queue import Queue
+from app.store.db import make_engine
+from app.http.main import create_app
+from app.store.queue import Queue
 from solver import api
 from solver.synthetic import make_problem
 

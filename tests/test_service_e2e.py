@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.testing import ServiceProcess, wait_for
+from harness import ServiceProcess, wait_for
 from solver.synthetic import make_problem
 
 pytestmark = pytest.mark.slow

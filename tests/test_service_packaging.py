@@ -12,7 +12,7 @@ import tomllib
 from pathlib import Path
 
 from app.cli import build_parser
-from app.main import create_app
+from app.http.main import create_app
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKERFILE = (ROOT / "Dockerfile").read_text()

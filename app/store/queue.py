@@ -18,7 +18,7 @@ from typing import Any, Iterable, Literal
 
 from sqlalchemy import Engine, String, cast, delete, func, insert, literal, select, update
 
-from . import codec
+from . import jsontype as codec
 from .models import FINISHED, Job, JobStatus, Worker, utcnow
 
 QUEUED, RUNNING = JobStatus.queued.value, JobStatus.running.value

@@ -13,7 +13,7 @@ from solver import api
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
 from ..export import result_csv
-from ..models import STATUS_VALUES
+from ...store.models import STATUS_VALUES
 from ..schemas import ErrorResponse, JobCreate, JobList, JobOut, JobStatusName
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])

@@ -11,7 +11,7 @@ import sys
 import time
 from typing import Any, Sequence
 
-from .config import Settings
+from ..config import Settings
 
 
 def _settings(args: argparse.Namespace) -> Settings:
@@ -28,7 +28,7 @@ def _logging(level: str = "INFO") -> None:
 # --- service commands --------------------------------------------------------------------------------------
 
 def cmd_migrate(args: argparse.Namespace) -> int:
-    from .migrate import current_revision, upgrade
+    from ..store.migrate import current_revision, upgrade
 
     settings = _settings(args)
     upgrade(settings.database_url)
@@ -39,9 +39,9 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from .main import create_app
-    from .migrate import upgrade
-    from .processes import WorkerPool
+    from ..http.main import create_app
+    from ..store.migrate import upgrade
+    from ..worker.processes import WorkerPool
 
     _logging(args.log_level)
     settings = _settings(args)
@@ -70,13 +70,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from .processes import WORKER_ENV
+    from ..worker.processes import WORKER_ENV
 
     os.environ.update(WORKER_ENV)  # one solve per process: single-threaded BLAS (main() set it before numpy)
     _logging(args.log_level)
     settings = _settings(args)
     if args.concurrency > 1:
-        from .processes import WorkerPool
+        from ..worker.processes import WorkerPool
 
         pool = WorkerPool(args.concurrency, settings.database_url, settings.shutdown_grace_seconds,
                           log_level=args.log_level)
@@ -90,7 +90,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         pool.wait()
         pool.stop()
         return 0
-    from .worker import Worker
+    from ..worker.loop import Worker
 
     worker = Worker(settings, parent_pid=args.parent_pid)
     worker.install_signal_handlers()
@@ -147,13 +147,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
 # --- solver commands (implemented in app/cli_solve.py by the solver side) -------------------------------------
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    from . import cli_solve  # SLOT: solve
+    from . import solve as cli_solve  # SLOT: solve
 
     return int(cli_solve.run_solve(args) or 0)
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from . import cli_solve  # SLOT: study
+    from . import solve as cli_solve  # SLOT: study
 
     return int(cli_solve.run_study(args) or 0)
 
@@ -204,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     # (PROBLEM, --formulation, --mesh-intervals, --tendon, --initial-guess, --transcription, --coordinates,
     # --cost, --activation-dynamics, --nodes, --tolerance, -o/--output; study: PROBLEM, --formulation,
     # --mesh-intervals, -o/--output), so the parser and run_solve/run_study cannot drift apart.
-    from .cli_solve import add_solve_arguments, add_study_arguments
+    from .solve import add_solve_arguments, add_study_arguments
 
     solve = sub.add_parser("solve", help="solve a problem file directly (no service)")
     add_solve_arguments(solve)
@@ -219,12 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["worker"]:
-        from .processes import WORKER_ENV
+        from ..worker.processes import WORKER_ENV
 
         os.environ.update(WORKER_ENV)  # before numpy is loaded (the solver CLI's flags import the solver)
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -27,9 +27,9 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from .config import Settings
-from .db import make_engine
-from .queue import CANCELLED, FAILED, SUCCEEDED, Claim, Queue
+from ..config import Settings
+from ..store.db import make_engine
+from ..store.queue import CANCELLED, FAILED, SUCCEEDED, Claim, Queue
 
 log = logging.getLogger("mrs.worker")
 

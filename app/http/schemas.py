@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from solver import api
 
-from .models import STATUS_VALUES
+from ..store.models import STATUS_VALUES
 
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 

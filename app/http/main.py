@@ -10,11 +10,11 @@ from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 
 from .bodylimit import BodySizeLimit
-from .config import Settings, get_settings
-from .db import make_engine
+from ..config import Settings, get_settings
+from ..store.db import make_engine
 from .errors import validation_error_handler
-from .queue import Queue
-from .routes import health, jobs
+from ..store.queue import Queue
+from .routes import jobs, service
 
 API_THREADS = 8
 
@@ -43,6 +43,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="Muscle redundancy service", version="0.1.0", description=DESCRIPTION, lifespan=lifespan)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
     app.include_router(jobs.router)
-    app.include_router(health.router)
+    app.include_router(service.router)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     return app

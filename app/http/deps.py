@@ -6,8 +6,8 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 
-from .config import Settings
-from .queue import Queue
+from ..config import Settings
+from ..store.queue import Queue
 
 
 async def get_queue(request: Request) -> Queue:  # async: no threadpool hop

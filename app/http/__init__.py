@@ -1,0 +1,1 @@
+"""The HTTP API: app factory, routes, request/response schemas, error handlers, body limit, CSV export."""

@@ -1,0 +1,1 @@
+"""Worker processes: the job loop (loop.py) and their supervision (processes.py)."""
