@@ -8,12 +8,12 @@ from datetime import timedelta
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from sqlalchemy import select, text, update
+from sqlalchemy import LargeBinary, insert, select, text, type_coerce, update
 from sqlalchemy.exc import IntegrityError
 
-from app.store import jsontype as codec
+from app.store.jsontype import CompressedJSON, encode
 from app.store.db import make_engine
-from app.store.models import Base, Job, utcnow
+from app.store.models import Base, Job, JobStatus, one_of, utcnow
 from app.store.queue import Queue
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
@@ -46,20 +46,56 @@ def test_plain_postgresql_urls_use_the_installed_psycopg_driver() -> None:
     assert normalize_url("sqlite:///./mrs.db") == "sqlite:///./mrs.db"
 
 
-def test_codec_compresses_large_blobs_and_round_trips() -> None:
+def test_json_blobs_are_compressed_when_large_and_round_trip() -> None:
     small, large = {"a": [1, 2]}, {"a": list(range(5000))}
-    assert codec.encode(small)[:1] == b"j" and codec.encode(large)[:1] == b"z"
-    assert codec.decode(codec.encode(small)) == small and codec.decode(codec.encode(large)) == large
-    assert len(codec.encode(large)) < len(codec.dumps(large)) / 2
+    column = CompressedJSON()
+    for value, tag in ((small, b"j"), (large, b"z")):
+        blob = column.process_bind_param(value, None)
+        assert blob[:1] == tag and column.process_result_value(blob, None) == value
+    assert len(encode(large)) < len(encode(large, min_compress=10**9)) / 2
+    assert CompressedJSON(parse=False).process_result_value(encode(large), None) == encode(large, 10**9)[1:]
+
+
+def _stored_blob(queue: Queue, job_id: str) -> bytes:
+    with queue.engine.connect() as conn:
+        return bytes(conn.execute(select(type_coerce(Job.problem, LargeBinary)).where(Job.id == job_id)).scalar_one())
 
 
 def test_large_problem_is_stored_compressed(queue: Queue) -> None:
     problem = {"time": [float(i) for i in range(5000)]}
     job_id = queue.enqueue(problem, "static", {}, SUMMARY)["id"]
-    with queue.engine.connect() as conn:
-        blob = conn.execute(select(Job.problem).where(Job.id == job_id)).scalar_one()
-    assert bytes(blob)[:1] == b"z"
-    assert queue.problem(job_id) == problem
+    assert _stored_blob(queue, job_id)[:1] == b"z"
+    assert queue.claim_next("w1", 30).problem == problem
+
+
+def test_the_compression_threshold_is_the_queues_setting(db_url: str) -> None:
+    engine = make_engine(db_url)
+    try:
+        never = Queue(engine, compress_min_bytes=10**9)
+        job_id = never.enqueue({"time": [float(i) for i in range(5000)]}, "static", {}, SUMMARY)["id"]
+        assert _stored_blob(never, job_id)[:1] == b"j"
+    finally:
+        engine.dispose()
+
+
+def test_blobs_written_by_earlier_versions_stay_readable(queue: Queue) -> None:
+    """Plain and compressed blobs as the store wrote them before the column type existed."""
+    import json
+    import zlib
+
+    problem = {"time": [0.0, 0.1]}
+    result = {"objective": 1.5, "rows": list(range(3000))}
+    plain = b"j" + json.dumps(problem, separators=(",", ":")).encode()
+    compressed = b"z" + zlib.compress(json.dumps(result, separators=(",", ":")).encode(), 6)
+    now = utcnow()
+    with queue.engine.begin() as conn:
+        conn.execute(insert(Job.__table__).values(
+            id="old", status="succeeded", formulation="static", options={}, summary=SUMMARY,
+            problem=type_coerce(plain, LargeBinary), result=type_coerce(compressed, LargeBinary), has_result=True,
+            attempts=1, max_attempts=3, cancel_requested=False, created_at=now, finished_at=now))
+        assert conn.execute(select(Job.problem).where(Job.id == "old")).scalar_one() == problem
+    row, text_ = queue.result_json("old")
+    assert row["status"] == "succeeded" and json.loads(text_) == result
 
 
 def test_sqlite_runs_in_wal_mode_with_a_busy_timeout(queue: Queue) -> None:
@@ -70,11 +106,17 @@ def test_sqlite_runs_in_wal_mode_with_a_busy_timeout(queue: Queue) -> None:
         assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() >= 10_000
 
 
-def test_status_column_refuses_unknown_values(queue: Queue) -> None:
+def test_status_column_accepts_exactly_the_job_statuses(queue: Queue) -> None:
+    """The CHECK constraint is generated from JobStatus, and the migrated database enforces it."""
+    assert one_of("status", JobStatus) == "status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')"
     job_id = _enqueue(queue)[0]
-    with pytest.raises(IntegrityError):
+    for status in JobStatus:
         with queue.engine.begin() as conn:
-            conn.execute(update(Job).where(Job.id == job_id).values(status="exploded"))
+            conn.execute(update(Job).where(Job.id == job_id).values(status=status))
+    for status in ("exploded", "QUEUED", ""):
+        with pytest.raises(IntegrityError):
+            with queue.engine.begin() as conn:
+                conn.execute(update(Job).where(Job.id == job_id).values(status=status))
 
 
 def test_claim_takes_the_oldest_queued_job_and_sets_a_lease(queue: Queue) -> None:

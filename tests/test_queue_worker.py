@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -10,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.store import jsontype as codec
 from app.store.db import make_engine
 from app.store.queue import Queue
 from harness import WorkerProcess, wait_for
@@ -72,7 +72,7 @@ def test_several_workers_run_each_of_many_jobs_exactly_once(queue: Queue, worker
     assert len({r["worker_id"] for r in rows}) >= 2
     for job_id in ids[:3]:
         _, text = queue.result_json(job_id)
-        result = codec.decode(b"j" + text)
+        result = json.loads(text)
         assert result["converged"] and np.asarray(result["activations"]).shape == (21, 3)
 
 
@@ -111,7 +111,7 @@ def test_cancel_of_a_running_job_stops_the_solve_within_seconds(queue: Queue, wo
     assert row["status"] == "cancelled" and time.monotonic() - asked < 5.0
     assert row["error"] == "cancelled while running"
     _, text = queue.result_json(job_id)
-    result = codec.decode(b"j" + text)
+    result = json.loads(text)
     assert result["solver_status"] == "User_Requested_Stop" and not result["converged"]
     assert wait_for(lambda: _finished(queue, behind), 60, 0.1)["status"] == "succeeded"  # the worker carried on
 
@@ -158,4 +158,4 @@ def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease
     row = wait_for(lambda: _finished(queue, job_id), 120, 0.1, "the solve")
     assert row["status"] == "succeeded" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
-    assert codec.decode(b"j" + text)["stats"]["total_seconds"] > 1.8  # three times the 0.6 s lease
+    assert json.loads(text)["stats"]["total_seconds"] > 1.8  # three times the 0.6 s lease

@@ -9,9 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from solver import api
 
-from ..store.models import STATUS_VALUES
-
-JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+from ..store.models import JobStatus
 
 #: Top-level keys of a problem (schema ``muscle-redundancy/gait-data@1``), as the solver defines them.
 PROBLEM_REQUIRED_KEYS = api.PROBLEM_REQUIRED_KEYS
@@ -140,7 +138,7 @@ class JobOut(BaseModel):
                   "cancel": "/jobs/3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4/cancel"}}]})
 
     id: str
-    status: JobStatusName
+    status: JobStatus
     formulation: str
     options: dict[str, Any]
     problem: ProblemSummary
@@ -217,5 +215,3 @@ class ErrorItem(BaseModel):
 class ErrorResponse(BaseModel):
     detail: list[ErrorItem] | str
 
-
-STATUS_FILTER_HELP = f"one or more of {', '.join(STATUS_VALUES)}"

@@ -1,6 +1,7 @@
-"""JSON blobs for the store: ``j`` + UTF-8 JSON, or ``z`` + zlib-compressed JSON when large.
+"""The compressed JSON column type: ``j`` + UTF-8 JSON, or ``z`` + zlib-compressed JSON when large.
 
-The one-byte prefix lets the reader tell the two apart, so the threshold can change freely.
+The one-byte tag lets the reader tell the two apart, so the threshold (``MRS_COMPRESS_MIN_BYTES``)
+can change freely and every database written so far stays readable.
 """
 
 from __future__ import annotations
@@ -9,25 +10,24 @@ import json
 import zlib
 from typing import Any
 
+from sqlalchemy import Dialect, LargeBinary
+from sqlalchemy.types import TypeDecorator
+
 PLAIN = b"j"
 COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
 
 
-def dumps(value: Any) -> bytes:
-    """Compact JSON bytes; NaN and infinities are refused (JSON has none)."""
-    return json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
-
-
 def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
-    raw = dumps(value)
+    """Tagged bytes of ``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
+    raw = json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
     if len(raw) >= min_compress:
         return COMPRESSED + zlib.compress(raw, 6)
     return PLAIN + raw
 
 
-def decode_bytes(blob: bytes) -> bytes:
-    """The JSON text of a stored blob (no parsing: the API can send it as is)."""
+def json_text(blob: bytes) -> bytes:
+    """The JSON text of a stored blob, not parsed (the API sends it as it is)."""
     blob = bytes(blob)
     tag, body = blob[:1], blob[1:]
     if tag == COMPRESSED:
@@ -37,5 +37,26 @@ def decode_bytes(blob: bytes) -> bytes:
     raise ValueError(f"unknown blob tag {tag!r}")
 
 
-def decode(blob: bytes | None) -> Any:
-    return None if blob is None else json.loads(decode_bytes(blob))
+class CompressedJSON(TypeDecorator):
+    """A JSON value in a binary column, compressed from ``min_compress`` bytes on.
+
+    ``CompressedJSON(parse=False)`` reads the JSON text as bytes instead of parsing it (for
+    ``type_coerce`` in a query that only passes the text on).
+    """
+
+    impl = LargeBinary
+    cache_ok = True
+
+    def __init__(self, min_compress: int = DEFAULT_MIN_COMPRESS, parse: bool = True) -> None:
+        super().__init__()
+        self.min_compress = min_compress
+        self.parse = parse
+
+    def process_bind_param(self, value: Any, dialect: Dialect) -> bytes | None:
+        return None if value is None else encode(value, self.min_compress)
+
+    def process_result_value(self, value: bytes | None, dialect: Dialect) -> Any:
+        if value is None:
+            return None
+        text = json_text(value)
+        return json.loads(text) if self.parse else text

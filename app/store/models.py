@@ -1,13 +1,14 @@
-"""SQLAlchemy tables. The jobs table is the queue; the schema is created only by the Alembic migrations."""
+"""SQLAlchemy tables and the job statuses. The jobs table is the queue; the schema is created only by the Alembic migrations."""
 
 from __future__ import annotations
 
 import enum
 from datetime import datetime, timezone
 
-from sqlalchemy import (Boolean, CheckConstraint, DateTime, Index, Integer, JSON, LargeBinary, MetaData,
-                        String, Text)
+from sqlalchemy import Boolean, CheckConstraint, DateTime, Index, Integer, JSON, MetaData, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column
+
+from .jsontype import CompressedJSON
 
 NAMING = {
     "ix": "ix_%(table_name)s_%(column_0_N_name)s",
@@ -26,8 +27,11 @@ class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING)
 
 
-class JobStatus(str, enum.Enum):
-    """Where a job is in its life; only the queue module moves it, each move a compare-and-set."""
+class JobStatus(enum.StrEnum):
+    """Where a job is in its life (the one list of statuses: the API, the table's CHECK and the queue use it).
+
+    Only the queue module moves a job, each move a compare-and-set.
+    """
 
     #: Accepted and waiting for a worker (also after a lost worker's lease expired).
     queued = "queued"
@@ -41,8 +45,14 @@ class JobStatus(str, enum.Enum):
     cancelled = "cancelled"
 
 
-FINISHED = (JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled)
-STATUS_VALUES = tuple(s.value for s in JobStatus)
+UNFINISHED = (JobStatus.queued, JobStatus.running)
+FINISHED = tuple(s for s in JobStatus if s not in UNFINISHED)
+
+
+def one_of(column: str, values: type[enum.StrEnum]) -> str:
+    """SQL ``column IN ('a', 'b', ...)`` over an enum's values (for a CHECK constraint)."""
+    quoted = ", ".join(f"'{v.value}'" for v in values)
+    return f"{column} IN ({quoted})"
 
 
 class Job(Base):
@@ -50,7 +60,7 @@ class Job(Base):
 
     __tablename__ = "jobs"
     __table_args__ = (
-        CheckConstraint("status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')", name="status"),
+        CheckConstraint(one_of("status", JobStatus), name="status"),
         Index("ix_jobs_status_created_at", "status", "created_at"),
         Index("ix_jobs_created_at", "created_at"),
     )
@@ -61,8 +71,8 @@ class Job(Base):
     options: Mapped[dict] = mapped_column(JSON, nullable=False)
     #: name, frames, dofs, muscles of the problem (for listings without loading the problem)
     summary: Mapped[dict] = mapped_column(JSON, nullable=False)
-    problem: Mapped[bytes] = deferred(mapped_column(LargeBinary, nullable=False))
-    result: Mapped[bytes | None] = deferred(mapped_column(LargeBinary, nullable=True))
+    problem: Mapped[dict] = deferred(mapped_column(CompressedJSON, nullable=False))
+    result: Mapped[dict | None] = deferred(mapped_column(CompressedJSON, nullable=True))
     has_result: Mapped[bool] = mapped_column(Boolean, nullable=False, default=False)
     attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=3)

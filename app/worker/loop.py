@@ -29,7 +29,8 @@ from typing import Any, Callable
 
 from ..config import Settings
 from ..store.db import make_engine
-from ..store.queue import CANCELLED, FAILED, SUCCEEDED, Claim, Queue
+from ..store.models import JobStatus
+from ..store.queue import Claim, Queue
 
 log = logging.getLogger("mrs.worker")
 
@@ -171,18 +172,18 @@ class Worker:
         self._current = running
         try:
             if running.cancel_requested:
-                self._finish(running, CANCELLED, None, "cancelled before the solve started")
+                self._finish(running, JobStatus.cancelled, None, "cancelled before the solve started")
                 return "cancelled"
             log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.formulation)
             try:
                 solution = api.solve(claim.problem, claim.formulation, options, on_iteration=self._on_iteration)
                 result = solution.to_dict()
             except api.ProblemError as exc:
-                self._finish(running, FAILED, None, f"invalid problem: {exc.field}: {exc.reason}")
+                self._finish(running, JobStatus.failed, None, f"invalid problem: {exc.field}: {exc.reason}")
                 return "failed"
             except Exception as exc:  # noqa: BLE001 - the job fails, the worker lives on
                 log.error("worker %s: job %s raised\n%s", self.id, claim.id, traceback.format_exc())
-                self._finish(running, FAILED, None, f"solver error: {type(exc).__name__}: {exc}")
+                self._finish(running, JobStatus.failed, None, f"solver error: {type(exc).__name__}: {exc}")
                 return "failed"
             reason = running.stop_reason
             status = str(result.get("solver_status", ""))
@@ -195,15 +196,15 @@ class Worker:
                 log.info("worker %s: handed job %s back to the queue", self.id, claim.id)
                 return "released"
             if reason == "cancel":
-                self._finish(running, CANCELLED, result, "cancelled while running")
+                self._finish(running, JobStatus.cancelled, result, "cancelled while running")
                 return "cancelled"
             if reason == "timelimit" or time_limited:
-                self._finish(running, FAILED, result, f"time limit of {limit:g} s exceeded")
+                self._finish(running, JobStatus.failed, result, f"time limit of {limit:g} s exceeded")
                 return "failed"
             if result.get("converged"):
-                self._finish(running, SUCCEEDED, result, None)
+                self._finish(running, JobStatus.succeeded, result, None)
                 return "succeeded"
-            self._finish(running, FAILED, result, f"solver did not converge: {status}")
+            self._finish(running, JobStatus.failed, result, f"solver did not converge: {status}")
             return "failed"
         finally:
             self._current = None
@@ -222,7 +223,7 @@ class Worker:
                 time.sleep(2.0 ** attempt)
         return False
 
-    def _finish(self, running: _Running, status: str, result: dict[str, Any] | None, error: str | None) -> None:
+    def _finish(self, running: _Running, status: JobStatus, result: dict[str, Any] | None, error: str | None) -> None:
         claim = running.claim
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):

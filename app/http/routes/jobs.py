@@ -13,8 +13,8 @@ from solver import api
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
 from ..export import result_csv
-from ...store.models import STATUS_VALUES
-from ..schemas import ErrorResponse, JobCreate, JobList, JobOut, JobStatusName
+from ...store.models import UNFINISHED, JobStatus
+from ..schemas import ErrorResponse, JobCreate, JobList, JobOut
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -65,7 +65,7 @@ def create_job(job: Annotated[JobCreate, Body(openapi_examples={
 
 @router.get("", response_model=JobList, summary="List jobs")
 def list_jobs(queue: QueueDep,
-              status: Annotated[list[JobStatusName] | None, Query(description="filter; may repeat")] = None,
+              status: Annotated[list[JobStatus] | None, Query(description="filter; may repeat")] = None,
               limit: Annotated[int, Query(ge=1, le=500)] = 50,
               offset: Annotated[int, Query(ge=0)] = 0) -> JobList:
     """Jobs newest first, optionally only those with the given statuses."""
@@ -102,7 +102,7 @@ def get_result(job_id: str, queue: QueueDep,
     if row is None:
         raise _not_found(job_id)
     if text is None:
-        if row["status"] in ("queued", "running"):
+        if row["status"] in UNFINISHED:
             raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}; no result yet")
         raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']} and has no result")
     if format == "csv":
@@ -132,5 +132,3 @@ def delete_job(job_id: str, queue: QueueDep) -> Response:
         raise HTTPException(status_code=409, detail=f"job {job_id} is not finished; cancel it first")
     return Response(status_code=204)
 
-
-assert set(JobStatusName.__args__) == set(STATUS_VALUES)  # type: ignore[attr-defined]
