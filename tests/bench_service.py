@@ -115,7 +115,7 @@ def cpu_seconds(pid: int) -> float:
 
 def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> None:
     with ServiceProcess(database_url, tmp / f"latency-{label}.log", workers=0, env=BENCH_ENV) as service:
-        body = json.dumps({"problem": SMALL, "formulation": "static"}).encode()
+        body = json.dumps({"problem": SMALL, "method": "static"}).encode()
         with service.client() as client:
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                    for _ in range(50)]
@@ -135,9 +135,9 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
     with ServiceProcess(database_url, tmp / f"throughput-{label}.log", workers=2, env=BENCH_ENV) as service:
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
-            warm = client.post("/jobs", json={"problem": SMALL, "formulation": "static"}).json()["id"]
+            warm = client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"]
             wait_for(lambda: client.get(f"/jobs/{warm}").json()["status"] in FINISHED, 60, 0.05)
-            body = json.dumps({"problem": SMALL, "formulation": "static"}).encode()
+            body = json.dumps({"problem": SMALL, "method": "static"}).encode()
             start = time.perf_counter()
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                    for _ in range(jobs)]
@@ -163,20 +163,20 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
     from solver import api
 
     problem = json.loads(WALK_R.read_text())
-    formulation = "fiber-length-implicit"
+    method = "fiber-length-implicit"
     direct: list[float] = []
     served: list[float] = []
     parts: list[tuple[float, float, float]] = []
     with ServiceProcess(f"sqlite:///{tmp / 'overhead.db'}", tmp / "overhead.log", workers=1,
                         env=BENCH_ENV) as service:
-        body = json.dumps({"problem": problem, "formulation": formulation}).encode()
+        body = json.dumps({"problem": problem, "method": method}).encode()
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 1, 60, 0.2, "the worker")
             # Direct and served runs alternate so both see the same machine load; run 0 of each is a warm-up
             # (imports, first-use costs) as a long-running worker has paid it.
             for run in range(repeats + 1):
                 start = time.perf_counter()
-                result = api.solve(problem, formulation, {})
+                result = api.solve(problem, method, {})
                 elapsed = time.perf_counter() - start
                 assert result.converged
                 if run:
@@ -194,7 +194,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                                   _seconds(job["started_at"], job["finished_at"]), fetched["stats"]["total_seconds"]))
     d, s = statistics.median(direct), statistics.median(served)
     goal = 0.10 * d + 0.2
-    print(f"  {WALK_R.name}, {formulation} (default options), median of {repeats} alternating runs:")
+    print(f"  {WALK_R.name}, {method} (default options), median of {repeats} alternating runs:")
     print(f"    direct api.solve          {d:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in direct)})")
     print(f"    through the service       {s:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in served)})")
     print(f"    overhead                  {s - d:7.3f} s = {100 * (s - d) / d:5.1f}%   "

@@ -26,7 +26,7 @@ def mrs(*args: str) -> subprocess.CompletedProcess:
 
 def test_solve_writes_the_result_and_prints_a_summary(problem_file, tmp_path):
     out = tmp_path / "result.json"
-    run = mrs("solve", str(problem_file), "--formulation", "tendon-force-implicit", "--mesh-intervals", "20",
+    run = mrs("solve", str(problem_file), "--method", "tendon-force-implicit", "--mesh-intervals", "20",
               "-o", str(out))
     assert run.returncode == 0, run.stderr
     assert "converged        True" in run.stdout and "reserve hip_flexion" in run.stdout
@@ -36,21 +36,21 @@ def test_solve_writes_the_result_and_prints_a_summary(problem_file, tmp_path):
 
 
 def test_solve_to_stdout_keeps_the_summary_on_stderr(problem_file):
-    run = mrs("solve", str(problem_file), "--formulation", "static", "-o", "-")
+    run = mrs("solve", str(problem_file), "--method", "static", "-o", "-")
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["method"] == "static"
     assert "objective" in run.stderr
 
 
 def test_unknown_option_is_a_clear_error(problem_file):
-    run = mrs("solve", str(problem_file), "--formulation", "static", "--option", "mesh_interval=5")
+    run = mrs("solve", str(problem_file), "--method", "static", "--option", "mesh_interval=5")
     assert run.returncode == 2
     assert "options.mesh_interval" in run.stderr and "Traceback" not in run.stderr
 
 
 def test_study_prints_the_table_and_writes_rows(problem_file, tmp_path):
     out = tmp_path / "study.json"
-    run = mrs("study", str(problem_file), "--formulation", "fiber-length-implicit", "--mesh-intervals", "10",
+    run = mrs("study", str(problem_file), "--method", "fiber-length-implicit", "--mesh-intervals", "10",
               "-o", str(out))
     assert run.returncode == 0, run.stderr
     assert "mesh_acc" in run.stdout and "robustness" in run.stdout

@@ -18,9 +18,9 @@ def good() -> dict:
     return make_problem(n_frames=11, muscles=3)
 
 
-def _error(problem, formulation="static", options=None) -> api.ProblemError:
+def _error(problem, method="static", options=None) -> api.ProblemError:
     with pytest.raises(api.ProblemError) as info:
-        api.validate(problem, formulation, options)
+        api.validate(problem, method, options)
     return info.value
 
 
@@ -55,7 +55,7 @@ def test_bad_problem_names_the_field(good, change, field, reason):
     assert reason in error.reason
 
 
-@pytest.mark.parametrize("formulation,options,field,reason", [
+@pytest.mark.parametrize("method,options,field,reason", [
     ("fiber-length-implicit", {"mesh_intervals": 0}, "options.mesh_intervals", "at least 2"),
     ("fiber-length-implicit", {"mesh_intervals": 2.5}, "options.mesh_intervals", "whole number"),
     ("fiber-length-implicit", {"tendon": "stiff"}, "options.tendon", "compliant, rigid"),
@@ -65,8 +65,8 @@ def test_bad_problem_names_the_field(good, change, field, reason):
     ("static", {"max_wall_time": -1}, "options.max_wall_time", "at least"),
     ("fibre-length", {}, "method", "unknown method"),
 ])
-def test_bad_options_name_the_option(good, formulation, options, field, reason):
-    error = _error(good, formulation, options)
+def test_bad_options_name_the_option(good, method, options, field, reason):
+    error = _error(good, method, options)
     assert error.field == field
     assert reason in error.reason
 
@@ -82,7 +82,7 @@ def test_cli_solve_reports_a_malformed_problem_with_exit_code_2(tmp_path, good):
     bad = mutate(good, lambda p: p["muscles"][1].__setitem__("max_isometric_force", -5))
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(bad))
-    run = subprocess.run([sys.executable, "-m", "app.cli", "solve", str(path), "--formulation", "static"],
+    run = subprocess.run([sys.executable, "-m", "app.cli", "solve", str(path), "--method", "static"],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 2
     assert "muscles[1].max_isometric_force" in run.stderr and "positive" in run.stderr
@@ -92,7 +92,7 @@ def test_cli_solve_reports_a_malformed_problem_with_exit_code_2(tmp_path, good):
 def test_cli_solve_reports_invalid_json_with_exit_code_2(tmp_path):
     path = tmp_path / "broken.json"
     path.write_text('{"time": [0, 1,, 2]}')
-    run = subprocess.run([sys.executable, "-m", "app.cli", "solve", str(path), "--formulation", "static"],
+    run = subprocess.run([sys.executable, "-m", "app.cli", "solve", str(path), "--method", "static"],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 2
     assert "not valid JSON" in run.stderr and "line 1" in run.stderr

@@ -14,6 +14,7 @@ from sqlalchemy.exc import IntegrityError
 from app.store.jsontype import CompressedJSON, encode
 from app.store.db import make_engine
 from app.store.models import Base, Job, JobStatus, one_of, utcnow
+from app.store.migrate import current_revision, upgrade
 from app.store.queue import Queue
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
@@ -36,6 +37,32 @@ def test_models_and_migrations_agree(db_url: str) -> None:
         diff = compare_metadata(MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata)
     engine.dispose()
     assert diff == []
+
+
+def test_migration_0002_renames_formulation_to_method_and_keeps_the_jobs(blank_db_url: str) -> None:
+    upgrade(blank_db_url, "0001")
+    engine = make_engine(blank_db_url)
+    try:
+        now = utcnow()
+        with engine.begin() as conn:  # a job as the 0001 schema stored it
+            conn.execute(text(
+                "INSERT INTO jobs (id, status, formulation, options, summary, problem, has_result, attempts, "
+                "max_attempts, cancel_requested, created_at) VALUES ('old', 'queued', 'tendon-force-implicit', "
+                "'{}', :summary, :problem, false, 0, 3, false, :now)"),
+                {"summary": '{"name": "t", "frames": 4, "dofs": 1, "muscles": 1}',
+                 "problem": encode({"time": [0.0, 0.1]}), "now": now})
+        upgrade(blank_db_url)
+        assert current_revision(blank_db_url) == "0002"
+        queue = Queue(engine)
+        row = queue.get("old")
+        assert row["method"] == "tendon-force-implicit" and row["status"] == "queued" and row["summary"] == SUMMARY
+        claim = queue.claim_next("w1", 30)
+        assert claim.id == "old" and claim.method == "tendon-force-implicit" and claim.problem == {"time": [0.0, 0.1]}
+        with pytest.raises(IntegrityError):  # the status CHECK survived the rename
+            with engine.begin() as conn:
+                conn.execute(update(Job).where(Job.id == "old").values(status="exploded"))
+    finally:
+        engine.dispose()
 
 
 def test_plain_postgresql_urls_use_the_installed_psycopg_driver() -> None:
@@ -90,7 +117,7 @@ def test_blobs_written_by_earlier_versions_stay_readable(queue: Queue) -> None:
     now = utcnow()
     with queue.engine.begin() as conn:
         conn.execute(insert(Job.__table__).values(
-            id="old", status="succeeded", formulation="static", options={}, summary=SUMMARY,
+            id="old", status="succeeded", method="static", options={}, summary=SUMMARY,
             problem=type_coerce(plain, LargeBinary), result=type_coerce(compressed, LargeBinary), has_result=True,
             attempts=1, max_attempts=3, cancel_requested=False, created_at=now, finished_at=now))
         assert conn.execute(select(Job.problem).where(Job.id == "old")).scalar_one() == problem

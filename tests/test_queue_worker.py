@@ -52,9 +52,9 @@ def workers(db_url: str, tmp_path: Path):
         w.stop(signal.SIGKILL if w.alive() else signal.SIGTERM, timeout=10)
 
 
-def _enqueue(queue: Queue, problem: dict, formulation: str = "static", options: dict | None = None,
+def _enqueue(queue: Queue, problem: dict, method: str = "static", options: dict | None = None,
              **kwargs) -> str:
-    return queue.enqueue(problem, formulation, options or {}, _summary(problem), **kwargs)["id"]
+    return queue.enqueue(problem, method, options or {}, _summary(problem), **kwargs)["id"]
 
 
 def _finished(queue: Queue, job_id: str):

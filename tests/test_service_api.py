@@ -30,8 +30,8 @@ def client(sqlite_url: str) -> TestClient:
         yield test_client
 
 
-def _post(client: TestClient, problem=None, formulation="static", options=None, **extra):
-    body = {"problem": PROBLEM if problem is None else problem, "formulation": formulation, **extra}
+def _post(client: TestClient, problem=None, method="static", options=None, **extra):
+    body = {"problem": PROBLEM if problem is None else problem, "method": method, **extra}
     if options is not None:
         body["options"] = options
     return client.post("/jobs", json=body)
@@ -100,14 +100,14 @@ def test_misspelled_required_key_is_refused_with_a_suggestion(client: TestClient
 
 
 def test_non_finite_numbers_are_refused(client: TestClient) -> None:
-    body = json.dumps({"problem": PROBLEM, "formulation": "static"}).replace("0.0,", "NaN,", 1)
+    body = json.dumps({"problem": PROBLEM, "method": "static"}).replace("0.0,", "NaN,", 1)
     response = client.post("/jobs", content=body, headers={"content-type": "application/json"})
     assert response.status_code == 422 and response.json()["detail"][0]["field"].startswith("problem.")
     assert "finite" in response.json()["detail"][0]["msg"]
 
 
-@pytest.mark.parametrize("formulation, options, field", [
-    ("gradient-descent", {}, "formulation"),
+@pytest.mark.parametrize("method, options, field", [
+    ("gradient-descent", {}, "method"),
     ("static", {"mesh_interval": 10}, "options.mesh_interval"),
     ("fiber-length-implicit", {"mesh_intervals": 1.5}, "options.mesh_intervals"),
     ("fiber-length-implicit", {"mesh_intervals": 100_000}, "options.mesh_intervals"),
@@ -116,18 +116,18 @@ def test_non_finite_numbers_are_refused(client: TestClient) -> None:
     ("static", {"max_wall_time": 7200}, "options.max_wall_time"),  # over this service's cap
     ("static", {"max_wall_time": -1}, "options.max_wall_time"),
 ])
-def test_invalid_method_or_options_are_refused(client: TestClient, formulation: str, options: dict,
+def test_invalid_method_or_options_are_refused(client: TestClient, method: str, options: dict,
                                                field: str) -> None:
-    assert _field(_post(client, formulation=formulation, options=options)) == field
+    assert _field(_post(client, method=method, options=options)) == field
 
 
 @pytest.mark.parametrize("body, field", [
-    ({"problem": PROBLEM}, "formulation"),
-    ({"formulation": "static"}, "problem"),
-    ({"problem": [1, 2], "formulation": "static"}, "problem"),
-    ({"problem": PROBLEM, "formulation": "static", "options": [1]}, "options"),
-    ({"problem": PROBLEM, "formulation": "static", "formulaton": "static"}, "formulaton"),
-    ({"problem": PROBLEM, "formulation": "static", "max_attempts": 0}, "max_attempts"),
+    ({"problem": PROBLEM}, "method"),
+    ({"method": "static"}, "problem"),
+    ({"problem": [1, 2], "method": "static"}, "problem"),
+    ({"problem": PROBLEM, "method": "static", "options": [1]}, "options"),
+    ({"problem": PROBLEM, "method": "static", "methd": "static"}, "methd"),
+    ({"problem": PROBLEM, "method": "static", "max_attempts": 0}, "max_attempts"),
 ])
 def test_malformed_request_bodies_are_refused(client: TestClient, body: dict, field: str) -> None:
     response = client.post("/jobs", json=body)
@@ -145,7 +145,7 @@ def test_size_limits_on_frames_and_muscles(client: TestClient) -> None:
     big.update(time=[i * 1e-3 for i in range(n)], joint_torques=[[0.0, 0.0]] * n,
                muscle_tendon_lengths=[[0.3]] * n, moment_arms=[[[0.01], [0.0]]] * n)
     big.pop("joint_angles")
-    response = client.post("/jobs", content=json.dumps({"problem": big, "formulation": "static"}).encode(),
+    response = client.post("/jobs", content=json.dumps({"problem": big, "method": "static"}).encode(),
                            headers={"content-type": "application/json"})
     assert len(response.request.content) < 2_000_000  # under the body limit: the frame limit refuses it
     assert _field(response) == "problem.time" and "20000" in response.json()["detail"][0]["msg"]
@@ -155,7 +155,7 @@ def test_size_limits_on_frames_and_muscles(client: TestClient) -> None:
 
 
 def test_body_over_the_byte_limit_gets_413_naming_the_body(client: TestClient) -> None:
-    body = json.dumps({"problem": PROBLEM, "formulation": "static", "pad": "x" * 2_100_000}).encode()
+    body = json.dumps({"problem": PROBLEM, "method": "static", "pad": "x" * 2_100_000}).encode()
     response = client.post("/jobs", content=body, headers={"content-type": "application/json"})
     assert response.status_code == 413 and response.json()["detail"][0]["field"] == "body"
 
@@ -173,7 +173,7 @@ def test_shared_data_files_are_accepted_as_they_are(client: TestClient, name: st
     path = SHARED_DATA / name
     if not path.exists():
         pytest.skip(f"{path} not present")
-    response = client.post("/jobs", content=b'{"formulation": "static", "options": {}, "problem": '
+    response = client.post("/jobs", content=b'{"method": "static", "options": {}, "problem": '
                            + path.read_bytes() + b"}", headers={"content-type": "application/json"})
     assert response.status_code == 202, response.text
 
@@ -188,17 +188,36 @@ def test_leg_raise_file_is_accepted_for_parameter_optimization(client: TestClien
 
 
 def test_parameter_optimization_needs_planar_leg_data(client: TestClient) -> None:
-    response = _post(client, formulation="parameter-optimization")
+    response = _post(client, method="parameter-optimization")
     assert response.status_code == 422 and response.json()["detail"][0]["field"].startswith("problem")
 
 
 def test_every_solver_method_is_accepted(client: TestClient) -> None:
-    listed = client.get("/formulations").json()
-    assert listed["formulations"] == list(api.METHODS)
-    for formulation in api.METHODS:
-        if formulation == "parameter-optimization":
+    listed = client.get("/methods").json()
+    assert listed["methods"] == list(api.METHODS) and listed["options"] == api.describe_options()
+    for method in api.METHODS:
+        if method == "parameter-optimization":
             continue  # needs planar_leg data (tested with the shared leg-raise file)
-        assert _post(client, formulation=formulation).status_code == 202, formulation
+        assert _post(client, method=method).status_code == 202, method
+
+
+def test_the_deprecated_formulation_field_still_names_the_method(client: TestClient) -> None:
+    response = client.post("/jobs", json={"problem": PROBLEM, "formulation": "tendon-force-implicit"})
+    assert response.status_code == 202, response.text
+    assert response.json()["method"] == "tendon-force-implicit"
+    same = client.post("/jobs", json={"problem": PROBLEM, "method": "static", "formulation": "static"})
+    assert same.status_code == 202 and same.json()["method"] == "static"
+    assert _field(client.post("/jobs", json={"problem": PROBLEM, "method": "static",
+                                             "formulation": "fiber-length-implicit"})) == "formulation"
+    assert _field(client.post("/jobs", json={"problem": PROBLEM, "formulation": "gradient-descent"})) == "method"
+
+
+def test_the_deprecated_formulations_route_keeps_its_old_body(client: TestClient) -> None:
+    old = client.get("/formulations").json()
+    assert old == {"formulations": list(api.METHODS), "options": client.get("/methods").json()["options"]}
+    spec = client.get("/openapi.json").json()
+    assert "/formulations" not in spec["paths"] and "/methods" in spec["paths"]
+    assert spec["components"]["schemas"]["JobCreate"]["properties"]["formulation"]["deprecated"] is True
 
 
 def test_unknown_job_is_404(client: TestClient) -> None:
@@ -239,7 +258,7 @@ def test_finished_result_as_json_and_tidy_csv(client: TestClient, sqlite_url: st
     engine = make_engine(sqlite_url)
     queue = Queue(engine)
     claim = queue.claim_next("test-worker", 60)
-    result = api.solve(claim.problem, claim.formulation, claim.options).to_dict()
+    result = api.solve(claim.problem, claim.method, claim.options).to_dict()
     assert queue.finish(claim, "test-worker", "succeeded", result, None)
     engine.dispose()
     body = client.get(f"/jobs/{job_id}/result").json()

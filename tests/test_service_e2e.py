@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 
 FINISHED = ("succeeded", "failed", "cancelled")
 #: A dynamic solve of a few seconds (long enough to be caught running).
-LONG = {"problem": make_problem(n_frames=401, muscles=6), "formulation": "fiber-length-implicit",
+LONG = {"problem": make_problem(n_frames=401, muscles=6), "method": "fiber-length-implicit",
         "options": {"mesh_intervals": 1200, "transcription": "trapezoidal"}}
 
 
@@ -75,8 +75,8 @@ def service(tmp_path: Path):
 def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(service: ServiceProcess) -> None:
     problem = make_problem(n_frames=61, muscles=6)
     with service.client() as client:
-        static = client.post("/jobs", json={"problem": problem, "formulation": "static"})
-        dynamic = client.post("/jobs", json={"problem": problem, "formulation": "fiber-length-implicit",
+        static = client.post("/jobs", json={"problem": problem, "method": "static"})
+        dynamic = client.post("/jobs", json={"problem": problem, "method": "fiber-length-implicit",
                                              "options": {"mesh_intervals": 40}})
         assert static.status_code == dynamic.status_code == 202
         for response, frames in ((static, 61), (dynamic, None)):
@@ -84,7 +84,7 @@ def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(se
             assert job["status"] == "succeeded", job["error"]
             assert job["attempts"] == 1 and job["started_at"] and job["finished_at"] and job["progress"]
             result = client.get(f"/jobs/{job['id']}/result").json()
-            assert result["converged"] and result["method"] == job["formulation"]
+            assert result["converged"] and result["method"] == job["method"]
             _check_physics(problem, result, frames)
         dyn = client.get(f"/jobs/{dynamic.json()['id']}/result").json()
         assert np.asarray(dyn["excitations"]).shape == np.asarray(dyn["activations"]).shape
@@ -99,7 +99,7 @@ def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> No
     problem = make_problem(n_frames=21, muscles=3)
     with ServiceProcess(postgres_url, tmp_path / "serve-pg.log", workers=1) as service, service.client() as client:
         assert client.get("/health").json()["database"] == "postgresql"
-        job = _wait(client, client.post("/jobs", json={"problem": problem, "formulation": "static"}).json()["id"])
+        job = _wait(client, client.post("/jobs", json={"problem": problem, "method": "static"}).json()["id"])
         assert job["status"] == "succeeded"
         _check_physics(problem, client.get(f"/jobs/{job['id']}/result").json(), 21)
 
@@ -144,7 +144,7 @@ def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
         service = ServiceProcess(url, log, workers=1).start()
         with service.client() as client:
             ids.append(client.post("/jobs", json=LONG).json()["id"])
-            ids += [client.post("/jobs", json={"problem": small, "formulation": "static"}).json()["id"]
+            ids += [client.post("/jobs", json={"problem": small, "method": "static"}).json()["id"]
                     for _ in range(4)]
             wait_for(lambda: client.get(f"/jobs/{ids[-5]}").json()["status"] == "running", 60, 0.05, "running")
         service.stop(stop_signal, timeout=60)

@@ -64,10 +64,10 @@ def test_cli_has_every_command_and_the_solver_slots() -> None:
     parser = build_parser()
     for argv in (["serve", "--workers", "2", "--no-worker"], ["worker", "--concurrency", "3"], ["migrate"],
                  ["demo", "--url", "http://127.0.0.1:9"],
-                 shlex.split("solve p.json --formulation static --mesh-intervals 10 --tendon rigid "
+                 shlex.split("solve p.json --method static --mesh-intervals 10 --tendon rigid "
                              "--initial-guess static --transcription trapezoidal --coordinates natural "
                              "--cost forces-squared --activation-dynamics --nodes 5 --tolerance 1e-6 -o r.json"),
-                 shlex.split("study p.json --formulation static --mesh-intervals 10 -o s.json")):
+                 shlex.split("study p.json --method static --mesh-intervals 10 -o s.json")):
         args = parser.parse_args(argv)
         assert args.command == argv[0] and callable(args.func)
 
@@ -83,7 +83,7 @@ def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> N
     done = subprocess.run([sys.executable, "-m", "app.cli", "migrate", "--database-url", url],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    assert "revision 0001" in done.stdout
+    assert "revision 0002" in done.stdout
 
 
 def test_readme_documents_every_setting() -> None:

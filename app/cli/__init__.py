@@ -107,12 +107,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     options = json.loads(args.options) if args.options else {}
     base = args.url.rstrip("/")
     with httpx.Client(base_url=base, timeout=30) as client:
-        response = client.post("/jobs", json={"problem": problem, "formulation": args.formulation, "options": options})
+        response = client.post("/jobs", json={"problem": problem, "method": args.method, "options": options})
         if response.status_code != 202:
             print(f"POST /jobs -> {response.status_code}: {response.text}", file=sys.stderr)
             return 1
         job = response.json()
-        print(f"job {job['id']} queued: {args.formulation} on {problem['name']} "
+        print(f"job {job['id']} queued: {args.method} on {problem['name']} "
               f"({len(problem['time'])} frames, {len(problem['dofs'])} dofs, {len(problem['muscles'])} muscles)")
         deadline = time.monotonic() + args.timeout
         last = None
@@ -165,6 +165,17 @@ def _database_arg(parser: argparse.ArgumentParser) -> None:
                         help="SQLAlchemy URL of the job store (default: MRS_DATABASE_URL or sqlite:///./mrs.db)")
 
 
+def add_method_argument(parser: argparse.ArgumentParser, required: bool = False, default: str | None = None,
+                        help: str | None = None) -> None:
+    """``--method`` (one of the solver's methods), with ``--formulation`` as its hidden former name."""
+    from solver import api
+
+    group = parser.add_mutually_exclusive_group(required=required)
+    group.add_argument("--method", choices=api.METHODS, default=default, metavar="METHOD",
+                       help=help or f"one of {', '.join(api.METHODS)}")
+    group.add_argument("--formulation", dest="method", choices=api.METHODS, help=argparse.SUPPRESS)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -193,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="post a synthesized problem to a running service and print the result")
     demo.add_argument("--url", default="http://127.0.0.1:8000", help="service URL (default http://127.0.0.1:8000)")
-    demo.add_argument("--formulation", default="static", help="method (default static)")
+    add_method_argument(demo, default="static", help="method (default static)")
     demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
     demo.add_argument("--frames", type=int, default=61, help="frames of the synthesized gait data")
     demo.add_argument("--muscles", type=int, default=6, help="muscles (1..6)")

@@ -12,6 +12,8 @@ import numpy as np
 
 from solver import api
 
+from . import add_method_argument
+
 #: CLI flag (argparse dest) -> solver option name, for the flags that map one to one.
 _OPTION_FLAGS = {
     "mesh_intervals": "mesh_intervals",
@@ -35,7 +37,7 @@ class CliInputError(Exception):
 def add_solve_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `mrs solve` (kept here so the CLI and its implementation agree)."""
     parser.add_argument("problem", help="gait-data JSON file (schema muscle-redundancy/gait-data@1)")
-    parser.add_argument("--formulation", required=True, choices=api.METHODS)
+    add_method_argument(parser, required=True)
     parser.add_argument("--mesh-intervals", type=int, dest="mesh_intervals")
     parser.add_argument("--tendon", choices=("compliant", "rigid"))
     parser.add_argument("--initial-guess", dest="initial_guess", choices=("static", "constant", "zero"))
@@ -53,8 +55,7 @@ def add_solve_arguments(parser: argparse.ArgumentParser) -> None:
 def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `mrs study`."""
     parser.add_argument("problem", help="gait-data JSON file")
-    parser.add_argument("--formulation", choices=api.METHODS, default=None,
-                        help="one formulation (default: all four dynamic ones), or parameter-optimization")
+    add_method_argument(parser, help="one dynamic method (default: all four), or parameter-optimization")
     parser.add_argument("--mesh-intervals", type=int, dest="mesh_intervals")
     parser.add_argument("--transcription", choices=("trapezoidal", "hermite-simpson"))
     parser.add_argument("--tolerance", type=float)
@@ -126,12 +127,12 @@ def _summary_stream(output: str | None) -> TextIO:
     return sys.stderr if output == "-" else sys.stdout
 
 
-def _checked_input(args: argparse.Namespace, formulation: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """The problem and options, validated for ``formulation``; None after printing why they are bad."""
+def _checked_input(args: argparse.Namespace, method: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The problem and options, validated for ``method``; None after printing why they are bad."""
     try:
         problem = read_problem(args.problem)
         options = collect_options(args)
-        api.validate(problem, formulation, options)
+        api.validate(problem, method, options)
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return None
@@ -143,11 +144,11 @@ def _checked_input(args: argparse.Namespace, formulation: str) -> tuple[dict[str
 
 def run_solve(args: argparse.Namespace) -> int:
     """`mrs solve`: exit 0 when converged, 1 when the solver failed, 2 for bad input."""
-    checked = _checked_input(args, args.formulation)
+    checked = _checked_input(args, args.method)
     if checked is None:
         return EXIT_BAD_INPUT
     problem, options = checked
-    result = api.solve(problem, args.formulation, options).to_dict()
+    result = api.solve(problem, args.method, options).to_dict()
     print(summarize(result), file=_summary_stream(args.output))
     _write_json(result, args.output, sys.stdout)
     return 0 if result["converged"] else 1
@@ -155,16 +156,16 @@ def run_solve(args: argparse.Namespace) -> int:
 
 def run_study(args: argparse.Namespace) -> int:
     """`mrs study`: print the comparison table and optionally write it as JSON."""
-    formulation = args.formulation
-    if formulation == "static":
-        print("error: --formulation static: the study always includes static as its reference row", file=sys.stderr)
+    method = args.method
+    if method == "static":
+        print("error: --method static: the study always includes static as its reference row", file=sys.stderr)
         return EXIT_BAD_INPUT
-    checked = _checked_input(args, formulation or "fiber-length-implicit")
+    checked = _checked_input(args, method or "fiber-length-implicit")
     if checked is None:
         return EXIT_BAD_INPUT
     problem, options = checked
     stream = _summary_stream(args.output)
-    study = api.study(problem, formulation, options, report=lambda line: print(line, file=stream, flush=True))
+    study = api.study(problem, method, options, report=lambda line: print(line, file=stream, flush=True))
     print(api.format_study(study), file=stream)
     _write_json(study, args.output, sys.stdout)
     return 0

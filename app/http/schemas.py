@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from solver import api
 
@@ -82,21 +82,37 @@ class JobCreate(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         json_schema_extra={"examples": [
-            {"problem": EXAMPLE_PROBLEM, "formulation": "static", "options": {}},
-            {"problem": EXAMPLE_PROBLEM, "formulation": "fiber-length-implicit",
+            {"problem": EXAMPLE_PROBLEM, "method": "static", "options": {}},
+            {"problem": EXAMPLE_PROBLEM, "method": "fiber-length-implicit",
              "options": {"mesh_intervals": 50, "tendon": "compliant", "tolerance": 1e-6, "max_wall_time": 600}},
         ]},
     )
 
     problem: dict[str, Any] = Field(..., description="gait data", json_schema_extra=PROBLEM_JSON_SCHEMA)
-    formulation: str = Field(..., description="method: static, fiber-length-explicit, tendon-force-explicit, "
-                                              "fiber-length-implicit, tendon-force-implicit, parameter-optimization",
-                             examples=["static"])
+    method: str = Field(..., description=f"one of {', '.join(api.METHODS)} (GET /methods lists them with "
+                                         "their options)", examples=["static"])
     options: dict[str, Any] = Field(default_factory=dict,
-                                    description="method options (GET /formulations lists them); "
+                                    description="method options (GET /methods lists them); "
                                                 "max_wall_time is the job's time limit in seconds")
     max_attempts: int | None = Field(None, ge=1, le=100,
                                      description="claims allowed before a job whose workers keep dying fails")
+    formulation: str | None = Field(None, deprecated=True,
+                                    description="deprecated name of `method`, still accepted from older clients")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _formulation_is_method(cls, data: Any) -> Any:
+        """An old client's ``formulation`` stands for ``method`` when ``method`` is absent."""
+        if isinstance(data, dict) and "formulation" in data and "method" not in data:
+            return {**data, "method": data["formulation"]}
+        return data
+
+    @field_validator("formulation")
+    @classmethod
+    def _same_as_method(cls, value: str | None, info: ValidationInfo) -> str | None:
+        if value is not None and "method" in info.data and value != info.data["method"]:
+            raise ValueError("is the deprecated name of method; give method only")
+        return value
 
 
 class Progress(BaseModel):
@@ -125,7 +141,7 @@ class JobOut(BaseModel):
     """A job's state (the problem and result are fetched separately)."""
 
     model_config = ConfigDict(json_schema_extra={"examples": [{
-        "id": "3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4", "status": "running", "formulation": "fiber-length-implicit",
+        "id": "3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4", "status": "running", "method": "fiber-length-implicit",
         "options": {"mesh_intervals": 50}, "problem": {"name": "gait10dof18musc_walk_r", "frames": 74, "dofs": 3,
                                                        "muscles": 9},
         "attempts": 1, "max_attempts": 3, "cancel_requested": False, "worker_id": "host:1234:ab12",
@@ -139,7 +155,7 @@ class JobOut(BaseModel):
 
     id: str
     status: JobStatus
-    formulation: str
+    method: str
     options: dict[str, Any]
     problem: ProblemSummary
     attempts: int
@@ -203,6 +219,13 @@ class Health(BaseModel):
     queue_depth: int = Field(..., description="queued jobs")
     workers_active: int = Field(..., description="workers with a heartbeat within the window")
     workers: list[WorkerOut]
+
+
+class Methods(BaseModel):
+    """The solver's methods and, per method, every option (default, kind, choices, minimum, maximum, help)."""
+
+    methods: list[str]
+    options: dict[str, dict[str, dict[str, Any]]]
 
 
 class ErrorItem(BaseModel):

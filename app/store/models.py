@@ -67,7 +67,7 @@ class Job(Base):
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     status: Mapped[str] = mapped_column(String(16), nullable=False)
-    formulation: Mapped[str] = mapped_column(String(64), nullable=False)
+    method: Mapped[str] = mapped_column(String(64), nullable=False)
     options: Mapped[dict] = mapped_column(JSON, nullable=False)
     #: name, frames, dofs, muscles of the problem (for listings without loading the problem)
     summary: Mapped[dict] = mapped_column(JSON, nullable=False)

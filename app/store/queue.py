@@ -31,7 +31,7 @@ class Claim:
 
     id: str
     attempt: int
-    formulation: str
+    method: str
     options: dict[str, Any]
     problem: dict[str, Any]
     cancel_requested: bool
@@ -55,11 +55,11 @@ class Queue:
 
     # --- producers and readers -------------------------------------------------------------------
 
-    def enqueue(self, problem: dict[str, Any], formulation: str, options: dict[str, Any], summary: dict[str, Any],
+    def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
                 max_attempts: int = 3) -> dict[str, Any]:
         """Store a validated job as ``queued``; returns its row (without blobs)."""
         values = dict(
-            id=uuid.uuid4().hex, status=JobStatus.queued, formulation=formulation, options=options, summary=summary,
+            id=uuid.uuid4().hex, status=JobStatus.queued, method=method, options=options, summary=summary,
             problem=literal(problem, self._blob), result=None, has_result=False, attempts=0,
             max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
         )
@@ -149,12 +149,12 @@ class Queue:
         stmt = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
                 .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=worker_id, started_at=now,
                         heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_seconds), progress=None)
-                .returning(Job.id, Job.attempts, Job.formulation, Job.options, Job.problem, Job.cancel_requested))
+                .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested))
         with self.engine.begin() as conn:
             row = conn.execute(stmt).first()
         if row is None:
             return None
-        return Claim(id=row.id, attempt=row.attempts, formulation=row.formulation, options=dict(row.options or {}),
+        return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
                      problem=row.problem, cancel_requested=bool(row.cancel_requested))
 
     def _held(self, claim_id: str, worker_id: str, attempt: int):  # noqa: ANN202 - SQL expression list

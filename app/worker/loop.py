@@ -174,9 +174,9 @@ class Worker:
             if running.cancel_requested:
                 self._finish(running, JobStatus.cancelled, None, "cancelled before the solve started")
                 return "cancelled"
-            log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.formulation)
+            log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.method)
             try:
-                solution = api.solve(claim.problem, claim.formulation, options, on_iteration=self._on_iteration)
+                solution = api.solve(claim.problem, claim.method, options, on_iteration=self._on_iteration)
                 result = solution.to_dict()
             except api.ProblemError as exc:
                 self._finish(running, JobStatus.failed, None, f"invalid problem: {exc.field}: {exc.reason}")

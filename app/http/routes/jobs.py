@@ -29,7 +29,7 @@ _409 = {409: {"model": ErrorResponse, "description": "the job is not in a state 
 
 def _problem_field(field: str) -> str:
     if field == "method":
-        return "formulation"
+        return "method"
     if field == "options" or field.startswith("options."):
         return field
     return "problem" if field == "problem" else f"problem.{field}"
@@ -53,11 +53,11 @@ def create_job(job: Annotated[JobCreate, Body(openapi_examples={
     if cap is not None and isinstance(limit, (int, float)) and not isinstance(limit, bool) and limit > cap:
         return field_error("options.max_wall_time", f"must be at most {cap:g} s on this service, got {limit:g}")
     try:
-        data, _settings = api.validate(job.problem, job.formulation, options)
+        data, _settings = api.validate(job.problem, job.method, options)
     except api.ProblemError as exc:
         return field_error(_problem_field(exc.field), exc.reason, "problem_error")
     summary = {"name": data.name, "frames": data.n_frames, "dofs": data.n_dofs, "muscles": data.n_muscles}
-    row = queue.enqueue(job.problem, job.formulation, options, summary,
+    row = queue.enqueue(job.problem, job.method, options, summary,
                         max_attempts=job.max_attempts or settings.max_attempts)
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
@@ -86,7 +86,7 @@ def get_job(job_id: str, queue: QueueDep) -> JobOut:
 
 @router.get("/{job_id}/result", responses={
     200: {"description": "the solver's result object (or CSV)", "content": {
-        "application/json": {"example": {"formulation": "static", "converged": True, "solver_status": "Solve_Succeeded",
+        "application/json": {"example": {"method": "static", "status": "converged", "converged": True,
                                          "objective": 1.23, "time": [0.0, 0.01], "muscles": ["vasti"],
                                          "activations": [[0.1], [0.12]], "tendon_forces": [[500.0], [600.0]],
                                          "stats": {"iterations": 12}, "settings": {}}},

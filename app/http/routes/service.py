@@ -1,4 +1,4 @@
-"""/health and /formulations."""
+"""/health and /methods: whether the service can work, and what it can solve."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from solver import api
 
 from ..deps import QueueDep, SettingsDep
-from ..schemas import ErrorResponse, Health, WorkerOut
+from ..schemas import ErrorResponse, Health, Methods, WorkerOut
 
 router = APIRouter(tags=["service"])
 
@@ -27,7 +27,13 @@ def health(queue: QueueDep, settings: SettingsDep) -> Health | JSONResponse:
                   workers_active=len(workers), workers=[WorkerOut(**w) for w in workers])
 
 
-@router.get("/formulations", summary="Methods and their options")
-def formulations() -> dict[str, Any]:
+@router.get("/methods", response_model=Methods, summary="Methods and their options")
+def list_methods() -> Methods:
     """Every method the solver offers, with each option's default, kind and allowed values."""
+    return Methods(methods=list(api.METHODS), options=api.describe_options())
+
+
+@router.get("/formulations", deprecated=True, include_in_schema=False)
+def list_formulations() -> dict[str, Any]:
+    """Deprecated: GET /methods under its old name and body (``formulations`` for ``methods``)."""
     return {"formulations": list(api.METHODS), "options": api.describe_options()}
