@@ -6,8 +6,6 @@ import copy
 import csv
 import io
 import json
-from pathlib import Path
-
 import pytest
 from fastapi.testclient import TestClient
 
@@ -15,12 +13,11 @@ from app.config import Settings
 from app.store.db import make_engine
 from app.http.main import create_app
 from app.store.queue import Queue
+from shared_data import load_shared, needs_shared_data
 from solver import api
-from solver.synthetic import make_problem
 
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SHARED_FILES = ("gait10dof18musc_walk_r.json", "gait10dof18musc_walk_both.json", "gait10dof18musc_legraise_r.json")
-PROBLEM = make_problem(n_frames=21, muscles=3)
+PROBLEM = api.example(n_frames=21, muscles=3)
 
 
 @pytest.fixture
@@ -140,7 +137,7 @@ def test_invalid_json_is_refused_naming_the_body(client: TestClient) -> None:
 
 
 def test_size_limits_on_frames_and_muscles(client: TestClient) -> None:
-    big = make_problem(n_frames=5, muscles=1)
+    big = api.example(n_frames=5, muscles=1)
     n = 20_001
     big.update(time=[i * 1e-3 for i in range(n)], joint_torques=[[0.0, 0.0]] * n,
                muscle_tendon_lengths=[[0.3]] * n, moment_arms=[[[0.01], [0.0]]] * n)
@@ -149,7 +146,7 @@ def test_size_limits_on_frames_and_muscles(client: TestClient) -> None:
                            headers={"content-type": "application/json"})
     assert len(response.request.content) < 2_000_000  # under the body limit: the frame limit refuses it
     assert _field(response) == "problem.time" and "20000" in response.json()["detail"][0]["msg"]
-    many = make_problem(n_frames=5, muscles=1)
+    many = api.example(n_frames=5, muscles=1)
     many["muscles"] = [dict(many["muscles"][0], name=f"m{i}") for i in range(301)]
     assert _field(_post(client, many)) == "problem.muscles"
 
@@ -167,24 +164,20 @@ def test_body_over_the_byte_limit_gets_413_naming_the_body(client: TestClient) -
     assert response.status_code == 413 and response.json()["detail"][0]["field"] == "body"
 
 
-@pytest.mark.shared_data
-@pytest.mark.parametrize("name", SHARED_FILES)
-def test_shared_data_files_are_accepted_as_they_are(client: TestClient, name: str) -> None:
-    path = SHARED_DATA / name
-    if not path.exists():
-        pytest.skip(f"{path} not present")
-    response = client.post("/jobs", content=b'{"method": "static", "options": {}, "problem": '
-                           + path.read_bytes() + b"}", headers={"content-type": "application/json"})
-    assert response.status_code == 202, response.text
+class TestSharedData:
+    """The real OpenSim inputs (../shared/data), used exactly as they are."""
 
+    pytestmark = needs_shared_data
 
-@pytest.mark.shared_data
-def test_leg_raise_file_is_accepted_for_parameter_optimization(client: TestClient) -> None:
-    path = SHARED_DATA / "gait10dof18musc_legraise_r.json"
-    if not path.exists():
-        pytest.skip(f"{path} not present")
-    response = _post(client, json.loads(path.read_text()), "parameter-optimization", {"nodes": 21})
-    assert response.status_code == 202, response.text
+    @pytest.mark.parametrize("name", SHARED_FILES)
+    def test_files_are_accepted_as_they_are(self, client: TestClient, name: str) -> None:
+        response = _post(client, load_shared(name), options={})
+        assert response.status_code == 202, response.text
+
+    def test_leg_raise_file_is_accepted_for_parameter_optimization(self, client: TestClient) -> None:
+        response = _post(client, load_shared("gait10dof18musc_legraise_r.json"), "parameter-optimization",
+                         {"nodes": 21})
+        assert response.status_code == 202, response.text
 
 
 def test_parameter_optimization_needs_planar_leg_data(client: TestClient) -> None:
@@ -290,6 +283,53 @@ def test_health_is_503_when_the_database_does_not_answer() -> None:
     with TestClient(app) as test_client:
         response = test_client.get("/health")
     assert response.status_code == 503 and "database unavailable" in response.json()["detail"]
+
+
+def test_problem_errors_get_one_422_body_shape(sqlite_url: str) -> None:
+    """Whatever raises api.ProblemError (the solver's validation, the service's own rules, any route)."""
+    app = create_app(Settings(database_url=sqlite_url, max_time_limit=60))
+
+    @app.get("/raises")
+    def raises() -> None:
+        raise api.ProblemError("muscles[1].name", "must not be empty")
+
+    with TestClient(app) as client:
+        assert client.get("/raises").json() == {"detail": [{
+            "loc": ["body", "problem", "muscles", 1, "name"], "msg": "must not be empty", "type": "problem_error",
+            "field": "problem.muscles[1].name"}]}
+        response = _post(client, _changed(muscles__2__optimal_fiber_length=-0.1))
+        with pytest.raises(api.ProblemError) as solver:
+            api.validate(_changed(muscles__2__optimal_fiber_length=-0.1), "static")
+        assert response.status_code == 422 and response.json() == {"detail": [{
+            "loc": ["body", "problem", "muscles", 2, "optimal_fiber_length"], "msg": solver.value.reason,
+            "type": "problem_error", "field": "problem.muscles[2].optimal_fiber_length"}]}
+        capped = _post(client, options={"max_wall_time": 61})
+        assert capped.status_code == 422 and capped.json()["detail"] == [{
+            "loc": ["body", "options", "max_wall_time"], "msg": "must be at most 60 s on this service, got 61",
+            "type": "problem_error", "field": "options.max_wall_time"}]
+        assert _field(_post(client, method="gradient-descent")) == "method"
+
+
+def test_every_route_has_a_clean_operation_id(client: TestClient) -> None:
+    spec = client.get("/openapi.json").json()
+    ids = sorted(op["operationId"] for path in spec["paths"].values() for op in path.values())
+    assert ids == sorted(["create_job", "get_job", "list_jobs", "get_result", "cancel_job", "delete_job",
+                          "get_health", "list_methods"])
+
+
+def test_the_problem_schema_takes_its_keys_and_limits_from_the_solver(client: TestClient) -> None:
+    spec = client.get("/openapi.json").json()
+    problem = spec["components"]["schemas"]["JobCreate"]["properties"]["problem"]
+    assert set(problem["properties"]) == set(api.PROBLEM_REQUIRED_KEYS) | set(api.PROBLEM_EXTRA_KEYS)
+    assert problem["required"] == list(api.PROBLEM_REQUIRED_KEYS)
+    assert problem["properties"]["time"]["maxItems"] == api.LIMITS.max_frames
+    assert problem["properties"]["dofs"]["maxItems"] == api.LIMITS.max_dofs
+    muscles = problem["properties"]["muscles"]
+    assert muscles["maxItems"] == api.LIMITS.max_muscles
+    assert set(muscles["items"]["properties"]) == set(api.MUSCLE_REQUIRED_KEYS) | set(api.MUSCLE_OPTIONAL_KEYS)
+    assert {k: muscles["items"]["properties"][k]["default"] for k in api.MUSCLE_OPTIONAL_KEYS} == api.MUSCLE_OPTIONAL_KEYS
+    statuses = spec["components"]["schemas"]["JobStatus"]["enum"]
+    assert statuses == ["queued", "running", "succeeded", "failed", "cancelled"]
 
 
 def test_openapi_documents_examples_for_requests_and_responses(client: TestClient) -> None:

@@ -1,14 +1,20 @@
-"""422 responses that name the offending field, in FastAPI's ``detail`` list format plus ``field``."""
+"""Exception handlers: every 422 names the offending field, in FastAPI's ``detail`` list format plus ``field``.
+
+``api.ProblemError`` (raised by the solver's validation and the service's own rules) and FastAPI's
+request validation errors both answer ``{"detail": [{"loc", "msg", "type", "field", ...}]}``.
+"""
 
 from __future__ import annotations
 
 import re
 from typing import Any, Sequence
 
-from fastapi import Request
+from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+
+from solver import api
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
@@ -33,12 +39,22 @@ def loc_to_field(loc: Sequence[str | int]) -> str:
     return out
 
 
-def field_error(field: str, reason: str, kind: str = "value_error", status_code: int = 422,
-                where: str = "body") -> JSONResponse:
+def request_field(problem_field: str) -> str:
+    """The request-body path of a ``ProblemError`` field (the solver names fields inside the problem)."""
+    if problem_field in ("method", "problem", "options") or problem_field.startswith("options."):
+        return problem_field
+    return f"problem.{problem_field}"
+
+
+def field_error(field: str, reason: str, kind: str, status_code: int = 422) -> JSONResponse:
     """One error naming ``field`` (a path inside the request body)."""
-    loc: list[str | int] = [where, *field_to_loc(field)] if field != where else [where]
+    loc: list[str | int] = ["body", *field_to_loc(field)] if field != "body" else ["body"]
     return JSONResponse(status_code=status_code,
                         content={"detail": [{"loc": loc, "msg": reason, "type": kind, "field": field}]})
+
+
+async def problem_error_handler(_request: Request, exc: api.ProblemError) -> JSONResponse:
+    return field_error(request_field(exc.field), exc.reason, "problem_error")
 
 
 async def validation_error_handler(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -50,3 +66,9 @@ async def validation_error_handler(_request: Request, exc: RequestValidationErro
         item["field"] = loc_to_field(error.get("loc", ()))
         details.append(item)
     return JSONResponse(status_code=422, content=jsonable_encoder({"detail": details}))
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers on ``app``."""
+    app.add_exception_handler(api.ProblemError, problem_error_handler)
+    app.add_exception_handler(RequestValidationError, validation_error_handler)

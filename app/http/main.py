@@ -1,4 +1,4 @@
-"""The FastAPI application factory. The API only validates, queues and reads: workers solve."""
+"""The FastAPI application factory and its lifespan. The API only validates, queues and reads: workers solve."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from typing import AsyncIterator
 
 import anyio.to_thread
 from fastapi import FastAPI
-from fastapi.exceptions import RequestValidationError
+from fastapi.routing import APIRoute
 
-from .bodylimit import BodySizeLimit
 from ..config import Settings, get_settings
 from ..store.db import make_engine
-from .errors import validation_error_handler
 from ..store.queue import Queue
+from . import errors
+from .bodylimit import BodySizeLimit
 from .routes import jobs, service
 
 API_THREADS = 8
@@ -25,7 +25,13 @@ POST gait data to `/jobs`, poll `/jobs/{id}`, fetch `/jobs/{id}/result`. Every i
 a 422 whose `detail[].field` names the offending field."""
 
 
+def operation_id(route: APIRoute) -> str:
+    """OpenAPI operation ids are the route functions' names (``create_job``, ``get_health``, ...)."""
+    return route.name
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
+    """The API on ``settings`` (default: from the environment); its engine lives as long as the app runs."""
     settings = settings or get_settings()
 
     @asynccontextmanager
@@ -40,8 +46,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             engine.dispose()
 
-    app = FastAPI(title="Muscle redundancy service", version="0.1.0", description=DESCRIPTION, lifespan=lifespan)
-    app.add_exception_handler(RequestValidationError, validation_error_handler)
+    app = FastAPI(title="Muscle redundancy service", version="0.1.0", description=DESCRIPTION, lifespan=lifespan,
+                  generate_unique_id_function=operation_id)
+    errors.install(app)
     app.include_router(jobs.router)
     app.include_router(service.router)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)

@@ -11,43 +11,41 @@ from solver import api
 
 from ..store.models import JobStatus
 
-#: Top-level keys of a problem (schema ``muscle-redundancy/gait-data@1``), as the solver defines them.
-PROBLEM_REQUIRED_KEYS = api.PROBLEM_REQUIRED_KEYS
-PROBLEM_EXTRA_KEYS = api.PROBLEM_EXTRA_KEYS
-
 _NUMBER_LIST = {"type": "array", "items": {"type": "number"}}
 _MATRIX = {"type": "array", "items": _NUMBER_LIST}
+#: The problem's JSON schema for the docs; keys, defaults and size limits come from the solver (``api``).
 PROBLEM_JSON_SCHEMA: dict[str, Any] = {
     "title": "GaitData",
-    "description": "Gait data (schema muscle-redundancy/gait-data@1, SI units, angles in rad). N frames, D dofs, "
+    "description": f"Gait data (schema {api.SCHEMA}, SI units, angles in rad). N frames, D dofs, "
                    "M muscles; the redundancy equation is sum_m moment_arms[t][d][m] * F_m(t) = joint_torques[t][d]. "
                    "Descriptive extra keys are carried along; other unknown keys are refused (they are usually typos).",
     "type": "object",
-    "required": list(PROBLEM_REQUIRED_KEYS),
+    "required": list(api.PROBLEM_REQUIRED_KEYS),
     "additionalProperties": False,
     "properties": {
-        "schema": {"type": "string", "const": "muscle-redundancy/gait-data@1"},
+        "schema": {"type": "string", "const": api.SCHEMA},
         "name": {"type": "string"},
         "description": {"type": "string"},
         "source": {"type": "object", "description": "provenance (free form)"},
-        "time": {**_NUMBER_LIST, "minItems": 4, "maxItems": 20000, "description": "[N] s, strictly increasing"},
-        "dofs": {"type": "array", "items": {"type": "string"}, "minItems": 1, "maxItems": 60},
+        "time": {**_NUMBER_LIST, "minItems": 4, "maxItems": api.LIMITS.max_frames, "description": "[N] s, strictly increasing"},
+        "dofs": {"type": "array", "items": {"type": "string"}, "minItems": 1, "maxItems": api.LIMITS.max_dofs},
         "joint_torques": {**_MATRIX, "description": "[N][D] N*m, inverse-dynamics generalized forces"},
         "muscles": {
-            "type": "array", "minItems": 1, "maxItems": 300,
+            "type": "array", "minItems": 1, "maxItems": api.LIMITS.max_muscles,
             "items": {
                 "type": "object",
-                "required": ["name", "max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
-                             "pennation_angle_at_optimal"],
+                "required": list(api.MUSCLE_REQUIRED_KEYS),
                 "properties": {
                     "name": {"type": "string"},
                     "max_isometric_force": {"type": "number", "exclusiveMinimum": 0, "description": "N"},
                     "optimal_fiber_length": {"type": "number", "exclusiveMinimum": 0, "description": "m"},
                     "tendon_slack_length": {"type": "number", "exclusiveMinimum": 0, "description": "m"},
                     "pennation_angle_at_optimal": {"type": "number", "minimum": 0, "description": "rad"},
-                    "max_contraction_velocity": {"type": "number", "exclusiveMinimum": 0, "default": 10.0,
+                    "max_contraction_velocity": {"type": "number", "exclusiveMinimum": 0,
+                                                 "default": api.MUSCLE_OPTIONAL_KEYS["max_contraction_velocity"],
                                                  "description": "optimal fiber lengths per second"},
-                    "tendon_stiffness": {"type": "number", "exclusiveMinimum": 0, "default": 35.0},
+                    "tendon_stiffness": {"type": "number", "exclusiveMinimum": 0,
+                                         "default": api.MUSCLE_OPTIONAL_KEYS["tendon_stiffness"]},
                 },
             },
         },
@@ -64,7 +62,7 @@ PROBLEM_JSON_SCHEMA: dict[str, Any] = {
 
 #: A tiny valid problem (4 frames, 1 dof, 1 muscle) for the OpenAPI examples.
 EXAMPLE_PROBLEM: dict[str, Any] = {
-    "schema": "muscle-redundancy/gait-data@1",
+    "schema": api.SCHEMA,
     "name": "example-1dof-1musc",
     "time": [0.0, 0.01, 0.02, 0.03],
     "dofs": ["knee_angle"],
@@ -76,17 +74,22 @@ EXAMPLE_PROBLEM: dict[str, Any] = {
 }
 
 
+#: Two valid requests, shown in the docs (and checked by the tests).
+JOB_CREATE_EXAMPLES: dict[str, dict[str, Any]] = {
+    "static": {"summary": "static optimization",
+               "value": {"problem": EXAMPLE_PROBLEM, "method": "static", "options": {}}},
+    "dynamic": {"summary": "De Groote 2016, implicit fiber length",
+                "value": {"problem": EXAMPLE_PROBLEM, "method": "fiber-length-implicit",
+                          "options": {"mesh_intervals": 50, "tendon": "compliant", "tolerance": 1e-6,
+                                      "max_wall_time": 600}}},
+}
+
+
 class JobCreate(BaseModel):
     """A solve request: the gait data, the method and its options."""
 
-    model_config = ConfigDict(
-        extra="forbid",
-        json_schema_extra={"examples": [
-            {"problem": EXAMPLE_PROBLEM, "method": "static", "options": {}},
-            {"problem": EXAMPLE_PROBLEM, "method": "fiber-length-implicit",
-             "options": {"mesh_intervals": 50, "tendon": "compliant", "tolerance": 1e-6, "max_wall_time": 600}},
-        ]},
-    )
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        example["value"] for example in JOB_CREATE_EXAMPLES.values()]})
 
     problem: dict[str, Any] = Field(..., description="gait data", json_schema_extra=PROBLEM_JSON_SCHEMA)
     method: str = Field(..., description=f"one of {', '.join(api.METHODS)} (GET /methods lists them with "
@@ -195,6 +198,12 @@ class JobList(BaseModel):
     offset: int
     next_offset: int | None = Field(None, description="offset of the next page (none on the last)")
 
+    @classmethod
+    def page(cls, rows: list[dict[str, Any]], total: int, limit: int, offset: int) -> "JobList":
+        end = offset + len(rows)
+        return cls(items=[JobOut.from_row(r) for r in rows], total=total, limit=limit, offset=offset,
+                   next_offset=end if end < total else None)
+
 
 class WorkerOut(BaseModel):
     id: str
@@ -226,6 +235,15 @@ class Methods(BaseModel):
 
     methods: list[str]
     options: dict[str, dict[str, dict[str, Any]]]
+
+
+#: The documented answers of GET /jobs/{id}/result.
+RESULT_RESPONSE: dict[int | str, dict[str, Any]] = {200: {"description": "the solver's result object (or CSV)", "content": {
+    "application/json": {"example": {"method": "static", "status": "converged", "converged": True, "objective": 1.23,
+                                     "time": [0.0, 0.01], "muscles": ["vasti"], "activations": [[0.1], [0.12]],
+                                     "tendon_forces": [[500.0], [600.0]], "stats": {"iterations": 12}, "settings": {}}},
+    "text/csv": {"example": "time,muscle,excitation,activation,tendon_force,fiber_length,fiber_velocity\n"
+                            "0.0,vasti,,0.1,500.0,,\n"}}}}
 
 
 class ErrorItem(BaseModel):

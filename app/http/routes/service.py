@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
-from fastapi.responses import JSONResponse
+from fastapi import APIRouter, HTTPException
 
 from solver import api
 
+from ...store.models import JobStatus
 from ..deps import QueueDep, SettingsDep
 from ..schemas import ErrorResponse, Health, Methods, WorkerOut
 
@@ -16,14 +16,14 @@ router = APIRouter(tags=["service"])
 
 
 @router.get("/health", response_model=Health, responses={503: {"model": ErrorResponse}}, summary="Health")
-def health(queue: QueueDep, settings: SettingsDep) -> Health | JSONResponse:
+def get_health(queue: QueueDep, settings: SettingsDep) -> Health:
     """200 when the database answers; also the queue depth and the workers seen recently."""
     try:
         counts = queue.counts()
         workers = queue.recent_workers(settings.worker_seen_seconds)
     except Exception as exc:  # noqa: BLE001 - any database failure means unhealthy
-        return JSONResponse(status_code=503, content={"detail": f"database unavailable: {type(exc).__name__}"})
-    return Health(status="ok", database=queue.engine.dialect.name, queue=counts, queue_depth=counts["queued"],
+        raise HTTPException(status_code=503, detail=f"database unavailable: {type(exc).__name__}") from exc
+    return Health(status="ok", database=queue.engine.dialect.name, queue=counts, queue_depth=counts[JobStatus.queued],
                   workers_active=len(workers), workers=[WorkerOut(**w) for w in workers])
 
 

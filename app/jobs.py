@@ -1,0 +1,49 @@
+"""The service's rules for a job: its time limit and its submission (validate, summarize, enqueue).
+
+The HTTP route and any in-process caller submit through :func:`submit`; the worker takes the
+effective time limit from :func:`time_limit`, so ``MRS_MAX_TIME_LIMIT`` is applied in one place.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from solver import api
+
+from .config import Settings
+from .store.queue import Queue
+
+
+def _requested_limit(options: Mapping[str, Any]) -> float | None:
+    limit = options.get("max_wall_time")
+    return float(limit) if isinstance(limit, (int, float)) and not isinstance(limit, bool) else None
+
+
+def time_limit(options: Mapping[str, Any], cap: float | None) -> float | None:
+    """A job's time limit in seconds: its ``max_wall_time``, capped by ``cap`` (which also bounds jobs without one)."""
+    limit = _requested_limit(options)
+    if cap is not None:
+        limit = cap if limit is None else min(limit, cap)
+    return limit
+
+
+def check_time_limit(options: Mapping[str, Any], cap: float | None) -> None:
+    """Refuse a ``max_wall_time`` over this service's cap (``ProblemError`` on ``options.max_wall_time``)."""
+    limit = _requested_limit(options)
+    if cap is not None and limit is not None and limit > cap:
+        raise api.ProblemError("options.max_wall_time", f"must be at most {cap:g} s on this service, got {limit:g}")
+
+
+def problem_summary(data: api.GaitData) -> dict[str, Any]:
+    """What a job listing shows of its problem (without loading the problem)."""
+    return {"name": data.name, "frames": data.n_frames, "dofs": data.n_dofs, "muscles": data.n_muscles}
+
+
+def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,
+           options: Mapping[str, Any] | None = None, max_attempts: int | None = None) -> dict[str, Any]:
+    """Validate a solve request and queue it; returns the job row. Raises ``api.ProblemError`` before queueing."""
+    options = dict(options or {})
+    check_time_limit(options, settings.max_time_limit)
+    data, _settings = api.validate(problem, method, options)
+    return queue.enqueue(problem, method, options, problem_summary(data),
+                         max_attempts=max_attempts or settings.max_attempts)
