@@ -7,15 +7,14 @@ IPOPT iteration callback writes progress and reads the cancel flag at most every
 
 Signals: the first SIGTERM/SIGINT is a warm shutdown (the current job may run on for
 ``shutdown_grace_seconds``, then it is handed back to the queue); a second one is cold
-(the job is handed back at the next iteration). Outcomes:
-
-* converged -> ``succeeded``; not converged -> ``failed`` "solver did not converge: <status>",
-  result kept; time limit -> ``failed`` "time limit of N s exceeded", result kept;
-  cancel -> ``cancelled``, last iterate kept; an exception -> ``failed`` "solver error: ...".
+(the job is handed back at the next iteration). How a solve ends its job is the table
+:data:`OUTCOMES`; a cancel keeps the last iterate as the result, an exception fails the job
+with "solver error: ...".
 """
 
 from __future__ import annotations
 
+import enum
 import logging
 import os
 import signal
@@ -27,6 +26,9 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from solver import api
+
+from .. import jobs
 from ..config import Settings
 from ..store.db import make_engine
 from ..store.models import JobStatus
@@ -34,7 +36,38 @@ from ..store.queue import Claim, Queue
 
 log = logging.getLogger("mrs.worker")
 
-WALL_TIME_STATUS = "Maximum_WallTime_Exceeded"
+#: How a solve that returned ends its job: the solver's status -> the job's status and ``error``
+#: (``{solver_status}`` is IPOPT's own word, ``{limit}`` the job's time limit in seconds).
+OUTCOMES: dict[api.SolveStatus, tuple[JobStatus, str | None]] = {
+    api.SolveStatus.CONVERGED: (JobStatus.succeeded, None),
+    api.SolveStatus.NOT_CONVERGED: (JobStatus.failed, "solver did not converge: {solver_status}"),
+    api.SolveStatus.INFEASIBLE: (JobStatus.failed, "solver did not converge: {solver_status}"),
+    api.SolveStatus.TIME_LIMIT: (JobStatus.failed, "time limit of {limit:g} s exceeded"),
+    api.SolveStatus.STOPPED: (JobStatus.failed, "solver did not converge: {solver_status}"),
+    api.SolveStatus.ERROR: (JobStatus.failed, "solver did not converge: {solver_status}"),
+}
+
+
+class Stop(enum.Enum):
+    """Why the worker itself stopped a solve from the iteration callback."""
+
+    #: The user asked: the job ends ``cancelled`` with its last iterate.
+    cancel = "cancel"
+    #: The job's time limit passed (enforced here too, as IPOPT checks its own only between iterations).
+    time_limit = "time limit"
+    #: Another worker owns the job now: the result is dropped.
+    lost = "lost"
+    #: This worker is stopping: the job goes back to the queue.
+    shutdown = "shutdown"
+
+
+def outcome(solution: api.Result, stop: Stop | None, limit: float | None) -> tuple[JobStatus, str | None]:
+    """The job's status and error for a returned solve (a lost job or a shutdown never gets here)."""
+    if stop is Stop.cancel:
+        return JobStatus.cancelled, "cancelled while running"
+    status = api.SolveStatus.TIME_LIMIT if stop is Stop.time_limit else solution.status
+    job_status, error = OUTCOMES[status]
+    return job_status, None if error is None else error.format(solver_status=solution.solver_status, limit=limit)
 
 
 def new_worker_id() -> str:
@@ -43,18 +76,21 @@ def new_worker_id() -> str:
 
 @dataclass
 class _Running:
-    """What the heartbeat thread and the iteration callback share about the current job."""
+    """The job being solved.
+
+    The heartbeat thread only ever *sets* the two events (``lost``, ``cancel``); every other field is
+    read and written by the solving thread alone (``run_job`` and the IPOPT callback it runs). So the
+    two threads share nothing but thread-safe events, and no lock is needed.
+    """
 
     claim: Claim
     started: float
     deadline: float | None
-    time_limit: float | None
-    lost: bool = False
-    cancel_requested: bool = False
-    stop_reason: str | None = None  # cancel | timelimit | lost | shutdown
+    lost: threading.Event = field(default_factory=threading.Event)
+    cancel: threading.Event = field(default_factory=threading.Event)
+    stop: Stop | None = None
     last_write: float = 0.0
     last_progress: dict[str, Any] | None = None
-    lock: threading.Lock = field(default_factory=threading.Lock)
 
 
 class Worker:
@@ -98,17 +134,21 @@ class Worker:
 
     # --- background heartbeat ---------------------------------------------------------------------------
 
+    def _renew(self, running: _Running, progress: dict[str, Any] | None = None) -> None:
+        """Renew the job's lease (storing ``progress``); note a lost lease or a cancel request."""
+        cancel = self.queue.touch(running.claim, self.id, self.settings.lease_seconds, progress)
+        if cancel is None:
+            running.lost.set()
+        elif cancel:
+            running.cancel.set()
+
     def _heartbeat_loop(self) -> None:
         hostname, pid = socket.gethostname(), os.getpid()
         while True:
             running = self._current
             try:
-                if running is not None and not running.lost:
-                    cancel = self.queue.touch(running.claim, self.id, self.settings.lease_seconds)
-                    if cancel is None:
-                        running.lost = True
-                    elif cancel:
-                        running.cancel_requested = True
+                if running is not None and not running.lost.is_set():
+                    self._renew(running)
                 self.queue.worker_seen(self.id, hostname, pid, running.claim.id if running else None)
             except Exception:  # noqa: BLE001 - a database hiccup must not kill the heartbeat
                 log.exception("worker %s: heartbeat failed", self.id)
@@ -120,64 +160,51 @@ class Worker:
 
     # --- one job -------------------------------------------------------------------------------------------
 
-    def _time_limit(self, options: dict[str, Any]) -> float | None:
-        limit = options.get("max_wall_time")
-        cap = self.settings.max_time_limit
-        if cap is not None:
-            limit = cap if limit is None else min(float(limit), cap)
-        return None if limit is None else float(limit)
+    def _stop_reason(self, running: _Running, now: float) -> Stop | None:
+        if running.lost.is_set():
+            return Stop.lost
+        if self._should_abandon():
+            return Stop.shutdown
+        if running.deadline is not None and now > running.deadline:
+            return Stop.time_limit
+        if now - running.last_write >= self.settings.progress_seconds:
+            running.last_write = now
+            try:
+                self._renew(running, running.last_progress)
+            except Exception:  # noqa: BLE001 - the heartbeat keeps the lease meanwhile
+                log.exception("worker %s: progress write failed", self.id)
+            if running.lost.is_set():
+                return Stop.lost
+        return Stop.cancel if running.cancel.is_set() else None
 
-    def _on_iteration(self, info: Any) -> bool:
+    def _on_iteration(self, info: api.IterationInfo) -> bool:
         running = self._current
         if running is None:
             return False
         now = time.monotonic()
-        progress = {"iteration": info.iteration, "objective": info.objective, "infeasibility": info.infeasibility,
-                    "elapsed_seconds": round(now - running.started, 3)}
-        running.last_progress = progress
-        if running.lost:
-            running.stop_reason = "lost"
-        elif self._should_abandon():
-            running.stop_reason = "shutdown"
-        elif running.deadline is not None and now > running.deadline:
-            running.stop_reason = "timelimit"
-        elif now - running.last_write >= self.settings.progress_seconds:
-            running.last_write = now
-            try:
-                cancel = self.queue.touch(running.claim, self.id, self.settings.lease_seconds, progress)
-            except Exception:  # noqa: BLE001
-                log.exception("worker %s: progress write failed", self.id)
-                cancel = False
-            if cancel is None:
-                running.lost = True
-                running.stop_reason = "lost"
-            elif cancel:
-                running.cancel_requested = True
-        if running.stop_reason is None and running.cancel_requested:
-            running.stop_reason = "cancel"
-        return running.stop_reason is not None
+        running.last_progress = {"iteration": info.iteration, "objective": info.objective,
+                                 "infeasibility": info.infeasibility, "elapsed_seconds": round(now - running.started, 3)}
+        if running.stop is None:
+            running.stop = self._stop_reason(running, now)
+        return running.stop is not None
 
     def run_job(self, claim: Claim) -> str:
         """Solve one claimed job and record its outcome; returns what happened (for logs and tests)."""
-        from solver import api
-
         options = dict(claim.options)
-        limit = self._time_limit(options)
+        limit = jobs.time_limit(options, self.settings.max_time_limit)
         if limit is not None:
             options["max_wall_time"] = limit
         started = time.monotonic()
-        running = _Running(claim=claim, started=started, time_limit=limit,
-                           deadline=None if limit is None else started + limit,
-                           cancel_requested=claim.cancel_requested, last_write=started)
+        running = _Running(claim=claim, started=started, deadline=None if limit is None else started + limit,
+                           last_write=started)
+        if claim.cancel_requested:
+            self._finish(running, JobStatus.cancelled, None, "cancelled before the solve started")
+            return "cancelled"
         self._current = running
         try:
-            if running.cancel_requested:
-                self._finish(running, JobStatus.cancelled, None, "cancelled before the solve started")
-                return "cancelled"
             log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.method)
             try:
                 solution = api.solve(claim.problem, claim.method, options, on_iteration=self._on_iteration)
-                result = solution.to_dict()
             except api.ProblemError as exc:
                 self._finish(running, JobStatus.failed, None, f"invalid problem: {exc.field}: {exc.reason}")
                 return "failed"
@@ -185,27 +212,16 @@ class Worker:
                 log.error("worker %s: job %s raised\n%s", self.id, claim.id, traceback.format_exc())
                 self._finish(running, JobStatus.failed, None, f"solver error: {type(exc).__name__}: {exc}")
                 return "failed"
-            reason = running.stop_reason
-            status = str(result.get("solver_status", ""))
-            time_limited = solution.status is api.SolveStatus.TIME_LIMIT
-            if running.lost or reason == "lost":
+            if running.lost.is_set() or running.stop is Stop.lost:
                 log.warning("worker %s: lost the lease of job %s; dropping its result", self.id, claim.id)
                 return "lost"
-            if reason == "shutdown":
+            if running.stop is Stop.shutdown:
                 self._with_retries(f"handing back job {claim.id}", lambda: self.queue.release(claim, self.id), 3)
                 log.info("worker %s: handed job %s back to the queue", self.id, claim.id)
                 return "released"
-            if reason == "cancel":
-                self._finish(running, JobStatus.cancelled, result, "cancelled while running")
-                return "cancelled"
-            if reason == "timelimit" or time_limited:
-                self._finish(running, JobStatus.failed, result, f"time limit of {limit:g} s exceeded")
-                return "failed"
-            if result.get("converged"):
-                self._finish(running, JobStatus.succeeded, result, None)
-                return "succeeded"
-            self._finish(running, JobStatus.failed, result, f"solver did not converge: {status}")
-            return "failed"
+            status, error = outcome(solution, running.stop, limit)
+            self._finish(running, status, solution, error)
+            return status.value
         finally:
             self._current = None
 
@@ -223,8 +239,9 @@ class Worker:
                 time.sleep(2.0 ** attempt)
         return False
 
-    def _finish(self, running: _Running, status: JobStatus, result: dict[str, Any] | None, error: str | None) -> None:
+    def _finish(self, running: _Running, status: JobStatus, solution: api.Result | None, error: str | None) -> None:
         claim = running.claim
+        result = None if solution is None else solution.to_dict()  # the JSON form, at the storage edge
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):
             log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
@@ -234,8 +251,6 @@ class Worker:
 
     def run(self, max_jobs: int | None = None) -> int:
         """Work until stopped; returns the number of jobs handled."""
-        from solver import api  # noqa: F401 - pay the solver's imports (casadi) before the first job
-
         self._heartbeat_stop = threading.Event()
         beat = threading.Thread(target=self._heartbeat_loop, name="mrs-heartbeat", daemon=True)
         beat.start()
