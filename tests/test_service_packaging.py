@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import os
 import re
 import shlex
 import subprocess
@@ -12,6 +13,7 @@ import tomllib
 from pathlib import Path
 
 from app.cli import build_parser
+from solver import api
 from app.http.main import create_app
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,7 +62,7 @@ def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
         "python -m pytest -q"]
 
 
-def test_cli_has_every_command_and_the_solver_slots() -> None:
+def test_cli_has_every_command_and_the_solver_flags() -> None:
     parser = build_parser()
     for argv in (["serve", "--workers", "2", "--no-worker"], ["worker", "--concurrency", "3"], ["migrate"],
                  ["demo", "--url", "http://127.0.0.1:9"],
@@ -70,6 +72,35 @@ def test_cli_has_every_command_and_the_solver_slots() -> None:
                  shlex.split("study p.json --method static --mesh-intervals 10 -o s.json")):
         args = parser.parse_args(argv)
         assert args.command == argv[0] and callable(args.func)
+
+
+def test_cli_choices_are_the_solvers_and_formulation_is_a_hidden_alias_of_method() -> None:
+    parser = build_parser()
+    options = api.describe_options()
+    args = parser.parse_args(shlex.split("solve p.json --formulation tendon-force-implicit --mesh-intervals 7"))
+    assert args.method == "tendon-force-implicit" and args.mesh_intervals == 7
+    assert parser.parse_args(["demo", "--formulation", "fiber-length-implicit"]).method == "fiber-length-implicit"
+    assert parser.parse_args(["demo"]).method == "static"
+    assert parser.parse_args(["study", "p.json"]).method is None
+    solve = next(a for a in parser._subparsers._group_actions[0].choices["solve"]._actions
+                 if a.dest == "transcription")
+    assert list(solve.choices) == list(options["fiber-length-implicit"]["transcription"]["choices"])
+    helps = subprocess.run([sys.executable, "-m", "app.cli", "solve", "--help"], capture_output=True, text=True,
+                           timeout=60)
+    assert helps.returncode == 0 and "--method" in helps.stdout and "--formulation" not in helps.stdout
+
+
+def test_every_mrs_command_sets_single_threaded_blas_before_numpy_loads(tmp_path: Path) -> None:
+    code = ("import os, sys\n"
+            "from app.cli import THREAD_ENV, main\n"
+            "assert 'numpy' not in sys.modules, 'importing the CLI loaded numpy before main() set the threads'\n"
+            "main(['migrate', '--database-url', sys.argv[1]])\n"
+            "assert 'numpy' in sys.modules\n"
+            "print(*(os.environ[name] for name in THREAD_ENV))\n")
+    done = subprocess.run([sys.executable, "-c", code, f"sqlite:///{tmp_path / 'm.db'}"], capture_output=True,
+                          text=True, timeout=60, env={**os.environ, "OPENBLAS_NUM_THREADS": "4"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-3:] == ["1", "1", "1"]
 
 
 def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> None:

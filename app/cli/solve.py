@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -14,18 +15,10 @@ from solver import api
 
 from . import add_method_argument
 
-#: CLI flag (argparse dest) -> solver option name, for the flags that map one to one.
-_OPTION_FLAGS = {
-    "mesh_intervals": "mesh_intervals",
-    "tendon": "tendon",
-    "initial_guess": "initial_guess",
-    "transcription": "transcription",
-    "coordinates": "coordinates",
-    "cost": "cost",
-    "activation_dynamics": "activation_dynamics",
-    "nodes": "nodes",
-    "tolerance": "tolerance",
-}
+#: Solver options with a flag of their own (``--mesh-intervals`` ...); any other: ``--option KEY=VALUE``.
+SOLVE_FLAGS = ("mesh_intervals", "tendon", "initial_guess", "transcription", "coordinates", "cost",
+               "activation_dynamics", "nodes", "tolerance")
+STUDY_FLAGS = ("mesh_intervals", "transcription", "tolerance")
 
 EXIT_BAD_INPUT = 2
 
@@ -34,33 +27,53 @@ class CliInputError(Exception):
     """A problem file or flag that cannot be used; the message names the field."""
 
 
-def add_solve_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of `mrs solve` (kept here so the CLI and its implementation agree)."""
-    parser.add_argument("problem", help="gait-data JSON file (schema muscle-redundancy/gait-data@1)")
-    add_method_argument(parser, required=True)
-    parser.add_argument("--mesh-intervals", type=int, dest="mesh_intervals")
-    parser.add_argument("--tendon", choices=("compliant", "rigid"))
-    parser.add_argument("--initial-guess", dest="initial_guess", choices=("static", "constant", "zero"))
-    parser.add_argument("--transcription", choices=("trapezoidal", "hermite-simpson"))
-    parser.add_argument("--coordinates", choices=("generalized", "natural"))
-    parser.add_argument("--cost", choices=("mechanical-energy", "activations-squared", "forces-squared"))
-    parser.add_argument("--activation-dynamics", dest="activation_dynamics", action="store_true", default=None)
-    parser.add_argument("--nodes", type=int)
-    parser.add_argument("--tolerance", type=float)
+def _merged_options() -> dict[str, dict[str, Any]]:
+    """Each option as ``api.describe_options()`` describes it, over all methods: the union of the choices,
+    the help text most methods share."""
+    merged: dict[str, dict[str, Any]] = {}
+    helps: dict[str, Counter[str]] = {}
+    for options in api.describe_options().values():
+        for name, spec in options.items():
+            known = merged.setdefault(name, {**spec, "choices": []})
+            known["choices"] += [c for c in spec.get("choices", ()) if c not in known["choices"]]
+            helps.setdefault(name, Counter())[spec["help"]] += 1
+    for name, known in merged.items():
+        known["help"] = helps[name].most_common(1)[0][0]
+    return merged
+
+
+def add_option_flags(parser: argparse.ArgumentParser, names: tuple[str, ...]) -> None:
+    """One flag per solver option in ``names``, its type, choices and help taken from the solver."""
+    specs = _merged_options()
+    for name in names:
+        spec = specs[name]
+        flag, text = "--" + name.replace("_", "-"), spec["help"].replace("%", "%%")
+        if spec["kind"] == "bool":
+            parser.add_argument(flag, dest=name, action="store_true", default=None, help=text)
+        elif spec["kind"] == "choice":
+            parser.add_argument(flag, dest=name, choices=spec["choices"], help=text)
+        else:  # int, float, optional-int, optional-float
+            parser.add_argument(flag, dest=name, type=int if spec["kind"].endswith("int") else float, help=text)
     parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                         help="any other solver option, value as JSON (e.g. --option reserve_weight=100)")
-    parser.add_argument("-o", "--output", help="write the result JSON here ('-' for stdout)")
+    parser.set_defaults(option_flags=names)
 
 
-def add_study_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of `mrs study`."""
-    parser.add_argument("problem", help="gait-data JSON file")
-    add_method_argument(parser, help="one dynamic method (default: all four), or parameter-optimization")
-    parser.add_argument("--mesh-intervals", type=int, dest="mesh_intervals")
-    parser.add_argument("--transcription", choices=("trapezoidal", "hermite-simpson"))
-    parser.add_argument("--tolerance", type=float)
-    parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("-o", "--output", help="write the study JSON here ('-' for stdout)")
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``mrs solve`` and ``mrs study`` to the ``mrs`` parser."""
+    solve = sub.add_parser("solve", help="solve a problem file directly (no service)")
+    solve.add_argument("problem", help=f"gait-data JSON file (schema {api.SCHEMA})")
+    add_method_argument(solve, required=True)
+    add_option_flags(solve, SOLVE_FLAGS)
+    solve.add_argument("-o", "--output", help="write the result JSON here ('-' for stdout)")
+    solve.set_defaults(func=run_solve)
+
+    study = sub.add_parser("study", help="the seed papers' comparison tables for a problem file")
+    study.add_argument("problem", help="gait-data JSON file")
+    add_method_argument(study, help="one dynamic method (default: all four), or parameter-optimization")
+    add_option_flags(study, STUDY_FLAGS)
+    study.add_argument("-o", "--output", help="write the study JSON here ('-' for stdout)")
+    study.set_defaults(func=run_study)
 
 
 def read_problem(path: str) -> dict[str, Any]:
@@ -77,8 +90,7 @@ def read_problem(path: str) -> dict[str, Any]:
 
 def collect_options(args: argparse.Namespace) -> dict[str, Any]:
     """Solver options from the flags that were given (unset flags keep the solver's defaults)."""
-    options = {option: getattr(args, dest) for dest, option in _OPTION_FLAGS.items()
-               if getattr(args, dest, None) is not None}
+    options = {name: getattr(args, name) for name in args.option_flags if getattr(args, name, None) is not None}
     for item in getattr(args, "option", []) or []:
         key, sep, raw = item.partition("=")
         if not sep or not key:
@@ -100,26 +112,25 @@ def _write_json(payload: dict[str, Any], output: str | None, stream: TextIO) -> 
         Path(output).write_text(text + "\n", encoding="utf-8")
 
 
-def summarize(result: dict[str, Any]) -> str:
+def summarize(result: api.Result) -> str:
     """A few lines a person reads: convergence, objective, iterations, times, reserves per dof."""
-    stats = result["stats"]
+    stats = result.stats
     lines = [
-        f"method           {result['method']}",
-        f"converged        {result['converged']} ({result['solver_status']})",
-        f"objective        {result['objective']:.6g} {result.get('objective_unit', '')}".rstrip(),
-        f"iterations       {stats.get('iterations')}",
-        f"time             {stats.get('total_seconds', float('nan')):.3f} s total, "
-        f"{stats.get('solve_seconds', float('nan')):.3f} s in IPOPT",
-        f"size             {stats.get('n_variables')} variables, {stats.get('n_constraints')} constraints",
+        f"method           {result.method}",
+        f"converged        {result.converged} ({result.solver_status})",
+        f"objective        {result.objective:.6g} {result.objective_unit}".rstrip(),
+        f"iterations       {stats.iterations}",
+        f"time             {stats.total_seconds:.3f} s total, {stats.solve_seconds:.3f} s in IPOPT",
+        f"size             {stats.n_variables} variables, {stats.n_constraints} constraints",
     ]
-    if result.get("reserve_torques") is not None:
-        reserves = np.asarray(result["reserve_torques"], dtype=float)
-        for j, dof in enumerate(result["dofs"]):
+    if result.reserve_torques is not None:
+        reserves = np.asarray(result.reserve_torques, dtype=float)
+        for j, dof in enumerate(result.dofs):
             peak = np.max(np.abs(reserves[:, j]))
             rms = np.sqrt(np.mean(reserves[:, j] ** 2))
             lines.append(f"reserve {dof:20s} peak {peak:.3g} N*m, rms {rms:.3g} N*m")
-    if stats.get("max_torque_error") is not None:
-        lines.append(f"max torque error {stats['max_torque_error']:.3g} N*m")
+    if stats.max_torque_error is not None:
+        lines.append(f"max torque error {stats.max_torque_error:.3g} N*m")
     return "\n".join(lines)
 
 
@@ -148,10 +159,11 @@ def run_solve(args: argparse.Namespace) -> int:
     if checked is None:
         return EXIT_BAD_INPUT
     problem, options = checked
-    result = api.solve(problem, args.method, options).to_dict()
+    result = api.solve(problem, args.method, options)
     print(summarize(result), file=_summary_stream(args.output))
-    _write_json(result, args.output, sys.stdout)
-    return 0 if result["converged"] else 1
+    if args.output is not None:
+        _write_json(result.to_dict(), args.output, sys.stdout)
+    return 0 if result.converged else 1
 
 
 def run_study(args: argparse.Namespace) -> int:

@@ -17,10 +17,6 @@ import time
 
 log = logging.getLogger("mrs.supervisor")
 
-#: Environment every worker process gets: single-threaded BLAS (one solve per process).
-WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
 def worker_command(log_level: str = "info") -> list[str]:
     return [sys.executable, "-m", "app.cli", "worker", "--concurrency", "1", "--parent-pid", str(os.getpid()),
             "--log-level", log_level]
@@ -30,12 +26,13 @@ class WorkerPool:
     """``n`` worker subprocesses against ``database_url``, restarted when they die."""
 
     def __init__(self, n: int, database_url: str, grace_seconds: float = 10.0,
-                 extra_env: dict[str, str] | None = None, log_level: str = "info") -> None:
+                 log_level: str = "info") -> None:
         self.n = n
         self.log_level = log_level
         self.database_url = database_url
         self.grace_seconds = grace_seconds
-        self.env = {**os.environ, **WORKER_ENV, **(extra_env or {}), "MRS_DATABASE_URL": database_url}
+        # Inherited: the thread settings `mrs` made (app.cli.THREAD_ENV), which each worker's own `mrs` makes again.
+        self.env = {**os.environ, "MRS_DATABASE_URL": database_url}
         self.procs: list[subprocess.Popen | None] = [None] * n
         self._stopping = threading.Event()
         self._watch: threading.Thread | None = None
@@ -67,8 +64,9 @@ class WorkerPool:
                         return
                     self._spawn(slot)
 
-    def pids(self) -> list[int]:
-        return [p.pid for p in self.procs if p is not None]
+    def request_stop(self) -> None:
+        """Make wait() return (from a signal handler); stop() then stops the workers."""
+        self._stopping.set()
 
     def stop(self) -> None:
         """SIGTERM every worker, wait for the grace period (plus a margin), then SIGKILL the rest."""

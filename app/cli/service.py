@@ -1,0 +1,180 @@
+"""`mrs serve`, `mrs worker`, `mrs migrate` and `mrs demo`: run the service, its workers, its migrations, a demo job."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+from typing import Any
+
+from solver import api
+
+from ..config import Settings
+from ..store.models import UNFINISHED, JobStatus
+from . import add_method_argument
+
+
+def _settings(args: argparse.Namespace) -> Settings:
+    overrides = {key: getattr(args, key) for key in ("database_url", "host", "port", "workers")
+                 if getattr(args, key, None) is not None}
+    return Settings(**overrides)
+
+
+def _logging(level: str = "INFO") -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from ..store.migrate import current_revision, upgrade
+
+    settings = _settings(args)
+    upgrade(settings.database_url)
+    print(f"database at revision {current_revision(settings.database_url)}")
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from ..http.main import create_app
+    from ..store.migrate import upgrade
+    from ..worker.processes import WorkerPool
+
+    _logging(args.log_level)
+    settings = _settings(args)
+    upgrade(settings.database_url)
+    n_workers = 0 if args.no_worker else settings.workers
+
+    def terminate(_signum: int, _frame: Any) -> None:
+        raise SystemExit(0)
+
+    # uvicorn restores and re-raises the handler it found; make SIGTERM end serve() through `finally`.
+    signal.signal(signal.SIGTERM, terminate)
+    pool = (WorkerPool(n_workers, settings.database_url, settings.shutdown_grace_seconds, log_level=args.log_level)
+            if n_workers else None)
+    try:
+        if pool is not None:
+            pool.start()
+        config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
+                                log_level=args.log_level.lower(), access_log=args.access_log)
+        uvicorn.Server(config).run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if pool is not None:
+            pool.stop()
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    _logging(args.log_level)
+    settings = _settings(args)
+    if args.concurrency > 1:
+        from ..worker.processes import WorkerPool
+
+        pool = WorkerPool(args.concurrency, settings.database_url, settings.shutdown_grace_seconds,
+                          log_level=args.log_level)
+
+        def stop(_signum: int, _frame: Any) -> None:
+            pool.request_stop()
+
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
+        pool.start()
+        pool.wait()
+        pool.stop()
+        return 0
+    from ..worker.loop import Worker
+
+    worker = Worker(settings, parent_pid=args.parent_pid)
+    worker.install_signal_handlers()
+    worker.run(max_jobs=args.max_jobs)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import httpx
+
+    problem = api.example(n_frames=args.frames, muscles=args.muscles)
+    options = json.loads(args.options) if args.options else {}
+    base = args.url.rstrip("/")
+    with httpx.Client(base_url=base, timeout=30) as client:
+        response = client.post("/jobs", json={"problem": problem, "method": args.method, "options": options})
+        if response.status_code != 202:
+            print(f"POST /jobs -> {response.status_code}: {response.text}", file=sys.stderr)
+            return 1
+        job = response.json()
+        print(f"job {job['id']} queued: {args.method} on {problem['name']} "
+              f"({len(problem['time'])} frames, {len(problem['dofs'])} dofs, {len(problem['muscles'])} muscles)")
+        deadline = time.monotonic() + args.timeout
+        last = None
+        while job["status"] in UNFINISHED:
+            if time.monotonic() > deadline:
+                print(f"gave up waiting after {args.timeout:g} s (job is {job['status']})", file=sys.stderr)
+                return 1
+            time.sleep(0.2)
+            job = client.get(f"/jobs/{job['id']}").json()
+            progress = job.get("progress")
+            if progress and progress != last:
+                last = progress
+                print(f"  {job['status']}: iteration {progress['iteration']}, objective {progress['objective']:.6g}, "
+                      f"infeasibility {progress['infeasibility']:.2e}")
+        print(f"job {job['id']} {job['status']}" + (f": {job['error']}" if job.get("error") else ""))
+        if not job.get("has_result"):
+            return 0 if job["status"] == JobStatus.succeeded else 1
+        result = client.get(f"/jobs/{job['id']}/result").json()
+    stats = result.get("stats", {})
+    print(f"converged {result['converged']} ({result['solver_status']}), objective {result['objective']:.6g} "
+          f"{result.get('objective_unit', '')}".rstrip())
+    print(f"iterations {stats.get('iterations')}, solve {stats.get('solve_seconds', 0):.3f} s, "
+          f"max torque error {stats.get('max_torque_error', float('nan')):.2e} N*m")
+    print(f"{'muscle':<22}{'peak activation':>16}{'peak force (N)':>16}")
+    for m, name in enumerate(result["muscles"]):
+        peak_a = max(row[m] for row in result["activations"])
+        peak_f = max(row[m] for row in result["tendon_forces"])
+        print(f"{name:<22}{peak_a:>16.3f}{peak_f:>16.1f}")
+    return 0 if job["status"] == JobStatus.succeeded else 1
+
+
+def _database_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--database-url", default=None,
+                        help="SQLAlchemy URL of the job store (default: MRS_DATABASE_URL or sqlite:///./mrs.db)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the service commands to the ``mrs`` parser."""
+    serve = sub.add_parser("serve", help="run the HTTP API and its worker processes")
+    serve.add_argument("--host", default=None, help="listen address (default 127.0.0.1, MRS_HOST)")
+    serve.add_argument("--port", type=int, default=None, help="listen port (default 8000, MRS_PORT)")
+    serve.add_argument("--workers", type=int, default=None, help="worker processes to start (default 1, MRS_WORKERS)")
+    serve.add_argument("--no-worker", action="store_true", help="start no worker (run `mrs worker` elsewhere)")
+    serve.add_argument("--log-level", default="info", help="debug, info, warning, error")
+    serve.add_argument("--access-log", action="store_true", help="log every request")
+    _database_arg(serve)
+    serve.set_defaults(func=cmd_serve)
+
+    worker = sub.add_parser("worker", help="run standalone workers against the configured database")
+    worker.add_argument("--concurrency", type=int, default=1, help="worker processes (default 1)")
+    worker.add_argument("--log-level", default="info")
+    worker.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
+    worker.add_argument("--max-jobs", type=int, default=None, help=argparse.SUPPRESS)
+    _database_arg(worker)
+    worker.set_defaults(func=cmd_worker)
+
+    migrate = sub.add_parser("migrate", help="apply the database migrations and exit")
+    _database_arg(migrate)
+    migrate.set_defaults(func=cmd_migrate)
+
+    demo = sub.add_parser("demo", help="post a synthesized problem to a running service and print the result")
+    demo.add_argument("--url", default="http://127.0.0.1:8000", help="service URL (default http://127.0.0.1:8000)")
+    add_method_argument(demo, default="static", help="method (default static)")
+    demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
+    demo.add_argument("--frames", type=int, default=61, help="frames of the synthesized gait data")
+    demo.add_argument("--muscles", type=int, default=6, help="muscles (1..6)")
+    demo.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the job")
+    demo.set_defaults(func=cmd_demo)
+
