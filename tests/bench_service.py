@@ -12,29 +12,32 @@
 from __future__ import annotations
 
 import os
-
-os.environ["OPENBLAS_NUM_THREADS"] = "1"  # as in the worker processes, before numpy is imported
-
-import argparse
-import json
-import statistics
 import sys
-import tempfile
-import time
-import uuid
 from pathlib import Path
-
-from sqlalchemy import create_engine, make_url, text
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from harness import ServiceProcess, wait_for  # noqa: E402
-from solver.synthetic import make_problem  # noqa: E402
+from app.cli import THREAD_ENV  # noqa: E402 - loads no numpy
 
-WALK_R = ROOT.parent / "shared" / "data" / "gait10dof18musc_walk_r.json"
-SMALL = make_problem(n_frames=21, muscles=3)
-FINISHED = ("succeeded", "failed", "cancelled")
+os.environ.update(THREAD_ENV)  # the direct solves run as the workers do, set before numpy is imported
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+import uuid  # noqa: E402
+
+from sqlalchemy import create_engine, make_url, text  # noqa: E402
+
+from app.store.models import FINISHED  # noqa: E402
+from harness import ServiceProcess, wait_for  # noqa: E402
+from shared_data import shared_path  # noqa: E402
+from solver import api  # noqa: E402
+
+WALK_R = shared_path("gait10dof18musc_walk_r.json")
+SMALL = api.example(n_frames=21, muscles=3)
 #: The shipped defaults (the tests use shorter leases); the figures are for these.
 BENCH_ENV = {"MRS_LEASE_SECONDS": "30", "MRS_HEARTBEAT_SECONDS": "5", "MRS_SWEEP_SECONDS": "2",
              "MRS_POLL_SECONDS": "0.1", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
@@ -160,8 +163,6 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
     if not WALK_R.exists():
         print(f"  skipped: {WALK_R} not found")
         return
-    from solver import api
-
     problem = json.loads(WALK_R.read_text())
     method = "fiber-length-implicit"
     direct: list[float] = []

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.synthetic import make_problem
+from solver import api
 
 
 @pytest.fixture(scope="module")
 def problem_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("cli") / "problem.json"
-    path.write_text(json.dumps(make_problem(n_frames=21, duration=0.5, muscles=4)))
+    path.write_text(json.dumps(api.example(n_frames=21, duration=0.5, muscles=4)))
     return path
 
 

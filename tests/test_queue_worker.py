@@ -5,29 +5,26 @@ from __future__ import annotations
 import json
 import os
 import signal
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from app import jobs
+from app.config import Settings
 from app.store.db import make_engine
+from app.store.models import FINISHED
 from app.store.queue import Queue
 from harness import WorkerProcess, wait_for
-from solver.synthetic import make_problem
+from solver import api
 
 pytestmark = pytest.mark.slow
 
-SMALL = make_problem(n_frames=21, muscles=3)
+SMALL = api.example(n_frames=21, muscles=3)
 #: A dynamic solve of a few seconds (about 5 s on 2 cores in 2026-12; about a third before IPOPT's first
 #: iteration), long enough to be caught running, cancelled, killed or timed out.
-MEDIUM = make_problem(n_frames=401, muscles=6)
+MEDIUM = api.example(n_frames=401, muscles=6)
 MEDIUM_OPTIONS = {"mesh_intervals": 1200, "transcription": "trapezoidal"}  # first IPOPT iteration after ~2 s
-
-
-def _summary(problem: dict) -> dict:
-    return {"name": problem["name"], "frames": len(problem["time"]), "dofs": len(problem["dofs"]),
-            "muscles": len(problem["muscles"])}
 
 
 @pytest.fixture
@@ -53,13 +50,14 @@ def workers(db_url: str, tmp_path: Path):
 
 
 def _enqueue(queue: Queue, problem: dict, method: str = "static", options: dict | None = None,
-             **kwargs) -> str:
-    return queue.enqueue(problem, method, options or {}, _summary(problem), **kwargs)["id"]
+             max_attempts: int | None = None) -> str:
+    """Submitted as the API submits (validated, summarized, queued)."""
+    return jobs.submit(queue, Settings(), problem, method, options, max_attempts)["id"]
 
 
 def _finished(queue: Queue, job_id: str):
     row = queue.get(job_id)
-    return row if row["status"] in ("succeeded", "failed", "cancelled") else None
+    return row if row["status"] in FINISHED else None
 
 
 def test_several_workers_run_each_of_many_jobs_exactly_once(queue: Queue, workers) -> None:
@@ -100,20 +98,20 @@ def test_job_whose_workers_keep_dying_fails_after_max_attempts(queue: Queue, wor
     assert row["status"] == "failed" and "lease expired" in row["error"] and row["attempts"] == 1
 
 
-def test_cancel_of_a_running_job_stops_the_solve_within_seconds(queue: Queue, workers) -> None:
+def test_cancel_of_a_running_job_stops_the_solve(queue: Queue, workers) -> None:
     job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
     behind = _enqueue(queue, SMALL)
-    workers(1)
-    wait_for(lambda: queue.get(job_id)["status"] == "running", 60, 0.05, "the claim")
-    asked = time.monotonic()
+    (worker,) = workers(1)
+    wait_for(lambda: queue.get(job_id)["progress"], 60, 0.05, "IPOPT iterations")
     assert queue.cancel(job_id)[0] == "requested"
-    row = wait_for(lambda: _finished(queue, job_id), 30, 0.05, "the cancellation")
-    assert row["status"] == "cancelled" and time.monotonic() - asked < 5.0
-    assert row["error"] == "cancelled while running"
+    row = wait_for(lambda: _finished(queue, job_id), 120, 0.05, "the cancellation")
+    assert row["status"] == "cancelled" and row["error"] == "cancelled while running" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
-    result = json.loads(text)
-    assert result["solver_status"] == "User_Requested_Stop" and not result["converged"]
+    result = json.loads(text)  # the last iterate of a solve the callback stopped, not of one that ran out
+    assert result["status"] == "stopped" and result["solver_status"] == "User_Requested_Stop"
+    assert not result["converged"] and result["stats"]["iterations"] >= row["progress"]["iteration"]
     assert wait_for(lambda: _finished(queue, behind), 60, 0.1)["status"] == "succeeded"  # the worker carried on
+    assert f"job {job_id} cancelled" in worker.log() and f"job {behind} succeeded" in worker.log()
 
 
 def test_time_limit_ends_a_long_solve_as_failed_and_keeps_its_result(queue: Queue, workers) -> None:

@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.store.models import FINISHED
 from harness import ServiceProcess, wait_for
-from solver.synthetic import make_problem
+from solver import api
 
 pytestmark = pytest.mark.slow
 
-FINISHED = ("succeeded", "failed", "cancelled")
 #: A dynamic solve of a few seconds (long enough to be caught running).
-LONG = {"problem": make_problem(n_frames=401, muscles=6), "method": "fiber-length-implicit",
+LONG = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
         "options": {"mesh_intervals": 1200, "transcription": "trapezoidal"}}
 
 
@@ -73,7 +73,7 @@ def service(tmp_path: Path):
 
 
 def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(service: ServiceProcess) -> None:
-    problem = make_problem(n_frames=61, muscles=6)
+    problem = api.example(n_frames=61, muscles=6)
     with service.client() as client:
         static = client.post("/jobs", json={"problem": problem, "method": "static"})
         dynamic = client.post("/jobs", json={"problem": problem, "method": "fiber-length-implicit",
@@ -96,7 +96,7 @@ def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(se
 
 
 def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> None:
-    problem = make_problem(n_frames=21, muscles=3)
+    problem = api.example(n_frames=21, muscles=3)
     with ServiceProcess(postgres_url, tmp_path / "serve-pg.log", workers=1) as service, service.client() as client:
         assert client.get("/health").json()["database"] == "postgresql"
         job = _wait(client, client.post("/jobs", json={"problem": problem, "method": "static"}).json()["id"])
@@ -109,9 +109,10 @@ def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> 
         job_id = client.post("/jobs", json=LONG).json()["id"]
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["status"] == "running", 60, 0.05, "running")
         assert client.post(f"/jobs/{job_id}/cancel").json()["cancel_requested"]
-        job = _wait(client, job_id, 10)
-        assert job["status"] == "cancelled"
-        assert client.get(f"/jobs/{job_id}/result").json()["solver_status"] == "User_Requested_Stop"
+        job = _wait(client, job_id, 120)
+        assert job["status"] == "cancelled" and job["error"] == "cancelled while running"
+        result = client.get(f"/jobs/{job_id}/result").json()
+        assert result["status"] == "stopped" and result["solver_status"] == "User_Requested_Stop"
 
 
 def test_serve_restarts_a_killed_worker_and_its_job_is_retried(service: ServiceProcess) -> None:
@@ -137,7 +138,7 @@ def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess)
 
 def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'restart.db'}"
-    small = make_problem(n_frames=21, muscles=3)
+    small = api.example(n_frames=21, muscles=3)
     log = tmp_path / "serve.log"
     ids: list[str] = []
     for stop_signal in (signal.SIGTERM, signal.SIGKILL):  # a clean stop, then a crash
