@@ -46,10 +46,10 @@ def request_field(problem_field: str) -> str:
     return f"problem.{problem_field}"
 
 
-def field_error(field: str, reason: str, kind: str, status_code: int = 422) -> JSONResponse:
-    """One error naming ``field`` (a path inside the request body)."""
+def field_error(field: str, reason: str, kind: str) -> JSONResponse:
+    """A 422 naming ``field`` (a path inside the request body)."""
     loc: list[str | int] = ["body", *field_to_loc(field)] if field != "body" else ["body"]
-    return JSONResponse(status_code=status_code,
+    return JSONResponse(status_code=422,
                         content={"detail": [{"loc": loc, "msg": reason, "type": kind, "field": field}]})
 
 

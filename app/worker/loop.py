@@ -274,9 +274,9 @@ class Worker:
                 if claim is None:
                     self._stop.wait(self.settings.poll_seconds)
                     continue
-                outcome = self.run_job(claim)
+                ended = self.run_job(claim)
                 handled += 1
-                log.info("worker %s: job %s %s", self.id, claim.id, outcome)
+                log.info("worker %s: job %s %s", self.id, claim.id, ended)
         finally:
             self._heartbeat_stop.set()
             beat.join(timeout=5)
