@@ -12,29 +12,32 @@
 from __future__ import annotations
 
 import os
-
-os.environ["OPENBLAS_NUM_THREADS"] = "1"  # as in the worker processes, before numpy is imported
-
-import argparse
-import json
-import statistics
 import sys
-import tempfile
-import time
-import uuid
 from pathlib import Path
-
-from sqlalchemy import create_engine, make_url, text
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.testing import ServiceProcess, wait_for  # noqa: E402
-from solver.synthetic import make_problem  # noqa: E402
+from app.cli import THREAD_ENV  # noqa: E402 - loads no numpy
 
-WALK_R = ROOT.parent / "shared" / "data" / "gait10dof18musc_walk_r.json"
-SMALL = make_problem(n_frames=21, muscles=3)
-FINISHED = ("succeeded", "failed", "cancelled")
+os.environ.update(THREAD_ENV)  # the direct solves run as the workers do, set before numpy is imported
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+import uuid  # noqa: E402
+
+from sqlalchemy import create_engine, make_url, text  # noqa: E402
+
+from app.store.models import FINISHED  # noqa: E402
+from harness import ServiceProcess, wait_for  # noqa: E402
+from shared_data import shared_path  # noqa: E402
+from solver import api  # noqa: E402
+
+WALK_R = shared_path("gait10dof18musc_walk_r.json")
+SMALL = api.example(n_frames=21, muscles=3)
 #: The shipped defaults (the tests use shorter leases); the figures are for these.
 BENCH_ENV = {"MRS_LEASE_SECONDS": "30", "MRS_HEARTBEAT_SECONDS": "5", "MRS_SWEEP_SECONDS": "2",
              "MRS_POLL_SECONDS": "0.1", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
@@ -115,7 +118,7 @@ def cpu_seconds(pid: int) -> float:
 
 def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> None:
     with ServiceProcess(database_url, tmp / f"latency-{label}.log", workers=0, env=BENCH_ENV) as service:
-        body = json.dumps({"problem": SMALL, "formulation": "static"}).encode()
+        body = json.dumps({"problem": SMALL, "method": "static"}).encode()
         with service.client() as client:
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                    for _ in range(50)]
@@ -135,9 +138,9 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
     with ServiceProcess(database_url, tmp / f"throughput-{label}.log", workers=2, env=BENCH_ENV) as service:
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
-            warm = client.post("/jobs", json={"problem": SMALL, "formulation": "static"}).json()["id"]
+            warm = client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"]
             wait_for(lambda: client.get(f"/jobs/{warm}").json()["status"] in FINISHED, 60, 0.05)
-            body = json.dumps({"problem": SMALL, "formulation": "static"}).encode()
+            body = json.dumps({"problem": SMALL, "method": "static"}).encode()
             start = time.perf_counter()
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                    for _ in range(jobs)]
@@ -160,23 +163,21 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
     if not WALK_R.exists():
         print(f"  skipped: {WALK_R} not found")
         return
-    from solver import api
-
     problem = json.loads(WALK_R.read_text())
-    formulation = "fiber-length-implicit"
+    method = "fiber-length-implicit"
     direct: list[float] = []
     served: list[float] = []
     parts: list[tuple[float, float, float]] = []
     with ServiceProcess(f"sqlite:///{tmp / 'overhead.db'}", tmp / "overhead.log", workers=1,
                         env=BENCH_ENV) as service:
-        body = json.dumps({"problem": problem, "formulation": formulation}).encode()
+        body = json.dumps({"problem": problem, "method": method}).encode()
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 1, 60, 0.2, "the worker")
             # Direct and served runs alternate so both see the same machine load; run 0 of each is a warm-up
             # (imports, first-use costs) as a long-running worker has paid it.
             for run in range(repeats + 1):
                 start = time.perf_counter()
-                result = api.solve(problem, formulation, {})
+                result = api.solve(problem, method, {})
                 elapsed = time.perf_counter() - start
                 assert result.converged
                 if run:
@@ -194,7 +195,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                                   _seconds(job["started_at"], job["finished_at"]), fetched["stats"]["total_seconds"]))
     d, s = statistics.median(direct), statistics.median(served)
     goal = 0.10 * d + 0.2
-    print(f"  {WALK_R.name}, {formulation} (default options), median of {repeats} alternating runs:")
+    print(f"  {WALK_R.name}, {method} (default options), median of {repeats} alternating runs:")
     print(f"    direct api.solve          {d:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in direct)})")
     print(f"    through the service       {s:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in served)})")
     print(f"    overhead                  {s - d:7.3f} s = {100 * (s - d) / d:5.1f}%   "

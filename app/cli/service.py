@@ -1,17 +1,20 @@
-"""The `mrs` command: serve, worker, migrate, demo (service) and solve, study (solver, in app.cli_solve)."""
+"""`mrs serve`, `mrs worker`, `mrs migrate` and `mrs demo`: run the service, its workers, its migrations, a demo job."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import logging
-import os
 import signal
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any
 
-from .config import Settings
+from solver import api
+
+from ..config import Settings
+from ..store.models import UNFINISHED, JobStatus
+from . import add_method_argument
 
 
 def _settings(args: argparse.Namespace) -> Settings:
@@ -25,10 +28,8 @@ def _logging(level: str = "INFO") -> None:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
 
-# --- service commands --------------------------------------------------------------------------------------
-
 def cmd_migrate(args: argparse.Namespace) -> int:
-    from .migrate import current_revision, upgrade
+    from ..store.migrate import current_revision, upgrade
 
     settings = _settings(args)
     upgrade(settings.database_url)
@@ -39,9 +40,9 @@ def cmd_migrate(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from .main import create_app
-    from .migrate import upgrade
-    from .processes import WorkerPool
+    from ..http.main import create_app
+    from ..store.migrate import upgrade
+    from ..worker.processes import WorkerPool
 
     _logging(args.log_level)
     settings = _settings(args)
@@ -70,19 +71,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from .processes import WORKER_ENV
-
-    os.environ.update(WORKER_ENV)  # one solve per process: single-threaded BLAS (main() set it before numpy)
     _logging(args.log_level)
     settings = _settings(args)
     if args.concurrency > 1:
-        from .processes import WorkerPool
+        from ..worker.processes import WorkerPool
 
         pool = WorkerPool(args.concurrency, settings.database_url, settings.shutdown_grace_seconds,
                           log_level=args.log_level)
 
         def stop(_signum: int, _frame: Any) -> None:
-            pool._stopping.set()
+            pool.request_stop()
 
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
@@ -90,7 +88,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         pool.wait()
         pool.stop()
         return 0
-    from .worker import Worker
+    from ..worker.loop import Worker
 
     worker = Worker(settings, parent_pid=args.parent_pid)
     worker.install_signal_handlers()
@@ -101,22 +99,20 @@ def cmd_worker(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     import httpx
 
-    from solver.synthetic import make_problem
-
-    problem = make_problem(n_frames=args.frames, muscles=args.muscles)
+    problem = api.example(n_frames=args.frames, muscles=args.muscles)
     options = json.loads(args.options) if args.options else {}
     base = args.url.rstrip("/")
     with httpx.Client(base_url=base, timeout=30) as client:
-        response = client.post("/jobs", json={"problem": problem, "formulation": args.formulation, "options": options})
+        response = client.post("/jobs", json={"problem": problem, "method": args.method, "options": options})
         if response.status_code != 202:
             print(f"POST /jobs -> {response.status_code}: {response.text}", file=sys.stderr)
             return 1
         job = response.json()
-        print(f"job {job['id']} queued: {args.formulation} on {problem['name']} "
+        print(f"job {job['id']} queued: {args.method} on {problem['name']} "
               f"({len(problem['time'])} frames, {len(problem['dofs'])} dofs, {len(problem['muscles'])} muscles)")
         deadline = time.monotonic() + args.timeout
         last = None
-        while job["status"] in ("queued", "running"):
+        while job["status"] in UNFINISHED:
             if time.monotonic() > deadline:
                 print(f"gave up waiting after {args.timeout:g} s (job is {job['status']})", file=sys.stderr)
                 return 1
@@ -129,7 +125,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                       f"infeasibility {progress['infeasibility']:.2e}")
         print(f"job {job['id']} {job['status']}" + (f": {job['error']}" if job.get("error") else ""))
         if not job.get("has_result"):
-            return 0 if job["status"] == "succeeded" else 1
+            return 0 if job["status"] == JobStatus.succeeded else 1
         result = client.get(f"/jobs/{job['id']}/result").json()
     stats = result.get("stats", {})
     print(f"converged {result['converged']} ({result['solver_status']}), objective {result['objective']:.6g} "
@@ -141,34 +137,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         peak_a = max(row[m] for row in result["activations"])
         peak_f = max(row[m] for row in result["tendon_forces"])
         print(f"{name:<22}{peak_a:>16.3f}{peak_f:>16.1f}")
-    return 0 if job["status"] == "succeeded" else 1
+    return 0 if job["status"] == JobStatus.succeeded else 1
 
-
-# --- solver commands (implemented in app/cli_solve.py by the solver side) -------------------------------------
-
-def cmd_solve(args: argparse.Namespace) -> int:
-    from . import cli_solve  # SLOT: solve
-
-    return int(cli_solve.run_solve(args) or 0)
-
-
-def cmd_study(args: argparse.Namespace) -> int:
-    from . import cli_solve  # SLOT: study
-
-    return int(cli_solve.run_study(args) or 0)
-
-
-# --- parser ---------------------------------------------------------------------------------------------------------
 
 def _database_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--database-url", default=None,
                         help="SQLAlchemy URL of the job store (default: MRS_DATABASE_URL or sqlite:///./mrs.db)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the service commands to the ``mrs`` parser."""
     serve = sub.add_parser("serve", help="run the HTTP API and its worker processes")
     serve.add_argument("--host", default=None, help="listen address (default 127.0.0.1, MRS_HOST)")
     serve.add_argument("--port", type=int, default=None, help="listen port (default 8000, MRS_PORT)")
@@ -193,38 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="post a synthesized problem to a running service and print the result")
     demo.add_argument("--url", default="http://127.0.0.1:8000", help="service URL (default http://127.0.0.1:8000)")
-    demo.add_argument("--formulation", default="static", help="method (default static)")
+    add_method_argument(demo, default="static", help="method (default static)")
     demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
     demo.add_argument("--frames", type=int, default=61, help="frames of the synthesized gait data")
     demo.add_argument("--muscles", type=int, default=6, help="muscles (1..6)")
     demo.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the job")
     demo.set_defaults(func=cmd_demo)
 
-    # SLOT solve / SLOT study: the flags are declared next to their implementation, in app/cli_solve.py
-    # (PROBLEM, --formulation, --mesh-intervals, --tendon, --initial-guess, --transcription, --coordinates,
-    # --cost, --activation-dynamics, --nodes, --tolerance, -o/--output; study: PROBLEM, --formulation,
-    # --mesh-intervals, -o/--output), so the parser and run_solve/run_study cannot drift apart.
-    from .cli_solve import add_solve_arguments, add_study_arguments
-
-    solve = sub.add_parser("solve", help="solve a problem file directly (no service)")
-    add_solve_arguments(solve)
-    solve.set_defaults(func=cmd_solve)
-
-    study = sub.add_parser("study", help="the seed papers' comparison tables for a problem file")
-    add_study_arguments(study)
-    study.set_defaults(func=cmd_study)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["worker"]:
-        from .processes import WORKER_ENV
-
-        os.environ.update(WORKER_ENV)  # before numpy is loaded (the solver CLI's flags import the solver)
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

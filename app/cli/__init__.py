@@ -1,0 +1,41 @@
+"""The ``mrs`` command: ``serve``, ``worker``, ``migrate``, ``demo`` (the service, in service.py) and
+``solve``, ``study`` (the solver on a file, in solve.py)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Sequence
+
+#: Every ``mrs`` process runs one solve at a time: single-threaded BLAS and OpenMP. Set by :func:`main`
+#: before anything loads numpy; the workers that ``mrs serve`` starts inherit it (and run ``main`` too).
+THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def add_method_argument(parser: argparse.ArgumentParser, required: bool = False, default: str | None = None,
+                        help: str | None = None) -> None:
+    """``--method`` (one of the solver's methods), with ``--formulation`` as its hidden former name."""
+    from solver import api
+
+    group = parser.add_mutually_exclusive_group(required=required)
+    group.add_argument("--method", choices=api.METHODS, default=default, metavar="METHOD",
+                       help=help or f"one of {', '.join(api.METHODS)}")
+    group.add_argument("--formulation", dest="method", choices=api.METHODS, help=argparse.SUPPRESS)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every ``mrs`` command (each sets ``func``, the function that runs it)."""
+    from . import service, solve
+
+    parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    service.register(sub)
+    solve.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.update(THREAD_ENV)  # before the parser imports the solver (and numpy)
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    return int(args.func(args) or 0)

@@ -1,0 +1,183 @@
+"""`mrs solve` and `mrs study`: run the solver on a problem file and print a human summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from solver import api
+
+from . import add_method_argument
+
+#: Solver options with a flag of their own (``--mesh-intervals`` ...); any other: ``--option KEY=VALUE``.
+SOLVE_FLAGS = ("mesh_intervals", "tendon", "initial_guess", "transcription", "coordinates", "cost",
+               "activation_dynamics", "nodes", "tolerance")
+STUDY_FLAGS = ("mesh_intervals", "transcription", "tolerance")
+
+EXIT_BAD_INPUT = 2
+
+
+class CliInputError(Exception):
+    """A problem file or flag that cannot be used; the message names the field."""
+
+
+def _merged_options() -> dict[str, dict[str, Any]]:
+    """Each option as ``api.describe_options()`` describes it, over all methods: the union of the choices,
+    the help text most methods share."""
+    merged: dict[str, dict[str, Any]] = {}
+    helps: dict[str, Counter[str]] = {}
+    for options in api.describe_options().values():
+        for name, spec in options.items():
+            known = merged.setdefault(name, {**spec, "choices": []})
+            known["choices"] += [c for c in spec.get("choices", ()) if c not in known["choices"]]
+            helps.setdefault(name, Counter())[spec["help"]] += 1
+    for name, known in merged.items():
+        known["help"] = helps[name].most_common(1)[0][0]
+    return merged
+
+
+def add_option_flags(parser: argparse.ArgumentParser, names: tuple[str, ...]) -> None:
+    """One flag per solver option in ``names``, its type, choices and help taken from the solver."""
+    specs = _merged_options()
+    for name in names:
+        spec = specs[name]
+        flag, text = "--" + name.replace("_", "-"), spec["help"].replace("%", "%%")
+        if spec["kind"] == "bool":
+            parser.add_argument(flag, dest=name, action="store_true", default=None, help=text)
+        elif spec["kind"] == "choice":
+            parser.add_argument(flag, dest=name, choices=spec["choices"], help=text)
+        else:  # int, float, optional-int, optional-float
+            parser.add_argument(flag, dest=name, type=int if spec["kind"].endswith("int") else float, help=text)
+    parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                        help="any other solver option, value as JSON (e.g. --option reserve_weight=100)")
+    parser.set_defaults(option_flags=names)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``mrs solve`` and ``mrs study`` to the ``mrs`` parser."""
+    solve = sub.add_parser("solve", help="solve a problem file directly (no service)")
+    solve.add_argument("problem", help=f"gait-data JSON file (schema {api.SCHEMA})")
+    add_method_argument(solve, required=True)
+    add_option_flags(solve, SOLVE_FLAGS)
+    solve.add_argument("-o", "--output", help="write the result JSON here ('-' for stdout)")
+    solve.set_defaults(func=run_solve)
+
+    study = sub.add_parser("study", help="the seed papers' comparison tables for a problem file")
+    study.add_argument("problem", help="gait-data JSON file")
+    add_method_argument(study, help="one dynamic method (default: all four), or parameter-optimization")
+    add_option_flags(study, STUDY_FLAGS)
+    study.add_argument("-o", "--output", help="write the study JSON here ('-' for stdout)")
+    study.set_defaults(func=run_study)
+
+
+def read_problem(path: str) -> dict[str, Any]:
+    """Parse a problem file; unreadable files and invalid JSON become a CliInputError."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CliInputError(f"cannot read problem file {path!r}: {exc.strerror}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CliInputError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+
+
+def collect_options(args: argparse.Namespace) -> dict[str, Any]:
+    """Solver options from the flags that were given (unset flags keep the solver's defaults)."""
+    options = {name: getattr(args, name) for name in args.option_flags if getattr(args, name, None) is not None}
+    for item in getattr(args, "option", []) or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise CliInputError(f"--option {item!r}: expected KEY=VALUE")
+        try:
+            options[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            options[key] = raw
+    return options
+
+
+def _write_json(payload: dict[str, Any], output: str | None, stream: TextIO) -> None:
+    if output is None:
+        return
+    text = json.dumps(payload, indent=None, separators=(",", ":"))
+    if output == "-":
+        stream.write(text + "\n")
+    else:
+        Path(output).write_text(text + "\n", encoding="utf-8")
+
+
+def summarize(result: api.Result) -> str:
+    """A few lines a person reads: convergence, objective, iterations, times, reserves per dof."""
+    stats = result.stats
+    lines = [
+        f"method           {result.method}",
+        f"converged        {result.converged} ({result.solver_status})",
+        f"objective        {result.objective:.6g} {result.objective_unit}".rstrip(),
+        f"iterations       {stats.iterations}",
+        f"time             {stats.total_seconds:.3f} s total, {stats.solve_seconds:.3f} s in IPOPT",
+        f"size             {stats.n_variables} variables, {stats.n_constraints} constraints",
+    ]
+    if result.reserve_torques is not None:
+        reserves = np.asarray(result.reserve_torques, dtype=float)
+        for j, dof in enumerate(result.dofs):
+            peak = np.max(np.abs(reserves[:, j]))
+            rms = np.sqrt(np.mean(reserves[:, j] ** 2))
+            lines.append(f"reserve {dof:20s} peak {peak:.3g} N*m, rms {rms:.3g} N*m")
+    if stats.max_torque_error is not None:
+        lines.append(f"max torque error {stats.max_torque_error:.3g} N*m")
+    return "\n".join(lines)
+
+
+def _summary_stream(output: str | None) -> TextIO:
+    return sys.stderr if output == "-" else sys.stdout
+
+
+def _checked_input(args: argparse.Namespace, method: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The problem and options, validated for ``method``; None after printing why they are bad."""
+    try:
+        problem = read_problem(args.problem)
+        options = collect_options(args)
+        api.validate(problem, method, options)
+    except CliInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
+    except api.ProblemError as exc:
+        print(f"error: {args.problem}: {exc.field}: {exc.reason}", file=sys.stderr)
+        return None
+    return problem, options
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    """`mrs solve`: exit 0 when converged, 1 when the solver failed, 2 for bad input."""
+    checked = _checked_input(args, args.method)
+    if checked is None:
+        return EXIT_BAD_INPUT
+    problem, options = checked
+    result = api.solve(problem, args.method, options)
+    print(summarize(result), file=_summary_stream(args.output))
+    if args.output is not None:
+        _write_json(result.to_dict(), args.output, sys.stdout)
+    return 0 if result.converged else 1
+
+
+def run_study(args: argparse.Namespace) -> int:
+    """`mrs study`: print the comparison table and optionally write it as JSON."""
+    method = args.method
+    if method == "static":
+        print("error: --method static: the study always includes static as its reference row", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    checked = _checked_input(args, method or "fiber-length-implicit")
+    if checked is None:
+        return EXIT_BAD_INPUT
+    problem, options = checked
+    stream = _summary_stream(args.output)
+    study = api.study(problem, method, options, report=lambda line: print(line, file=stream, flush=True))
+    print(api.format_study(study), file=stream)
+    _write_json(study, args.output, sys.stdout)
+    return 0

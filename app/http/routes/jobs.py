@@ -1,0 +1,98 @@
+"""/jobs: submit (validated before anything is queued), inspect, list, cancel, delete, fetch results."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Body, HTTPException, Query, Response
+from fastapi.responses import PlainTextResponse
+
+from ... import jobs
+from ...store.models import UNFINISHED, JobStatus
+from ..deps import QueueDep, SettingsDep
+from ..export import result_csv
+from ..schemas import JOB_CREATE_EXAMPLES, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+_422 = {422: {"model": ErrorResponse, "description": "invalid request; `field` names the offending field",
+              "content": {"application/json": {"example": {"detail": [{
+                  "loc": ["body", "problem", "muscles", 2, "optimal_fiber_length"],
+                  "msg": "must be positive, got -0.1", "type": "problem_error",
+                  "field": "problem.muscles[2].optimal_fiber_length"}]}}}}}
+_404 = {404: {"model": ErrorResponse, "description": "no such job"}}
+_409 = {409: {"model": ErrorResponse, "description": "the job is not in a state that allows this"}}
+
+NewJob = Annotated[JobCreate, Body(openapi_examples=JOB_CREATE_EXAMPLES)]
+StatusFilter = Annotated[list[JobStatus] | None, Query(description="filter; may repeat")]
+Limit = Annotated[int, Query(ge=1, le=500)]
+Offset = Annotated[int, Query(ge=0)]
+ResultFormat = Annotated[Literal["json", "csv"], Query(description="json or tidy csv")]
+CsvTable = Annotated[Literal["muscles", "dofs"], Query(description="csv rows per muscle or per dof")]
+
+
+def _not_found(job_id: str) -> HTTPException:
+    return HTTPException(status_code=404, detail=f"job {job_id} not found")
+
+
+@router.post("", status_code=202, response_model=JobOut, responses={**_422, 413: {"model": ErrorResponse}},
+             summary="Submit a solve")
+def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, response: Response) -> JobOut:
+    """Validate the problem, method and options, then queue the job (202 with its Location)."""
+    row = jobs.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts)
+    response.headers["Location"] = f"/jobs/{row['id']}"
+    return JobOut.from_row(row)
+
+
+@router.get("", response_model=JobList, summary="List jobs")
+def list_jobs(queue: QueueDep, status: StatusFilter = None, limit: Limit = 50, offset: Offset = 0) -> JobList:
+    """Jobs newest first, optionally only those with the given statuses."""
+    rows, total = queue.list(status or (), limit=limit, offset=offset)
+    return JobList.page(rows, total, limit, offset)
+
+
+@router.get("/{job_id}", response_model=JobOut, responses=_404, summary="Job status")
+def get_job(job_id: str, queue: QueueDep) -> JobOut:
+    """Status, timestamps, attempts, error and (while running) IPOPT progress."""
+    row = queue.get(job_id)
+    if row is None:
+        raise _not_found(job_id)
+    return JobOut.from_row(row)
+
+
+@router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409}, summary="Job result")
+def get_result(job_id: str, queue: QueueDep, format: ResultFormat = "json", table: CsvTable = "muscles") -> Response:
+    """The result (also for failed and cancelled jobs that kept one); 409 while queued or running."""
+    row, text = queue.result_json(job_id)
+    if row is None:
+        raise _not_found(job_id)
+    if text is None:
+        why = "; no result yet" if row["status"] in UNFINISHED else " and has no result"
+        raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}{why}")
+    if format == "csv":
+        return PlainTextResponse(result_csv(json.loads(text), table), media_type="text/csv",
+                                 headers={"Content-Disposition": f'attachment; filename="{job_id}-{table}.csv"'})
+    return Response(content=text, media_type="application/json")
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut, responses={**_404, **_409}, summary="Cancel a job")
+def cancel_job(job_id: str, queue: QueueDep) -> JobOut:
+    """A queued job is cancelled at once; a running one is asked to stop (within a few seconds)."""
+    outcome, row = queue.cancel(job_id)
+    if outcome == "missing":
+        raise _not_found(job_id)
+    if outcome == "finished":
+        raise HTTPException(status_code=409, detail=f"job {job_id} already finished ({row['status']})")
+    return JobOut.from_row(row)
+
+
+@router.delete("/{job_id}", status_code=204, responses={**_404, **_409}, summary="Delete a finished job")
+def delete_job(job_id: str, queue: QueueDep) -> Response:
+    """Remove a finished job and its result (cancel a queued or running job first)."""
+    outcome = queue.delete(job_id)
+    if outcome == "missing":
+        raise _not_found(job_id)
+    if outcome == "unfinished":
+        raise HTTPException(status_code=409, detail=f"job {job_id} is not finished; cancel it first")
+    return Response(status_code=204)
