@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping
 from . import methods
 from .options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, describe_options
 from .problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
-from .problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
+from .problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
 from .problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
 from .problem import SCHEMA, GaitData, ProblemError
 from .progress import IterationInfo, ProgressCallback
@@ -38,8 +38,15 @@ __all__ = [
     "Result",
     "SolveStats",
     "SolveStatus",
+    "OpenSimUnavailableError",
     "describe_options",
     "example",
+    "import_opensim",
+    "opensim_available",
+    "read_sto",
+    "result_tables",
+    "write_result_sto",
+    "write_sto",
     "format_study",
     "solve",
     "study",
@@ -51,6 +58,7 @@ __all__ = [
 class Limits:
     """Size limits of an accepted problem (the service refuses larger ones before queueing)."""
 
+    min_frames: int = MIN_FRAMES
     max_frames: int = MAX_FRAMES
     max_muscles: int = MAX_MUSCLES
     max_dofs: int = MAX_DOFS
@@ -105,3 +113,17 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
     from .synthetic import make_problem
 
     return make_problem(**parameters)
+
+
+# --- OpenSim files in and out (solver/opensim_import.py runs OpenSim in a fresh interpreter) -------
+
+from .opensim_import import OpenSimUnavailableError  # noqa: E402
+from .opensim_import import import_problem as import_opensim  # noqa: E402
+from .sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+
+
+def opensim_available() -> bool:
+    """Whether the optional ``opensim`` package is installed (import needs it; export does not)."""
+    import importlib.util
+
+    return importlib.util.find_spec("opensim") is not None

@@ -17,6 +17,7 @@ import numpy as np
 SCHEMA = "muscle-redundancy/gait-data@1"
 
 #: Size limits on accepted problems (the service enforces them before queueing).
+MIN_FRAMES = 4
 MAX_FRAMES = 20_000
 MAX_MUSCLES = 300
 MAX_DOFS = 60
@@ -201,8 +202,8 @@ def _parse(data: Any) -> GaitData:
     if not isinstance(time_raw, list):
         raise ProblemError("time", "must be a list of numbers (s)")
     n_frames = len(time_raw)
-    if n_frames < 4:
-        raise ProblemError("time", f"needs at least 4 frames, got {n_frames}")
+    if n_frames < MIN_FRAMES:
+        raise ProblemError("time", f"needs at least {MIN_FRAMES} frames, got {n_frames}")
     if n_frames > MAX_FRAMES:
         raise ProblemError("time", f"has {n_frames} frames; the limit is {MAX_FRAMES}")
     time = _array(data, "time", (n_frames,))
