@@ -1,5 +1,9 @@
 """Solver benchmark (a script, not a test): `python tests/bench_solver.py [--quick] [--method M]`.
 
+``--robustness`` instead prints, for the gait2392 files, every method from both initial guesses:
+status, iterations, objective, the largest reserve over the peak ID torque of its dof, and the
+torque-balance error.
+
 Table 1, datasets as rows (9, 18, 43 and 86 muscles): method, mesh intervals, total (build + solve)
 seconds, IPOPT seconds, iterations, seconds per iteration, objective and status, at the defaults
 with ``passive_fiber_forces: false`` on the gait2392 files (their generic passive forces need
@@ -36,6 +40,23 @@ def row(name: str, problem: dict, method: str, options: dict) -> api.Result:
     return result
 
 
+def robustness(problems: dict[str, dict], methods: list[str]) -> None:
+    """Every method from both guesses on the gait2392 files (passive fiber forces ignored)."""
+    print(f"{'data':22s} {'method':22s} {'guess':8s} {'status':13s} {'iters':>5s} {'total_s':>8s} {'objective':>10s} "
+          f"{'reserve/peak':>12s} {'torque_err':>10s}")
+    for name in ("gait2392_walk_r", "gait2392_walk_both"):
+        problem = problems[name]
+        peak = np.max(np.abs(problem["joint_torques"]), axis=0)
+        for method in methods:
+            for guess in (("static", "constant") if method != "static" else ("-",)):
+                options = {"passive_fiber_forces": False, **({"initial_guess": guess} if guess != "-" else {})}
+                result = api.solve(problem, method, options)
+                share = float(np.max(np.max(np.abs(result.reserve_torques), axis=0) / peak))
+                print(f"{name:22s} {method:22s} {guess:8s} {result.status.value:13s} {result.stats.iterations:5d} "
+                      f"{result.stats.total_seconds:8.2f} {result.objective:10.6f} {share:12.2e} "
+                      f"{result.stats.max_torque_error:10.2e}", flush=True)
+
+
 def exponent(sizes: list[float], seconds: list[float]) -> float:
     """The slope of log(seconds) against log(size)."""
     return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
@@ -46,12 +67,16 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="table 2 only at 50, 100 and 200 intervals")
     parser.add_argument("--method", default="tendon-force-implicit")
     parser.add_argument("--transcription", default="hermite-simpson")
+    parser.add_argument("--robustness", action="store_true", help="every method from both guesses on gait2392")
     args = parser.parse_args()
     if not shared_path(DATASETS[0][0] + ".json").exists():
         print(f"skipped: {shared_path(DATASETS[0][0] + '.json')} not found", file=sys.stderr)
         return 0
     problems = {name: json.loads(shared_path(name + ".json").read_text()) for name, _ in DATASETS}
     api.solve(problems[DATASETS[0][0]], "static")  # load IPOPT once, outside the timings
+    if args.robustness:
+        robustness(problems, ["static", *api.DYNAMIC_FORMULATIONS])
+        return 0
     base = {"transcription": args.transcription}
     print(f"Table 1: datasets, {args.method}, {args.transcription}, 200 intervals, default tolerance")
     print(HEADER)
