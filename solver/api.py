@@ -40,6 +40,7 @@ __all__ = [
     "SolveStatus",
     "OpenSimUnavailableError",
     "describe_options",
+    "at_frames",
     "example",
     "import_opensim",
     "opensim_available",
@@ -102,6 +103,8 @@ def format_study(study_result: Mapping[str, Any]) -> str:
 
 #: Problems the project synthesizes itself (name -> one-line description).
 EXAMPLES: dict[str, str] = {
+    "synthetic-leg": "hip, knee and ankle over a gait-like cycle, nine gait10dof18musc-like muscles, "
+                     "torques from a gait-like activation pattern (101 frames)",
     "synthetic-2dof": "two joints, six muscles, torques from a chosen activation pattern (small, fast)",
 }
 
@@ -110,6 +113,10 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
     """A synthesized problem in the gait-data schema (see :data:`EXAMPLES`)."""
     if name not in EXAMPLES:
         raise ProblemError("example", f"unknown example {name!r}; choose one of {', '.join(EXAMPLES)}")
+    if name == "synthetic-leg":
+        from .synthetic_leg import make_problem as make_leg
+
+        return make_leg(**parameters)
     from .synthetic import make_problem
 
     return make_problem(**parameters)
@@ -119,6 +126,7 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
 
 from .opensim_import import OpenSimUnavailableError  # noqa: E402
 from .opensim_import import import_problem as import_opensim  # noqa: E402
+from .resample import at_frames  # noqa: E402
 from .sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
 
 

@@ -29,9 +29,12 @@ def prepare(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping
 
 def run(data: GaitData, method: str, settings: dict[str, Any],
         on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve checked data with one method and full settings (from :func:`prepare`); plausibility warnings attached."""
+    """Solve checked data with one method and full settings (from :func:`prepare`); plausibility warnings attached,
+    and the problem's ``emg`` block carried along (it does not enter the solve yet)."""
     result = _dispatch(data, method, settings, on_iteration)
     warnings = tuple(check_plausibility(data)) + result.warnings
+    if "emg" in data.extra:
+        result = dataclasses.replace(result, extra={**result.extra, "emg": data.extra["emg"]})
     return dataclasses.replace(result, warnings=warnings) if warnings else result
 
 

@@ -44,6 +44,7 @@ KNOWN_EXTRA_KEYS = (
     "gait_events",
     "planar_leg",
     "metadata",
+    "emg",
 )
 
 
@@ -247,6 +248,8 @@ def _parse(data: Any) -> GaitData:
         t, d, m = np.argwhere(np.abs(moment_arms) > 1.0)[0]
         raise ProblemError(f"moment_arms[{t}][{d}][{m}]", "is larger than 1 m; moment arms are in metres")
 
+    if "emg" in data:
+        _parse_emg(data["emg"], set(names))
     name = data.get("name", "")
     extra = {k: v for k, v in data.items() if k not in REQUIRED_KEYS}
     return GaitData(
@@ -259,3 +262,51 @@ def _parse(data: Any) -> GaitData:
         name=name if isinstance(name, str) else "",
         extra=extra,
     )
+
+
+def _emg_array(emg: Mapping[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """An array of the emg block, its errors named ``emg.<key>...``."""
+    try:
+        return _array(emg, key, shape)
+    except ProblemError as exc:
+        raise ProblemError("emg." + exc.field, exc.reason) from None
+
+
+def _parse_emg(emg: Any, muscles: set[str]) -> None:
+    """Check the optional ``emg`` block: its own time, named channels, a row per sample, a muscle per channel."""
+    if not isinstance(emg, dict):
+        raise ProblemError("emg", "must be an object with time, channels, values and muscles")
+    for key in ("time", "channels", "values", "muscles"):
+        if key not in emg:
+            raise ProblemError(f"emg.{key}", "is required")
+    unknown = sorted(set(emg) - {"time", "channels", "values", "muscles", "source"})
+    if unknown:
+        raise ProblemError(f"emg.{unknown[0]}", "is not a key of the emg block (time, channels, values, muscles, source)")
+    channels = emg["channels"]
+    if not isinstance(channels, list) or not channels:
+        raise ProblemError("emg.channels", "must be a non-empty list of channel names")
+    for i, channel in enumerate(channels):
+        if not isinstance(channel, str) or not channel:
+            raise ProblemError(f"emg.channels[{i}]", "must be a non-empty string")
+    if len(set(channels)) != len(channels):
+        raise ProblemError("emg.channels", "names must be unique")
+    if not isinstance(emg["time"], list) or not 2 <= len(emg["time"]) <= MAX_FRAMES:
+        raise ProblemError("emg.time", f"must be a list of 2 to {MAX_FRAMES} times (s)")
+    time = _emg_array(emg, "time", (len(emg["time"]),))
+    if np.any(np.diff(time) <= 0):
+        raise ProblemError(f"emg.time[{int(np.argmax(np.diff(time) <= 0)) + 1}]", "must be strictly increasing")
+    _emg_array(emg, "values", (len(time), len(channels)))
+    mapping = emg["muscles"]
+    if not isinstance(mapping, dict):
+        raise ProblemError("emg.muscles", "must map each channel to a muscle name")
+    for channel in channels:
+        if channel not in mapping:
+            raise ProblemError(f"emg.muscles.{channel}", "is required: every channel names the muscle it measures")
+        muscle = mapping[channel]
+        if muscle not in muscles:
+            close = difflib.get_close_matches(str(muscle), sorted(muscles), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ProblemError(f"emg.muscles.{channel}", f"{muscle!r} is not a muscle of the problem{hint}")
+    extra = sorted(set(mapping) - set(channels))
+    if extra:
+        raise ProblemError(f"emg.muscles.{extra[0]}", "is not one of emg.channels")
