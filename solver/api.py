@@ -41,6 +41,8 @@ __all__ = [
     "OpenSimUnavailableError",
     "describe_options",
     "at_frames",
+    "emg_block",
+    "parse_emg_mapping",
     "example",
     "import_opensim",
     "opensim_available",
@@ -126,6 +128,8 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
 
 from .opensim_import import OpenSimUnavailableError  # noqa: E402
 from .opensim_import import import_problem as import_opensim  # noqa: E402
+from .emg import emg_block  # noqa: E402
+from .emg import parse_mapping as parse_emg_mapping  # noqa: E402
 from .resample import at_frames  # noqa: E402
 from .sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
 

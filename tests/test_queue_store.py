@@ -52,7 +52,7 @@ def test_migration_0002_renames_formulation_to_method_and_keeps_the_jobs(blank_d
                 {"summary": '{"name": "t", "frames": 4, "dofs": 1, "muscles": 1}',
                  "problem": encode({"time": [0.0, 0.1]}), "now": now})
         upgrade(blank_db_url)
-        assert current_revision(blank_db_url) == "0002"
+        assert current_revision(blank_db_url) not in (None, "0001")  # 0002 and any later revision applied
         queue = Queue(engine)
         row = queue.get("old")
         assert row["method"] == "tendon-force-implicit" and row["status"] == "queued" and row["summary"] == SUMMARY

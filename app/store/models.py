@@ -73,6 +73,8 @@ class Job(Base):
     summary: Mapped[dict] = mapped_column(JSON, nullable=False)
     problem: Mapped[dict] = deferred(mapped_column(CompressedJSON, nullable=False))
     result: Mapped[dict | None] = deferred(mapped_column(CompressedJSON, nullable=True))
+    #: an import job's uploaded OpenSim files and import settings; its problem is ``{}`` until a worker imports it
+    uploads: Mapped[dict | None] = deferred(mapped_column(CompressedJSON, nullable=True))
     has_result: Mapped[bool] = mapped_column(Boolean, nullable=False, default=False)
     attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, nullable=False, default=3)

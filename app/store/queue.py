@@ -22,7 +22,7 @@ from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
 from .models import FINISHED, Job, JobStatus, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
-JOB_COLUMNS = tuple(c for c in Job.__table__.c if c.name not in ("problem", "result"))
+JOB_COLUMNS = tuple(c for c in Job.__table__.c if c.name not in ("problem", "result", "uploads"))
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,8 @@ class Claim:
     options: dict[str, Any]
     problem: dict[str, Any]
     cancel_requested: bool
+    #: an import job's files and settings (its ``problem`` is ``{}`` until imported), else None
+    uploads: dict[str, Any] | None = None
 
 
 def _finite(value: Any) -> Any:
@@ -56,11 +58,11 @@ class Queue:
     # --- producers and readers -------------------------------------------------------------------
 
     def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
-                max_attempts: int = 3) -> dict[str, Any]:
+                max_attempts: int = 3, uploads: dict[str, Any] | None = None) -> dict[str, Any]:
         """Store a validated job as ``queued``; returns its row (without blobs)."""
         values = dict(
             id=uuid.uuid4().hex, status=JobStatus.queued, method=method, options=options, summary=summary,
-            problem=literal(problem, self._blob), result=None, has_result=False, attempts=0,
+            problem=literal(problem, self._blob), uploads=literal(uploads, self._blob), result=None, has_result=False, attempts=0,
             max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
         )
         with self.engine.begin() as conn:
@@ -94,6 +96,15 @@ class Queue:
             return None, None
         data = dict(row)
         return data, data.pop("result")
+
+    def problem(self, job_id: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+        """The job row and its problem (``{}`` for an import job a worker has not imported yet)."""
+        with self.engine.connect() as conn:
+            row = conn.execute(select(*JOB_COLUMNS, Job.problem).where(Job.id == job_id)).mappings().first()
+        if row is None:
+            return None, None
+        data = dict(row)
+        return data, data.pop("problem")
 
     def counts(self) -> dict[str, int]:
         with self.engine.connect() as conn:
@@ -149,13 +160,14 @@ class Queue:
         stmt = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
                 .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=worker_id, started_at=now,
                         heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_seconds), progress=None)
-                .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested))
+                .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested,
+                           Job.uploads))
         with self.engine.begin() as conn:
             row = conn.execute(stmt).first()
         if row is None:
             return None
         return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
-                     problem=row.problem, cancel_requested=bool(row.cancel_requested))
+                     problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads)
 
     def _held(self, claim_id: str, worker_id: str, attempt: int):  # noqa: ANN202 - SQL expression list
         return (Job.id == claim_id, Job.worker_id == worker_id, Job.attempts == attempt, Job.status == JobStatus.running)
@@ -171,6 +183,14 @@ class Queue:
             row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt)).values(**values)
                                .returning(Job.cancel_requested)).first()
         return None if row is None else bool(row.cancel_requested)
+
+    def set_problem(self, claim: Claim, worker_id: str, problem: dict[str, Any], summary: dict[str, Any]) -> bool:
+        """Store an import job's imported problem and summary if this worker still holds the job."""
+        with self.engine.begin() as conn:
+            row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt))
+                               .values(problem=literal(problem, self._blob), summary=summary)
+                               .returning(Job.id)).first()
+        return row is not None
 
     def finish(self, claim: Claim, worker_id: str, status: JobStatus, result: dict[str, Any] | None, error: str | None,
                progress: dict[str, Any] | None = None) -> bool:

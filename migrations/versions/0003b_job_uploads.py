@@ -1,0 +1,24 @@
+"""jobs.uploads: the OpenSim files of an import job (model, IK, ID, EMG, import settings), imported by a worker
+
+Revision ID: 0003b
+Revises: 0002
+Create Date: 2026-12-22
+"""
+from __future__ import annotations
+
+from alembic import op
+import sqlalchemy as sa
+
+revision = "0003b"
+down_revision = "0002"
+branch_labels = None
+depends_on = None
+
+
+def upgrade() -> None:
+    op.add_column("jobs", sa.Column("uploads", sa.LargeBinary(), nullable=True))
+
+
+def downgrade() -> None:
+    with op.batch_alter_table("jobs") as batch:
+        batch.drop_column("uploads")
