@@ -1,5 +1,6 @@
-"""The ``mrs`` command: ``serve``, ``worker``, ``migrate``, ``demo`` (the service, in service.py) and
-``solve``, ``study`` (the solver on a file, in solve.py)."""
+"""The ``mrs`` command: ``serve``, ``worker``, ``migrate``, ``demo`` (the service, in service.py),
+``solve``, ``study`` (the solver on a file, in solve.py), ``example``, ``import`` (problem files, in
+data.py) and ``submit`` (a client of a running service, in client.py)."""
 
 from __future__ import annotations
 
@@ -26,12 +27,14 @@ def add_method_argument(parser: argparse.ArgumentParser, required: bool = False,
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every ``mrs`` command (each sets ``func``, the function that runs it)."""
-    from . import service, solve
+    from . import client, data, service, solve
 
     parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
     sub = parser.add_subparsers(dest="command", required=True)
     service.register(sub)
     solve.register(sub)
+    data.register(sub)
+    client.register(sub)
     return parser
 
 

@@ -99,7 +99,14 @@ def cmd_worker(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     import httpx
 
-    problem = api.example(n_frames=args.frames, muscles=args.muscles)
+    parameters = {"n_frames": args.frames} if args.frames else {}
+    if args.muscles:
+        parameters["muscles"] = args.muscles
+    try:
+        problem = api.example(args.example, **parameters)
+    except (api.ProblemError, TypeError, ValueError) as exc:
+        print(f"error: example: {exc}", file=sys.stderr)
+        return 2
     options = json.loads(args.options) if args.options else {}
     base = args.url.rstrip("/")
     with httpx.Client(base_url=base, timeout=30) as client:
@@ -173,8 +180,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--url", default="http://127.0.0.1:8000", help="service URL (default http://127.0.0.1:8000)")
     add_method_argument(demo, default="static", help="method (default static)")
     demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
-    demo.add_argument("--frames", type=int, default=61, help="frames of the synthesized gait data")
-    demo.add_argument("--muscles", type=int, default=6, help="muscles (1..6)")
+    demo.add_argument("--example", default="synthetic-leg", choices=list(api.EXAMPLES),
+                      help="the problem (default synthetic-leg; mrs example --list)")
+    demo.add_argument("--frames", type=int, default=None, help="frames of the synthesized gait data")
+    demo.add_argument("--muscles", type=int, default=None, help="muscles of synthetic-2dof (1..6)")
     demo.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the job")
     demo.set_defaults(func=cmd_demo)
 

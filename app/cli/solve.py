@@ -66,6 +66,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_method_argument(solve, required=True)
     add_option_flags(solve, SOLVE_FLAGS)
     solve.add_argument("-o", "--output", help="write the result JSON here ('-' for stdout)")
+    solve.add_argument("--sto-dir", default=None, metavar="DIR",
+                       help="also write the result as OpenSim .sto tables (activations, states, ...) in DIR")
+    solve.add_argument("--at-frames", action="store_true",
+                       help="resample a dynamic result from its collocation grid to the problem's frames")
     solve.set_defaults(func=run_solve)
 
     study = sub.add_parser("study", help="the seed papers' comparison tables for a problem file")
@@ -161,8 +165,15 @@ def run_solve(args: argparse.Namespace) -> int:
     problem, options = checked
     result = api.solve(problem, args.method, options)
     print(summarize(result), file=_summary_stream(args.output))
-    if args.output is not None:
-        _write_json(result.to_dict(), args.output, sys.stdout)
+    if args.output is not None or args.sto_dir is not None:
+        payload = result.to_dict()
+        if args.at_frames:
+            payload = api.at_frames(payload, problem)
+        _write_json(payload, args.output, sys.stdout)
+        if args.sto_dir is not None:
+            paths = api.write_result_sto(payload, args.sto_dir, problem)
+            print(f"wrote {', '.join(p.name for p in paths.values())} in {args.sto_dir}",
+                  file=_summary_stream(args.output))
     return 0 if result.converged else 1
 
 

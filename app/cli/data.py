@@ -1,0 +1,111 @@
+"""`mrs example` and `mrs import`: write a problem file from the shipped examples or from OpenSim files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from solver import api
+
+EXIT_BAD_INPUT = 2
+
+
+def write_problem(problem: dict[str, Any], output: str) -> None:
+    """The problem as JSON to a file, or to stdout for ``-``."""
+    text = json.dumps(problem, separators=(",", ":")) + "\n"
+    if output == "-":
+        sys.stdout.write(text)
+    else:
+        Path(output).write_text(text, encoding="utf-8")
+
+
+def describe(problem: dict[str, Any]) -> str:
+    """One line: name, frames, dofs, muscles."""
+    return (f"{problem.get('name', '')}: {len(problem['time'])} frames, {len(problem['dofs'])} dofs "
+            f"({', '.join(problem['dofs'])}), {len(problem['muscles'])} muscles")
+
+
+def cmd_example(args: argparse.Namespace) -> int:
+    """`mrs example`: list the examples, or write one as a problem file."""
+    if args.list or not args.name:
+        for name, text in api.EXAMPLES.items():
+            print(f"{name:16s} {text}")
+        return 0 if args.list else EXIT_BAD_INPUT
+    try:
+        problem = api.example(args.name)
+    except api.ProblemError as exc:
+        print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    write_problem(problem, args.output)
+    print(f"wrote {args.output}: {describe(problem)}", file=sys.stderr)
+    return 0
+
+
+def import_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    """The OpenSim inputs and the import's choices (shared by `mrs import` and `mrs submit`)."""
+    parser.add_argument("--model", required=required, help="OpenSim model (.osim)")
+    parser.add_argument("--ik", required=required, help="inverse kinematics (.mot)")
+    parser.add_argument("--id", required=required, help="inverse dynamics (.sto)")
+    parser.add_argument("--side", choices=("r", "l", "both"), default=None,
+                        help="hip_flexion, knee_angle, ankle_angle of the right, left or both legs (default r)")
+    parser.add_argument("--dofs", nargs="+", default=None, metavar="COORDINATE", help="coordinates instead of --side")
+    parser.add_argument("--start", type=float, default=None, help="first time (s) of the window")
+    parser.add_argument("--end", type=float, default=None, help="last time (s) of the window")
+    parser.add_argument("--muscles", nargs="+", default=None, metavar="MUSCLE",
+                        help="muscles (default: every muscle with a moment arm over 0.1 mm about a chosen dof)")
+    parser.add_argument("--emg", default=None, help="EMG envelopes (.mot/.sto), one column per channel")
+    parser.add_argument("--emg-map", nargs="+", default=[], metavar="CHANNEL=MUSCLE",
+                        help="the muscle each EMG channel measures (default: columns named as muscles)")
+
+
+def import_problem(args: argparse.Namespace) -> dict[str, Any]:
+    """The problem from the OpenSim files of the arguments, with its emg block; raises api.ProblemError."""
+    if not api.opensim_available():
+        raise api.ProblemError("model", "importing OpenSim files needs the optional extra: pip install '.[opensim]'")
+    mapping = api.parse_emg_mapping(args.emg_map)
+    if mapping and not args.emg:
+        raise api.ProblemError("emg_map", "needs --emg (the EMG file)")
+    try:
+        problem = api.import_opensim(args.model, args.ik, args.id, dofs=args.dofs, side=args.side, start=args.start,
+                                     end=args.end, muscles=args.muscles, name=getattr(args, "name", None))
+    except api.OpenSimUnavailableError as exc:
+        raise api.ProblemError("model", str(exc)) from None
+    if args.emg:
+        problem["emg"] = api.emg_block(args.emg, [m["name"] for m in problem["muscles"]], mapping)
+        api.validate(problem, "static")
+    return problem
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    """`mrs import`: exit 0 with the problem written, 2 with ``error: <field>: <reason>``."""
+    try:
+        problem = import_problem(args)
+    except api.ProblemError as exc:
+        print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (TimeoutError, RuntimeError) as exc:
+        print(f"error: import: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    write_problem(problem, args.output)
+    for warning in (problem.get("metadata") or {}).get("import_warnings", []):
+        print(f"warning: {warning}", file=sys.stderr)
+    print(f"wrote {args.output}: {describe(problem)}", file=sys.stderr)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``mrs example`` and ``mrs import`` to the ``mrs`` parser."""
+    example = sub.add_parser("example", help="write a shipped example problem (mrs example --list)")
+    example.add_argument("name", nargs="?", help=f"one of {', '.join(api.EXAMPLES)}")
+    example.add_argument("--list", action="store_true", help="list the examples")
+    example.add_argument("-o", "--output", default="-", help="problem file to write ('-', the default, for stdout)")
+    example.set_defaults(func=cmd_example)
+
+    imp = sub.add_parser("import", help="build a problem file from an OpenSim model, IK and ID (needs '.[opensim]')")
+    import_arguments(imp)
+    imp.add_argument("--name", default=None, help="the problem's name (default: the IK file's stem)")
+    imp.add_argument("-o", "--output", required=True, help="problem file to write ('-' for stdout)")
+    imp.set_defaults(func=cmd_import)
