@@ -6,6 +6,7 @@ effective time limit from :func:`time_limit`, so ``MRS_MAX_TIME_LIMIT`` is appli
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Mapping
 
 from solver import api
@@ -47,3 +48,29 @@ def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: st
     data, _settings = api.validate(problem, method, options)
     return queue.enqueue(problem, method, options, problem_summary(data),
                          max_attempts=max_attempts or settings.max_attempts)
+
+
+#: The files of an import job and the import choices it may carry (form fields of POST /jobs/import).
+UPLOAD_FILES = ("model", "ik", "id", "emg")
+IMPORT_CHOICES = ("side", "dofs", "start", "end", "muscles", "emg_map")
+
+
+def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[str, str]],
+                  choices: Mapping[str, Any], method: str, options: Mapping[str, Any] | None = None,
+                  max_attempts: int | None = None) -> dict[str, Any]:
+    """Queue an import job: the OpenSim files (role -> (file name, text)) and choices are stored; a worker
+    imports, then solves. The method and options are checked now; the problem is ``{}`` until imported.
+    """
+    options = dict(options or {})
+    check_time_limit(options, settings.max_time_limit)
+    api.check_method_options(method, options)
+    if choices.get("emg_map") and not files.get("emg"):
+        raise api.ProblemError("emg_map", "needs the emg file")
+    api.parse_emg_mapping(choices.get("emg_map") or [])
+    uploads = {"files": {role: text for role, (_name, text) in files.items()},
+               "names": {role: name for role, (name, _text) in files.items()},
+               "choices": {k: v for k, v in choices.items() if v is not None}}
+    name = choices.get("name") or Path(files["ik"][0]).stem
+    summary = {"name": name, "frames": 0, "dofs": 0, "muscles": 0}
+    return queue.enqueue({}, method, options, summary, max_attempts=max_attempts or settings.max_attempts,
+                         uploads=uploads)

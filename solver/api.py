@@ -39,6 +39,7 @@ __all__ = [
     "SolveStats",
     "SolveStatus",
     "OpenSimUnavailableError",
+    "check_method_options",
     "describe_options",
     "at_frames",
     "emg_block",
@@ -76,6 +77,14 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
              ) -> tuple[GaitData, dict[str, Any]]:
     """Check a problem, method and options without solving; returns the parsed data and full settings."""
     return methods.prepare(problem, method, options)
+
+
+def check_method_options(method: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Check a method and its options before the problem exists (an import job); returns the full settings."""
+    from .options import check_method, check_options
+
+    check_method(method)
+    return check_options(method, options)
 
 
 def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None,

@@ -46,6 +46,7 @@ def at_frames(result: Mapping[str, Any], problem: Mapping[str, Any]) -> dict[str
     out = dict(result)
     out["sampled_at"] = "frames"
     if grid.shape == frames.shape and np.allclose(grid, frames, rtol=0, atol=TIME_SLACK):
+        out["time"] = frames.tolist()  # the same points: the frames' own times, to the bit
         return out
     if grid.size < 2:
         raise ProblemError("result.time", "has fewer than two points; nothing to resample")

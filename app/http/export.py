@@ -1,10 +1,12 @@
-"""Tidy CSV views of a result: one row per (frame, muscle), or per (frame, dof)."""
+"""Views of a result: tidy CSV (one row per (frame, muscle), or per (frame, dof)) and OpenSim ``.sto`` tables."""
 
 from __future__ import annotations
 
 import csv
 import io
 from typing import Any
+
+from solver import api
 
 MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities")
 MUSCLE_HEADERS = ("excitation", "activation", "tendon_force", "fiber_length", "fiber_velocity")
@@ -35,3 +37,19 @@ def result_csv(result: dict[str, Any], table: str = "muscles") -> str:
     if table == "dofs":
         return _table(result, list(result.get("dofs") or []), DOF_COLUMNS, DOF_HEADERS, "dof")
     return _table(result, list(result.get("muscles") or []), MUSCLE_COLUMNS, MUSCLE_HEADERS, "muscle")
+
+
+#: The tables of ``?format=sto`` (OpenSim Storage files; ``states`` has OpenSim's state paths).
+STO_TABLES = ("activations", "excitations", "tendon_forces", "fiber_lengths", "reserves", "states")
+CSV_TABLES = ("muscles", "dofs")
+
+
+def result_sto(result: dict[str, Any], table: str, problem: dict[str, Any] | None) -> str:
+    """One table of the result as the text of an OpenSim ``.sto`` file (raises api.ProblemError when absent)."""
+    tables = api.result_tables(result, problem)
+    if table not in tables:
+        raise api.ProblemError("table", f"the {result.get('method')} result has no {table} "
+                                        f"(it has {', '.join(tables)})")
+    out = io.StringIO()
+    api.write_sto(out, result["time"], tables[table], name=f"{result.get('method', 'result')} {table}")
+    return out.getvalue()

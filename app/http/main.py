@@ -14,7 +14,7 @@ from ..store.db import make_engine
 from ..store.queue import Queue
 from . import errors
 from .bodylimit import BodySizeLimit
-from .routes import jobs, service
+from .routes import jobs, opensim, service
 
 API_THREADS = 8
 
@@ -50,6 +50,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   generate_unique_id_function=operation_id)
     errors.install(app)
     app.include_router(jobs.router)
+    app.include_router(opensim.router)
     app.include_router(service.router)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     return app

@@ -57,6 +57,14 @@ PROBLEM_JSON_SCHEMA: dict[str, Any] = {
         "gait_events": {"type": "object"},
         "planar_leg": {"type": "object", "description": "planar thigh-shank-foot data (parameter optimization)"},
         "metadata": {"type": "object", "description": "anything the client wants kept with the problem"},
+        "emg": {"type": "object", "required": ["time", "channels", "values", "muscles"],
+                "description": "EMG envelopes at their own sampling: time [K] s, channels [C] names, values [K][C], "
+                               "muscles {channel: muscle of the problem}; carried to the result (not used by "
+                               "the solve yet)",
+                "properties": {"time": _NUMBER_LIST, "channels": {"type": "array", "items": {"type": "string"}},
+                               "values": _MATRIX, "muscles": {"type": "object",
+                                                              "additionalProperties": {"type": "string"}},
+                               "source": {"type": "string"}}},
     },
 }
 
@@ -235,6 +243,7 @@ class Methods(BaseModel):
 
     methods: list[str]
     options: dict[str, dict[str, dict[str, Any]]]
+    opensim_import: bool = Field(False, description="whether POST /jobs/import can import OpenSim files here")
 
 
 #: The documented answers of GET /jobs/{id}/result.

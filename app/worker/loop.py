@@ -205,8 +205,13 @@ class Worker:
         self._current = running
         try:
             log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.method)
+            problem = claim.problem
+            if claim.uploads is not None and not problem:
+                problem = self._import(running)
+                if problem is None:
+                    return "failed"
             try:
-                solution = api.solve(claim.problem, claim.method, options, on_iteration=self._on_iteration)
+                solution = api.solve(problem, claim.method, options, on_iteration=self._on_iteration)
             except api.ProblemError as exc:
                 self._finish(running, JobStatus.failed, None, f"invalid problem: {exc.field}: {exc.reason}")
                 return "failed"
@@ -226,6 +231,25 @@ class Worker:
             return status.value
         finally:
             self._current = None
+
+    def _import(self, running: _Running) -> dict[str, Any] | None:
+        """An import job's problem from its uploads, stored on the job; None after failing the job."""
+        from .importing import import_uploads
+
+        claim = running.claim
+        try:
+            problem = import_uploads(claim.uploads or {})
+            data, _settings = api.validate(problem, claim.method, claim.options)
+        except api.ProblemError as exc:
+            self._finish(running, JobStatus.failed, None, f"import failed: {exc.field}: {exc.reason}")
+            return None
+        except Exception as exc:  # noqa: BLE001 - OpenSim missing on this worker, the import process died, ...
+            log.error("worker %s: job %s import raised\n%s", self.id, claim.id, traceback.format_exc())
+            self._finish(running, JobStatus.failed, None, f"import failed: {type(exc).__name__}: {exc}")
+            return None
+        self._with_retries(f"storing job {claim.id}'s imported problem",
+                           lambda: self.queue.set_problem(claim, self.id, problem, jobs.problem_summary(data)))
+        return problem
 
     def _with_retries(self, what: str, action: Callable[[], bool], attempts: int = 6) -> bool:
         """Run a database write, retrying with backoff (1, 2, 4, ... s) so a short outage loses no result."""

@@ -6,12 +6,12 @@ import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
-from fastapi.responses import PlainTextResponse
 
 from ... import jobs
 from ...store.models import UNFINISHED, JobStatus
 from ..deps import QueueDep, SettingsDep
-from ..export import result_csv
+from ..export import CSV_TABLES, STO_TABLES
+from ..views import result_view
 from ..schemas import JOB_CREATE_EXAMPLES, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -28,8 +28,13 @@ NewJob = Annotated[JobCreate, Body(openapi_examples=JOB_CREATE_EXAMPLES)]
 StatusFilter = Annotated[list[JobStatus] | None, Query(description="filter; may repeat")]
 Limit = Annotated[int, Query(ge=1, le=500)]
 Offset = Annotated[int, Query(ge=0)]
-ResultFormat = Annotated[Literal["json", "csv"], Query(description="json or tidy csv")]
-CsvTable = Annotated[Literal["muscles", "dofs"], Query(description="csv rows per muscle or per dof")]
+ResultFormat = Annotated[Literal["json", "csv", "sto"], Query(description="json, tidy csv or an OpenSim .sto table")]
+ResultTable = Annotated[Literal[CSV_TABLES + STO_TABLES] | None, Query(
+    description="csv: muscles (default) or dofs; sto: activations, excitations, tendon_forces, fiber_lengths, "
+                "reserves or states (default; OpenSim state paths)")]
+SampledAt = Annotated[Literal["grid", "frames"], Query(
+    description="grid: the solver's points (a dynamic method's collocation grid); frames: resampled at the "
+                "problem's own frames")]
 
 
 def _not_found(job_id: str) -> HTTPException:
@@ -61,8 +66,9 @@ def get_job(job_id: str, queue: QueueDep) -> JobOut:
     return JobOut.from_row(row)
 
 
-@router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409}, summary="Job result")
-def get_result(job_id: str, queue: QueueDep, format: ResultFormat = "json", table: CsvTable = "muscles") -> Response:
+@router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409, **_422}, summary="Job result")
+def get_result(job_id: str, queue: QueueDep, format: ResultFormat = "json", table: ResultTable = None,
+               at: SampledAt = "grid") -> Response:
     """The result (also for failed and cancelled jobs that kept one); 409 while queued or running."""
     row, text = queue.result_json(job_id)
     if row is None:
@@ -70,10 +76,9 @@ def get_result(job_id: str, queue: QueueDep, format: ResultFormat = "json", tabl
     if text is None:
         why = "; no result yet" if row["status"] in UNFINISHED else " and has no result"
         raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}{why}")
-    if format == "csv":
-        return PlainTextResponse(result_csv(json.loads(text), table), media_type="text/csv",
-                                 headers={"Content-Disposition": f'attachment; filename="{job_id}-{table}.csv"'})
-    return Response(content=text, media_type="application/json")
+    if format == "json" and at == "grid":
+        return Response(content=text, media_type="application/json")
+    return result_view(job_id, json.loads(text), queue, format, table, at)
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses={**_404, **_409}, summary="Cancel a job")

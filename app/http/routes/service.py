@@ -30,7 +30,7 @@ def get_health(queue: QueueDep, settings: SettingsDep) -> Health:
 @router.get("/methods", response_model=Methods, summary="Methods and their options")
 def list_methods() -> Methods:
     """Every method the solver offers, with each option's default, kind and allowed values."""
-    return Methods(methods=list(api.METHODS), options=api.describe_options())
+    return Methods(methods=list(api.METHODS), options=api.describe_options(), opensim_import=api.opensim_available())
 
 
 @router.get("/formulations", deprecated=True, include_in_schema=False)

@@ -1,0 +1,51 @@
+"""An import job's first step in the worker: its uploaded OpenSim files become the job's problem.
+
+OpenSim runs in a fresh interpreter (``api.import_opensim`` isolates itself, as OpenSim and casadi
+cannot share a process); the files live in a temporary folder, under their uploaded names, only for
+the import, and the importer's messages name them without that folder.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+from solver import api
+
+#: The roles of the uploaded files and the name each gets when the client sent none.
+DEFAULT_NAMES = {"model": "model.osim", "ik": "ik.mot", "id": "id.sto", "emg": "emg.mot"}
+
+
+def _write(folder: Path, role: str, name: str | None, text: str) -> Path:
+    """One upload as ``folder/role/<its own base name>``."""
+    path = folder / role / (Path(name or "").name or DEFAULT_NAMES[role])
+    path.parent.mkdir()
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _import(folder: Path, uploads: Mapping[str, Any]) -> dict[str, Any]:
+    choices, names = uploads.get("choices", {}), uploads.get("names", {})
+    paths = {role: _write(folder, role, names.get(role), text) for role, text in uploads["files"].items()
+             if role in DEFAULT_NAMES}
+    problem = api.import_opensim(paths["model"], paths["ik"], paths["id"], dofs=choices.get("dofs"),
+                                 side=choices.get("side"), start=choices.get("start"), end=choices.get("end"),
+                                 muscles=choices.get("muscles"), name=choices.get("name") or paths["ik"].stem)
+    if "emg" in paths:
+        mapping = api.parse_emg_mapping(choices.get("emg_map") or [])
+        problem["emg"] = api.emg_block(paths["emg"], [m["name"] for m in problem["muscles"]], mapping)
+    return problem
+
+
+def import_uploads(uploads: Mapping[str, Any]) -> dict[str, Any]:
+    """The problem of an import job's files and choices; raises api.ProblemError or OpenSimUnavailableError."""
+    with tempfile.TemporaryDirectory(prefix="mrs-import-") as name:
+        folder = Path(name)
+        try:
+            return _import(folder, uploads)
+        except api.ProblemError as exc:
+            reason = exc.reason
+            for role in DEFAULT_NAMES:
+                reason = reason.replace(f"{folder / role}/", "")
+            raise api.ProblemError(exc.field, reason.replace(f"{folder}/", "")) from None

@@ -1,0 +1,195 @@
+"""OpenSim in and out through a real `mrs serve`: .sto export, results on the frames, the problem route,
+multipart import jobs (OpenSim in the worker's fresh interpreter), and `mrs submit` end to end."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.store.models import FINISHED
+from harness import ServiceProcess, wait_for
+from shared_data import SHARED_DATA, load_shared
+from solver import api
+from solver.opensim_import import run_fresh_python
+
+pytestmark = pytest.mark.slow
+needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
+                                   reason="OpenSim's Python package is not installed (pip install '.[opensim]')")
+OPENSIM = SHARED_DATA.parent / "opensim"
+GAIT10 = {"model": OPENSIM / "Models/Gait10dof18musc/subject01.osim",
+          "ik": OPENSIM / "Pipelines/Gait10dof18musc/OutputReference/IK/subject01_walk_IK.mot",
+          "id": OPENSIM / "Pipelines/Gait10dof18musc/OutputReference/ID/Results/subject01_walk_ID.sto"}
+LEG = api.example("synthetic-leg")
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory: pytest.TempPathFactory):
+    folder = tmp_path_factory.mktemp("opensim-io")
+    with ServiceProcess(f"sqlite:///{folder / 'mrs.db'}", folder / "serve.log", workers=1).start() as running:
+        yield running
+
+
+def _finished(client, job_id: str, timeout: float = 300.0) -> dict:
+    return wait_for(lambda: (job := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and job,
+                    timeout, 0.1, f"job {job_id}")
+
+
+@pytest.fixture(scope="module")
+def dynamic_job(service) -> str:
+    with service.client() as client:
+        job = client.post("/jobs", json={"problem": LEG, "method": "tendon-force-implicit",
+                                         "options": {"mesh_intervals": 60}}).json()
+        assert _finished(client, job["id"])["status"] == "succeeded"
+    return job["id"]
+
+
+def test_methods_say_whether_import_is_available(service):
+    with service.client() as client:
+        assert client.get("/methods").json()["opensim_import"] is api.opensim_available()
+
+
+def test_result_at_frames_is_on_the_problem_frames_and_balances_the_torques(service, dynamic_job):
+    with service.client() as client:
+        grid = client.get(f"/jobs/{dynamic_job}/result").json()
+        frames = client.get(f"/jobs/{dynamic_job}/result", params={"at": "frames"}).json()
+        problem = client.get(f"/jobs/{dynamic_job}/problem").json()
+    assert len(grid["time"]) == 2 * 60 + 1 and problem == LEG
+    assert frames["time"] == LEG["time"] and frames["sampled_at"] == "frames"
+    forces, reserves = np.array(frames["tendon_forces"]), np.array(frames["reserve_torques"])
+    torque = np.einsum("tdm,tm->td", np.array(LEG["moment_arms"]), forces) + reserves
+    tau = np.array(LEG["joint_torques"])
+    # the resampled forces still balance the data's torques (to the mesh accuracy of 60 intervals)
+    assert np.max(np.abs(torque - tau)) < 0.02 * np.max(np.abs(tau))
+    # the grid and the frames share t = 0 and t = end: the same values there
+    assert np.allclose(np.array(frames["activations"])[[0, -1]], np.array(grid["activations"])[[0, -1]])
+
+
+def _opensim_table(path: Path) -> dict:
+    """The file as OpenSim's own TimeSeriesTable reads it (in a fresh interpreter: no casadi there)."""
+    code = ("import json, sys, opensim; t = opensim.TimeSeriesTable(sys.argv[1]); "
+            "print(json.dumps({'labels': list(t.getColumnLabels()), 'rows': t.getNumRows(), "
+            "'first': [t.getDependentColumnAtIndex(i)[0] for i in range(t.getNumColumns())]}))")
+    done = run_fresh_python(["-c", code, str(path)], timeout=120)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("table", ["states", "activations", "reserves"])
+def test_sto_export_is_a_storage_file_of_the_result(service, dynamic_job, table, tmp_path):
+    with service.client() as client:
+        response = client.get(f"/jobs/{dynamic_job}/result", params={"format": "sto", "table": table,
+                                                                     "at": "frames"})
+        frames = client.get(f"/jobs/{dynamic_job}/result", params={"at": "frames"}).json()
+    assert response.status_code == 200 and response.headers["content-type"].startswith("text/plain")
+    assert f'filename="{dynamic_job}-{table}-frames.sto"' in response.headers["content-disposition"]
+    path = tmp_path / f"{table}.sto"
+    path.write_text(response.text)
+    labels, time, matrix, _header = api.read_sto(path)
+    assert time.tolist() == LEG["time"]
+    if table == "activations":
+        assert labels == frames["muscles"] and np.array_equal(matrix, np.array(frames["activations"]))
+    if table == "states":
+        assert labels[:2] == ["/forceset/hamstrings_r/activation", "/forceset/hamstrings_r/normalized_tendon_force"]
+    if api.opensim_available():
+        read = _opensim_table(path)
+        assert read["labels"] == labels and read["rows"] == len(time)
+        assert np.allclose(read["first"], matrix[0])
+
+
+def test_export_refusals_name_the_parameter(service, dynamic_job):
+    with service.client() as client:
+        wrong = client.get(f"/jobs/{dynamic_job}/result", params={"format": "sto", "table": "dofs"})
+        unknown = client.get(f"/jobs/{dynamic_job}/result", params={"format": "sto", "table": "nope"})
+        missing = client.get("/jobs/0123/problem")
+    assert wrong.status_code == 422 and wrong.json()["detail"][0]["field"] == "table"
+    assert unknown.status_code == 422 and missing.status_code == 404
+
+
+def _mrs(*args: str, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, **(env or {})})
+
+
+def test_mrs_submit_waits_shows_progress_and_writes_the_result(service, tmp_path):
+    problem = tmp_path / "leg.json"
+    assert _mrs("example", "synthetic-leg", "-o", str(problem)).returncode == 0
+    out = tmp_path / "result.json"
+    done = _mrs("submit", str(problem), "--method", "fiber-length-implicit", "--option", "mesh_intervals=50",
+                "--server", service.url, "--wait", "--at-frames", "-o", str(out), env={"MRS_API_KEY": "k"})
+    assert done.returncode == 0, done.stderr
+    assert "succeeded" in done.stderr and "iteration" in done.stderr and "objective" in done.stderr
+    result = json.loads(out.read_text())
+    assert result["converged"] and result["time"] == LEG["time"]
+    assert np.max(np.abs(result["reserve_torques"])) < 0.05
+
+
+def test_mrs_submit_prints_the_services_refusal(service, tmp_path):
+    problem = tmp_path / "bad.json"
+    problem.write_text(json.dumps({**LEG, "muscles": [{**LEG["muscles"][0], "optimal_fiber_length": -1}]
+                                   + LEG["muscles"][1:]}))
+    done = _mrs("submit", str(problem), "--method", "static", "--server", service.url)
+    assert done.returncode == 2
+    assert "error: problem.muscles[0].optimal_fiber_length: must be positive" in done.stderr
+
+
+def _upload(paths: dict[str, Path]) -> dict:
+    return {role: (Path(path).name, Path(path).read_bytes()) for role, path in paths.items()}
+
+
+@needs_opensim
+@pytest.mark.shared_data
+def test_import_job_imports_in_the_worker_then_solves(service):
+    if not OPENSIM.is_dir():
+        pytest.skip(f"the shared OpenSim files are not at {OPENSIM}")
+    reference = load_shared("gait10dof18musc_walk_r.json")
+    start, end = reference["gait_events"]["right_heel_strike"]
+    with service.client() as client:
+        response = client.post("/jobs/import", files=_upload(GAIT10),
+                               data={"method": "static", "side": "r", "options": "{}", "start": start, "end": end})
+        assert response.status_code == 202, response.text
+        job = _finished(client, response.json()["id"])
+        assert job["status"] == "succeeded", job["error"]
+        assert job["problem"] == {"name": "subject01_walk_IK", "frames": len(reference["time"]), "dofs": 3,
+                                  "muscles": len(reference["muscles"])}
+        problem = client.get(f"/jobs/{job['id']}/problem").json()
+    assert problem["dofs"] == reference["dofs"]
+    assert np.allclose(problem["moment_arms"], reference["moment_arms"], rtol=1e-6, atol=1e-9)
+    assert np.allclose(problem["joint_torques"], reference["joint_torques"], rtol=1e-6, atol=1e-6)
+
+
+@needs_opensim
+@pytest.mark.shared_data
+def test_import_errors_fail_the_job_with_the_importers_reason(service, tmp_path):
+    if not OPENSIM.is_dir():
+        pytest.skip(f"the shared OpenSim files are not at {OPENSIM}")
+    with service.client() as client:
+        response = client.post("/jobs/import", files=_upload(GAIT10),
+                               data={"method": "static", "dofs": "hip_flexion_r,knee_angel_r"})
+        job = _finished(client, response.json()["id"])
+        problem = client.get(f"/jobs/{job['id']}/problem")
+    assert job["status"] == "failed" and job["error"].startswith("import failed: dofs: ")
+    assert "knee_angel_r" in job["error"] and "/tmp" not in job["error"]
+    assert problem.status_code == 409 and "not imported" in problem.json()["detail"]
+
+
+def test_import_form_is_checked_before_queueing(service, tmp_path):
+    model = tmp_path / "m.osim"
+    model.write_text("<OpenSimDocument/>")
+    files = _upload({"model": model, "ik": model, "id": model})
+    with service.client() as client:
+        bad_options = client.post("/jobs/import", files=files, data={"method": "static", "options": "{oops"})
+        bad_method = client.post("/jobs/import", files=files, data={"method": "simplex"})
+        no_emg = client.post("/jobs/import", files=files, data={"method": "static", "emg_map": "EMG1=soleus_r"})
+    if not api.opensim_available():
+        assert bad_options.status_code == 501 and "opensim" in bad_options.json()["detail"]
+        return
+    assert bad_options.status_code == 422 and bad_options.json()["detail"][0]["field"] == "options"
+    assert bad_method.status_code == 422 and bad_method.json()["detail"][0]["field"] == "method"
+    assert no_emg.status_code == 422 and no_emg.json()["detail"][0]["field"] == "emg_map"
