@@ -3,6 +3,9 @@
 #   docker run -p 8000:8000 -v mrs-data:/data mrs
 FROM python:3.11-slim
 
+# The OpenSim importer (POST /jobs/import) is installed by default; --build-arg EXTRAS= leaves it out.
+ARG EXTRAS=opensim
+
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
@@ -15,7 +18,7 @@ COPY pyproject.toml README.md ./
 COPY app ./app
 COPY solver ./solver
 COPY migrations ./migrations
-RUN pip install . \
+RUN pip install ".${EXTRAS:+[$EXTRAS]}" \
     && useradd --system --create-home --uid 10001 mrs \
     && mkdir -p /data \
     && chown mrs:mrs /data

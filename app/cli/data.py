@@ -69,7 +69,8 @@ def import_problem(args: argparse.Namespace) -> dict[str, Any]:
     if mapping and not args.emg:
         raise api.ProblemError("emg_map", "needs --emg (the EMG file)")
     try:
-        problem = api.import_opensim(args.model, args.ik, args.id, dofs=args.dofs, side=args.side, start=args.start,
+        side = args.side or (None if args.dofs else "r")
+        problem = api.import_opensim(args.model, args.ik, args.id, dofs=args.dofs, side=side, start=args.start,
                                      end=args.end, muscles=args.muscles, name=getattr(args, "name", None))
     except api.OpenSimUnavailableError as exc:
         raise api.ProblemError("model", str(exc)) from None

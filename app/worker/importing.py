@@ -30,7 +30,7 @@ def _import(folder: Path, uploads: Mapping[str, Any]) -> dict[str, Any]:
     paths = {role: _write(folder, role, names.get(role), text) for role, text in uploads["files"].items()
              if role in DEFAULT_NAMES}
     problem = api.import_opensim(paths["model"], paths["ik"], paths["id"], dofs=choices.get("dofs"),
-                                 side=choices.get("side"), start=choices.get("start"), end=choices.get("end"),
+                                 side=choices.get("side") or (None if choices.get("dofs") else "r"), start=choices.get("start"), end=choices.get("end"),
                                  muscles=choices.get("muscles"), name=choices.get("name") or paths["ik"].stem)
     if "emg" in paths:
         mapping = api.parse_emg_mapping(choices.get("emg_map") or [])
