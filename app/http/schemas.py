@@ -246,16 +246,59 @@ class Methods(BaseModel):
     opensim_import: bool = Field(False, description="whether POST /jobs/import can import OpenSim files here")
 
 
+Matrix = list[list[float | None]]
+
+
+class ResultOut(BaseModel):
+    """The solver's result (``Result.to_dict()``): per point of ``time`` and per muscle or dof; nulls are gaps."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "method": "static", "status": "converged", "converged": True, "message": "converged in 12 iterations",
+        "solver_status": "Solve_Succeeded", "objective": 1.23, "objective_unit": "", "time": [0.0, 0.01],
+        "dofs": ["knee_angle_r"], "muscles": ["vasti_r"], "excitations": None, "activations": [[0.1], [0.12]],
+        "tendon_forces": [[500.0], [600.0]], "fiber_lengths": [[0.09], [0.091]], "fiber_velocities": None,
+        "reserve_torques": [[0.0], [0.0]], "muscle_torques": [[20.0], [24.0]], "passive_forces": [[1.0], [1.1]],
+        "stats": {"iterations": 12, "solve_seconds": 0.02, "total_seconds": 0.05, "n_variables": 4,
+                  "n_constraints": 2}, "settings": {}, "warnings": []}]})
+
+    method: str
+    status: Literal["converged", "not_converged", "infeasible", "time_limit", "stopped", "error"]
+    converged: bool
+    message: str = ""
+    solver_status: str
+    objective: float | None
+    objective_unit: str = ""
+    time: list[float]
+    dofs: list[str]
+    muscles: list[str]
+    excitations: Matrix | None = None
+    activations: Matrix
+    tendon_forces: Matrix
+    fiber_lengths: Matrix | None = None
+    fiber_velocities: Matrix | None = None
+    reserve_torques: Matrix | None = None
+    muscle_torques: Matrix | None = None
+    passive_forces: Matrix | None = None
+    stats: dict[str, Any]
+    settings: dict[str, Any]
+    warnings: list[str] = []
+    sampled_at: Literal["frames"] | None = Field(None, description="present when resampled at the problem's frames")
+    emg: dict[str, Any] | None = Field(None, description="the problem's emg block, carried along")
+
+
 #: The documented answers of GET /jobs/{id}/result.
-RESULT_RESPONSE: dict[int | str, dict[str, Any]] = {200: {"description": "the solver's result object (or CSV)", "content": {
-    "application/json": {"example": {"method": "static", "status": "converged", "converged": True, "objective": 1.23,
-                                     "time": [0.0, 0.01], "muscles": ["vasti"], "activations": [[0.1], [0.12]],
-                                     "tendon_forces": [[500.0], [600.0]], "stats": {"iterations": 12}, "settings": {}}},
-    "text/csv": {"example": "time,muscle,excitation,activation,tendon_force,fiber_length,fiber_velocity\n"
-                            "0.0,vasti,,0.1,500.0,,\n"}}}}
+RESULT_RESPONSE: dict[int | str, dict[str, Any]] = {200: {
+    "model": ResultOut, "description": "the solver's result object (or CSV, or an OpenSim .sto table)", "content": {
+        "application/json": {"example": ResultOut.model_config["json_schema_extra"]["examples"][0]},
+        "text/csv": {"example": "time,muscle,excitation,activation,tendon_force,fiber_length,fiber_velocity\n"
+                                "0.0,vasti,,0.1,500.0,,\n"},
+        "text/plain": {"example": "static activations\nversion=1\nnRows=2\nnColumns=2\ninDegrees=no\nendheader\n"
+                                  "time\tvasti_r\n0.0\t0.1\n0.01\t0.12\n"}}}}
 
 
 class ErrorItem(BaseModel):
+    """One refusal: where (``loc``, ``field``) and why (``msg``)."""
+
     loc: list[str | int]
     msg: str
     type: str
@@ -263,5 +306,12 @@ class ErrorItem(BaseModel):
 
 
 class ErrorResponse(BaseModel):
+    """Every error answer: a list of field errors (422) or one sentence (404, 409, 501, ...)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"detail": [{"loc": ["body", "problem", "muscles", 2, "optimal_fiber_length"], "msg": "must be positive, got -0.1",
+                     "type": "problem_error", "field": "problem.muscles[2].optimal_fiber_length"}]},
+        {"detail": "job 3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4 is running; no result yet"}]})
+
     detail: list[ErrorItem] | str
 
