@@ -133,7 +133,7 @@ def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess)
     done = subprocess.run([sys.executable, "-m", "app.cli", "demo", "--url", service.url, "--timeout", "120"],
                           capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "succeeded" in done.stdout and "peak activation" in done.stdout and "knee_extensor" in done.stdout
+    assert "succeeded" in done.stdout and "peak activation" in done.stdout and "vasti_r" in done.stdout  # the leg
 
 
 def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:

@@ -50,14 +50,14 @@ def test_dockerfile_is_slim_python_311_non_root_with_a_volume_and_a_healthcheck(
     for copied in _instruction("COPY"):
         for source in copied.split()[:-1]:
             assert (ROOT / source).exists(), source
-    assert "pip install ." in DOCKERFILE
+    assert 'pip install ".${EXTRAS:+[$EXTRAS]}"' in DOCKERFILE and "ARG EXTRAS=opensim" in DOCKERFILE  # opensim by default
 
 
 def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
     quick = README.split("## Quick start", 1)[1].split("\n## ", 1)[0]
     assert "pip install -e '.[test]'" in quick and "mrs serve" in quick and "python -m pytest -q" in quick
     ci = (ROOT / ".ci" / "run").read_text()
-    assert "pip install --quiet -e '.[test]'" in ci
+    assert "pip install --quiet -e '.[test,opensim]'" in ci  # CI also runs the OpenSim tests
     assert [line.strip() for line in ci.splitlines() if "pytest" in line and not line.startswith("#")] == [
         "python -m pytest -q"]
 
