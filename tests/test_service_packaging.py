@@ -114,7 +114,12 @@ def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> N
     done = subprocess.run([sys.executable, "-m", "app.cli", "migrate", "--database-url", url],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    assert "revision 0002" in done.stdout
+    from alembic.script import ScriptDirectory
+
+    from app.store.migrate import alembic_config
+
+    head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()
+    assert f"revision {head}" in done.stdout
 
 
 def test_readme_documents_every_setting() -> None:
