@@ -39,7 +39,11 @@ __all__ = [
     "SolveStats",
     "SolveStatus",
     "OpenSimUnavailableError",
+    "check_method_options",
     "describe_options",
+    "at_frames",
+    "emg_block",
+    "parse_emg_mapping",
     "example",
     "import_opensim",
     "opensim_available",
@@ -75,6 +79,14 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
     return methods.prepare(problem, method, options)
 
 
+def check_method_options(method: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Check a method and its options before the problem exists (an import job); returns the full settings."""
+    from .options import check_method, check_options
+
+    check_method(method)
+    return check_options(method, options)
+
+
 def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None,
           on_iteration: ProgressCallback | None = None) -> Result:
     """Solve one problem with one method; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
@@ -102,6 +114,8 @@ def format_study(study_result: Mapping[str, Any]) -> str:
 
 #: Problems the project synthesizes itself (name -> one-line description).
 EXAMPLES: dict[str, str] = {
+    "synthetic-leg": "hip, knee and ankle over a gait-like cycle, nine gait10dof18musc-like muscles, "
+                     "torques from a gait-like activation pattern (101 frames)",
     "synthetic-2dof": "two joints, six muscles, torques from a chosen activation pattern (small, fast)",
 }
 
@@ -110,6 +124,10 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
     """A synthesized problem in the gait-data schema (see :data:`EXAMPLES`)."""
     if name not in EXAMPLES:
         raise ProblemError("example", f"unknown example {name!r}; choose one of {', '.join(EXAMPLES)}")
+    if name == "synthetic-leg":
+        from .synthetic_leg import make_problem as make_leg
+
+        return make_leg(**parameters)
     from .synthetic import make_problem
 
     return make_problem(**parameters)
@@ -119,6 +137,9 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
 
 from .opensim_import import OpenSimUnavailableError  # noqa: E402
 from .opensim_import import import_problem as import_opensim  # noqa: E402
+from .emg import emg_block  # noqa: E402
+from .emg import parse_mapping as parse_emg_mapping  # noqa: E402
+from .resample import at_frames  # noqa: E402
 from .sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
 
 
