@@ -17,6 +17,7 @@ from .problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
 from .problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
 from .problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
 from .problem import SCHEMA, GaitData, ProblemError
+from .report import build_report
 from .progress import IterationInfo, ProgressCallback
 from .result import Result, SolveStats, SolveStatus
 
@@ -50,6 +51,7 @@ __all__ = [
     "format_study",
     "solve",
     "study",
+    "trust_report",
     "validate",
 ]
 
@@ -80,6 +82,15 @@ def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[s
     """Solve one problem with one method; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
     data, settings = methods.prepare(problem, method, options)
     return methods.run(data, method, settings, on_iteration)
+
+
+def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True
+                 ) -> dict[str, Any]:
+    """Checks a person can trust a result by (see :mod:`solver.report`); dynamic methods are compared with static."""
+    from .report_inputs import report_inputs
+
+    torques, static = report_inputs(result, problem, compare_static)
+    return build_report(result, problem, torques, static)
 
 
 def study(problem: Mapping[str, Any] | GaitData, method: str | None = None,

@@ -1,0 +1,304 @@
+"""Trust report of one solution: plain checks (value, threshold, verdict, one sentence) a person can act on.
+
+Pure numpy: the caller passes the result dict, the problem dict and, optionally, the inverse-dynamics
+torques sampled at the result's times (the solver's own splines; linear interpolation otherwise) and a
+static-optimization result at those times (for the agreement check of dynamic methods). Thresholds
+and their sources are in :data:`THRESHOLDS` and the README's "Trust report" section.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+VERDICTS = ("ok", "warn", "fail")
+
+#: Every threshold of the report (README, "Trust report", says where each comes from).
+THRESHOLDS: dict[str, Any] = {
+    "torque_balance": (1e-3, 1e-2),      # max |error| / peak |ID torque|: warn, fail
+    "reserve_share": (0.05, 0.20),       # RMS reserve / RMS ID torque: warn, fail
+    "reserve_peak": 0.05,                # peak |reserve| / peak |ID torque| (Hicks et al. 2015), reported
+    "saturation_activation": 0.95,       # an activation at least this high is saturated ...
+    "saturation_time": (0.05, 0.25),     # ... for more than this share of the time: warn, fail
+    "fiber_length": (0.5, 1.5),          # normalized fiber length outside this range: warn
+    "fiber_velocity": 0.999,             # |normalized fiber velocity| at least this: at the bound (warn)
+    "passive_share": 0.5,                # summed |passive| / summed |tendon force| above this: warn
+    "negative_tendon_force": (1e-3, 1e-2),  # most negative force / Fmax below minus these: warn, fail
+    "edge_seconds": 0.05,                # the first and last 50 ms are edge effects
+    "static_agreement": (0.25, 0.5),     # RMS(F - F_static) / RMS(F_static), away from the edges: warn, fail
+}
+
+
+def _check(name: str, value: Any, threshold: Any, verdict: str, sentence: str, subject: str | None = None,
+           **details: Any) -> dict[str, Any]:
+    """One check as plain data."""
+    out = {"name": name, "subject": subject, "value": value, "threshold": threshold, "verdict": verdict,
+           "sentence": sentence}
+    if details:
+        out["details"] = details
+    return out
+
+
+def _grade(value: float, warn: float, fail: float | None = None) -> str:
+    """``fail`` above ``fail``, ``warn`` above ``warn``, else ``ok``."""
+    if fail is not None and value > fail:
+        return "fail"
+    return "warn" if value > warn else "ok"
+
+
+def worst(verdicts: Sequence[str]) -> str:
+    """The worst of some verdicts (``ok`` for none)."""
+    return max(verdicts, key=VERDICTS.index, default="ok")
+
+
+def _array(result: Mapping[str, Any], key: str, shape: tuple[int, int]) -> np.ndarray | None:
+    """``result[key]`` as a float array of ``shape`` (None entries as NaN), or None when absent or malformed."""
+    value = result.get(key)
+    if not isinstance(value, list) or not value:
+        return None
+    try:
+        arr = np.array([[np.nan if x is None else x for x in row] for row in value], dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return arr if arr.shape == shape else None
+
+
+def _fmt_time(t: float) -> str:
+    return f"{t:.2f} s"
+
+
+def _peak_times(t: np.ndarray, y: np.ndarray, count: int = 3) -> list[float]:
+    """Times of the ``count`` largest local maxima of |y| (largest first)."""
+    a = np.abs(np.nan_to_num(y))
+    if a.size < 3:
+        return [float(t[int(np.argmax(a))])] if a.size else []
+    inner = np.flatnonzero((a[1:-1] >= a[:-2]) & (a[1:-1] > a[2:])) + 1
+    candidates = np.concatenate(([0], inner, [a.size - 1]))
+    best = candidates[np.argsort(-a[candidates], kind="stable")][:count]
+    return [round(float(t[i]), 4) for i in best if a[i] > 0]
+
+
+def _rms(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    return np.sqrt(np.nanmean(np.square(x), axis=axis))
+
+
+class _Data:
+    """The arrays the checks read, shaped and normalized once."""
+
+    def __init__(self, result: Mapping[str, Any], problem: Mapping[str, Any],
+                 joint_torques: np.ndarray | None) -> None:
+        self.time = np.asarray(result.get("time") or [], dtype=float)
+        self.muscles = list(result.get("muscles") or [])
+        self.dofs = list(result.get("dofs") or [])
+        k, m, d = self.time.size, len(self.muscles), len(self.dofs)
+        self.k = k
+        params = {p.get("name"): p for p in problem.get("muscles") or []}
+        lopt = np.array([float(params.get(n, {}).get("optimal_fiber_length", np.nan)) for n in self.muscles])
+        vmax = np.array([float(params.get(n, {}).get("max_contraction_velocity", 10.0)) for n in self.muscles])
+        self.fmax = np.array([float(params.get(n, {}).get("max_isometric_force", np.nan)) for n in self.muscles])
+        self.activations = _array(result, "activations", (k, m))
+        self.tendon_forces = _array(result, "tendon_forces", (k, m))
+        lm = _array(result, "fiber_lengths", (k, m))
+        vm = _array(result, "fiber_velocities", (k, m))
+        self.norm_lengths = None if lm is None else lm / lopt
+        self.norm_velocities = None if vm is None else vm / (vmax * lopt)
+        self.reserves = _array(result, "reserve_torques", (k, d))
+        self.muscle_torques = _array(result, "muscle_torques", (k, d))
+        self.id_torques = joint_torques if joint_torques is not None else self._interp_id(problem)
+        edge = THRESHOLDS["edge_seconds"]
+        self.interior = ((self.time >= self.time[0] + edge) & (self.time <= self.time[-1] - edge)
+                         if k else np.zeros(0, bool))
+
+    def _interp_id(self, problem: Mapping[str, Any]) -> np.ndarray | None:
+        """ID torques at the result's times by linear interpolation of the problem's frames (fallback)."""
+        try:
+            t = np.asarray(problem["time"], dtype=float)
+            tau = np.asarray(problem["joint_torques"], dtype=float)
+            names = list(problem["dofs"])
+            cols = [names.index(dof) for dof in self.dofs]
+        except (KeyError, ValueError, TypeError):
+            return None
+        if tau.ndim != 2 or tau.shape[0] != t.size or not self.k:
+            return None
+        return np.column_stack([np.interp(self.time, t, tau[:, c]) for c in cols])
+
+
+def _convergence(result: Mapping[str, Any]) -> dict[str, Any]:
+    status = result.get("status")
+    iterations = (result.get("stats") or {}).get("iterations")
+    message = result.get("message") or result.get("solver_status") or ""
+    ok = bool(result.get("converged")) and status == "converged"
+    sentence = (f"The solver converged ({message})." if ok else
+                f"The solver did not converge ({status}: {message}); this is its last iterate, not a solution.")
+    return _check("convergence", status, "converged", "ok" if ok else "fail", sentence,
+                  message=message, iterations=iterations, solver_status=result.get("solver_status"))
+
+
+def _torque_balance(d: _Data) -> list[dict[str, Any]]:
+    if d.id_torques is None or d.muscle_torques is None or d.reserves is None:
+        return []
+    warn, fail = THRESHOLDS["torque_balance"]
+    out = []
+    for j, dof in enumerate(d.dofs):
+        peak = max(float(np.nanmax(np.abs(d.id_torques[:, j]))), 1.0)
+        err = d.muscle_torques[:, j] + d.reserves[:, j] - d.id_torques[:, j]
+        worst_at = int(np.nanargmax(np.abs(err)))
+        value = float(np.abs(err[worst_at]) / peak)
+        verdict = _grade(value, warn, fail)
+        sentence = (f"At {dof}, muscles plus reserve match the ID torque within {value:.1e} of its peak "
+                    f"({peak:.1f} N*m)." if verdict == "ok" else
+                    f"At {dof}, muscles plus reserve miss the ID torque by {abs(err[worst_at]):.2f} N*m "
+                    f"({value:.1%} of its peak) at {_fmt_time(d.time[worst_at])}.")
+        out.append(_check("torque_balance", value, [warn, fail], verdict, sentence, dof,
+                          max_error=float(abs(err[worst_at])), at=float(d.time[worst_at]), peak_id_torque=peak))
+    return out
+
+
+def _reserve_share(d: _Data) -> list[dict[str, Any]]:
+    if d.id_torques is None or d.reserves is None:
+        return []
+    warn, fail = THRESHOLDS["reserve_share"]
+    out = []
+    for j, dof in enumerate(d.dofs):
+        rms_id = max(float(_rms(d.id_torques[:, j])), 1e-9)
+        share = float(_rms(d.reserves[:, j]) / rms_id)
+        peak_id = max(float(np.nanmax(np.abs(d.id_torques[:, j]))), 1e-9)
+        peak_reserve = float(np.nanmax(np.abs(d.reserves[:, j])))
+        times = _peak_times(d.time, d.reserves[:, j])
+        verdict = _grade(share, warn, fail)
+        when = ", ".join(_fmt_time(t) for t in times) or "nowhere"
+        sentence = (f"The {dof} reserve supplies {share:.1%} of the ID torque (RMS); it peaks at "
+                    f"{peak_reserve:.1f} N*m ({peak_reserve / peak_id:.1%} of the peak ID torque) at {when}.")
+        if verdict != "ok":
+            sentence += " The muscles cannot produce this torque: check strength, moment arms or the ID torque."
+        out.append(_check("reserve_share", share, [warn, fail], verdict, sentence, dof,
+                          peak_reserve=peak_reserve, peak_ratio=peak_reserve / peak_id, peak_times=times))
+    return out
+
+
+def _saturation(d: _Data) -> list[dict[str, Any]]:
+    if d.activations is None or not d.muscles:
+        return []
+    level = THRESHOLDS["saturation_activation"]
+    warn, fail = THRESHOLDS["saturation_time"]
+    share = np.mean(d.activations >= level, axis=0)
+    hits = {name: round(float(s), 4) for name, s in zip(d.muscles, share) if s > warn}
+    value = float(np.max(share))
+    verdict = _grade(value, warn, fail)
+    if hits:
+        names = ", ".join(f"{n} ({s:.0%})" for n, s in sorted(hits.items(), key=lambda x: -x[1])[:5])
+        sentence = (f"{len(hits)} muscle(s) are at activation >= {level} for more than {warn:.0%} of the time: "
+                    f"{names}; the model may be too weak for this motion.")
+    else:
+        sentence = f"No muscle stays at activation >= {level} for more than {warn:.0%} of the time."
+    return [_check("saturated_muscles", value, [warn, fail], verdict, sentence, muscles=hits)]
+
+
+def _fibers(d: _Data) -> list[dict[str, Any]]:
+    out = []
+    if d.norm_lengths is not None:
+        lo, hi = THRESHOLDS["fiber_length"]
+        mins, maxs = np.nanmin(d.norm_lengths, axis=0), np.nanmax(d.norm_lengths, axis=0)
+        bad = {n: [round(float(a), 3), round(float(b), 3)] for n, a, b in zip(d.muscles, mins, maxs)
+               if a < lo or b > hi}
+        if bad:
+            names = ", ".join(f"{n} ({a:.2f}-{b:.2f})" for n, (a, b) in list(bad.items())[:5])
+            sentence = (f"{len(bad)} muscle(s) leave {lo}-{hi} optimal fiber lengths, where active force is "
+                        f"small: {names}.")
+        else:
+            sentence = f"Every fiber stays within {lo}-{hi} optimal fiber lengths."
+        out.append(_check("fiber_lengths", len(bad), [lo, hi], "warn" if bad else "ok", sentence, muscles=bad))
+    if d.norm_velocities is not None:
+        bound = THRESHOLDS["fiber_velocity"]
+        peak = np.nanmax(np.abs(d.norm_velocities), axis=0)
+        bad_v = {n: round(float(v), 3) for n, v in zip(d.muscles, peak) if v >= bound}
+        sentence = (f"{len(bad_v)} muscle(s) reach the maximum contraction velocity: {', '.join(list(bad_v)[:5])}."
+                    if bad_v else "No fiber reaches its maximum contraction velocity.")
+        out.append(_check("fiber_velocities", len(bad_v), bound, "warn" if bad_v else "ok", sentence,
+                          muscles=bad_v))
+    return out
+
+
+def _passive(result: Mapping[str, Any], d: _Data) -> list[dict[str, Any]]:
+    shares = (result.get("stats") or {}).get("passive_share")
+    if not isinstance(shares, list) or len(shares) != len(d.muscles):
+        return []
+    limit = THRESHOLDS["passive_share"]
+    bad = {n: round(float(s), 3) for n, s in zip(d.muscles, shares) if s is not None and s > limit}
+    names = ", ".join(f"{n} ({s:.0%})" for n, s in sorted(bad.items(), key=lambda x: -x[1])[:5])
+    sentence = (f"In {len(bad)} muscle(s) passive fiber force dominates the tendon force: {names}; check their "
+                f"lengths (or solve with passive_fiber_forces: false)." if bad else
+                f"Passive fiber force is under {limit:.0%} of every muscle's tendon force.")
+    value = max((float(s) for s in shares if s is not None), default=0.0)
+    return [_check("passive_forces", value, limit, "warn" if bad else "ok", sentence, muscles=bad)]
+
+
+def _negative_force(d: _Data) -> list[dict[str, Any]]:
+    if d.tendon_forces is None or not d.muscles:
+        return []
+    warn, fail = THRESHOLDS["negative_tendon_force"]
+    relative = np.nanmin(d.tendon_forces, axis=0) / d.fmax
+    value = max(0.0, float(-np.nanmin(relative)))
+    bad = {n: round(float(r), 4) for n, r in zip(d.muscles, relative) if -r > warn}
+    sentence = (f"{len(bad)} tendon(s) push (negative force down to {value:.1%} of Fmax): "
+                f"{', '.join(list(bad)[:5])}." if bad else "No tendon pushes (no negative tendon force).")
+    return [_check("negative_tendon_force", value, [warn, fail], _grade(value, warn, fail), sentence, muscles=bad)]
+
+
+def _edges(d: _Data) -> list[dict[str, Any]]:
+    if not d.k:
+        return []
+    edge = THRESHOLDS["edge_seconds"]
+    windows = [[float(d.time[0]), float(d.time[0] + edge)], [float(d.time[-1] - edge), float(d.time[-1])]]
+    peaks: list[str] = []
+    if d.activations is not None and d.interior.any():
+        at = np.nanargmax(d.activations, axis=0)
+        peaks = [n for n, i in zip(d.muscles, at) if not d.interior[i]
+                 and d.activations[i, d.muscles.index(n)] > 1.1 * np.nanmax(d.activations[d.interior, d.muscles.index(n)])]
+    sentence = (f"The first and last {edge * 1000:.0f} ms ({windows[0][0]:.2f}-{windows[0][1]:.2f} s and "
+                f"{windows[1][0]:.2f}-{windows[1][1]:.2f} s) are edge effects of the boundaries; read them with care.")
+    if peaks:
+        sentence += f" {len(peaks)} muscle(s) peak there: {', '.join(peaks[:5])}."
+    return [_check("edge_effects", len(peaks), edge, "warn" if peaks else "ok", sentence, windows=windows,
+                   muscles=peaks)]
+
+
+def _static_agreement(d: _Data, static: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    if static is None or d.tendon_forces is None:
+        return []
+    warn, fail = THRESHOLDS["static_agreement"]
+    st = np.asarray(static.get("time") or [], dtype=float)
+    names = list(static.get("muscles") or [])
+    forces = _array(static, "tendon_forces", (st.size, len(names)))
+    if forces is None or not static.get("converged") or any(n not in names for n in d.muscles):
+        return [_check("static_agreement", None, [warn, fail], "warn",
+                       "Static optimization did not give a solution to compare these forces with.")]
+    ref = np.column_stack([np.interp(d.time, st, forces[:, names.index(n)]) for n in d.muscles])
+    mask = d.interior if d.interior.any() else np.ones(d.k, bool)
+    diff = d.tendon_forces[mask] - ref[mask]
+    value = float(_rms(diff.ravel()) / max(float(_rms(ref[mask].ravel())), 1e-9))
+    per_muscle = _rms(diff) / np.maximum(_rms(ref[mask]), 1e-9 * np.ones(len(d.muscles)))
+    order = np.argsort(-per_muscle)[:3]
+    most = ", ".join(f"{d.muscles[i]} ({per_muscle[i]:.0%})" for i in order)
+    verdict = _grade(value, warn, fail)
+    sentence = (f"Tendon forces differ from static optimization's by {value:.0%} (RMS, edges excluded); "
+                f"most in {most}.")
+    if verdict != "ok":
+        sentence += " Activation and tendon dynamics explain some difference; this much deserves a look."
+    return [_check("static_agreement", value, [warn, fail], verdict, sentence,
+                   per_muscle={d.muscles[i]: round(float(per_muscle[i]), 4) for i in order})]
+
+
+def build_report(result: Mapping[str, Any], problem: Mapping[str, Any], joint_torques: np.ndarray | None = None,
+                 static: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The checks of one result and the overall verdict (the worst), as plain data."""
+    d = _Data(result, problem, None if joint_torques is None else np.asarray(joint_torques, dtype=float))
+    checks = [_convergence(result)]
+    if d.k:
+        checks += (_torque_balance(d) + _reserve_share(d) + _saturation(d) + _fibers(d) + _passive(result, d)
+                   + _negative_force(d) + _edges(d) + _static_agreement(d, static))
+    verdict = worst([c["verdict"] for c in checks])
+    counts = {v: sum(c["verdict"] == v for c in checks) for v in VERDICTS}
+    return {"verdict": verdict, "counts": counts, "method": result.get("method"), "checks": checks,
+            "thresholds": THRESHOLDS, "static_compared": static is not None}
