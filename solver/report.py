@@ -301,4 +301,6 @@ def build_report(result: Mapping[str, Any], problem: Mapping[str, Any], joint_to
     verdict = worst([c["verdict"] for c in checks])
     counts = {v: sum(c["verdict"] == v for c in checks) for v in VERDICTS}
     return {"verdict": verdict, "counts": counts, "method": result.get("method"), "checks": checks,
-            "thresholds": THRESHOLDS, "static_compared": static is not None}
+            "thresholds": THRESHOLDS, "static_compared": static is not None,
+            # what the torque checks compared with: ID torques at the result's times, [K][D]
+            "id_torques": None if d.id_torques is None else d.id_torques.tolist()}

@@ -3,20 +3,24 @@
 from __future__ import annotations
 
 from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import AsyncIterator
 
 import anyio.to_thread
 from fastapi import FastAPI
 from fastapi.routing import APIRoute
+from fastapi.staticfiles import StaticFiles
 
 from ..config import Settings, get_settings
 from ..store.db import make_engine
 from ..store.queue import Queue
-from . import errors
+from . import docs, errors
 from .bodylimit import BodySizeLimit
-from .routes import jobs, service
+from .pages import routes as pages
+from .routes import jobs, report, service
 
 API_THREADS = 8
+STATIC_DIR = Path(__file__).parent / "static"
 
 DESCRIPTION = """Solves the muscle redundancy problem (static optimization, the De Groote et al. 2016
 direct-collocation formulations, planar-leg parameter optimization) as queued jobs.
@@ -47,9 +51,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             engine.dispose()
 
     app = FastAPI(title="Muscle redundancy service", version="0.1.0", description=DESCRIPTION, lifespan=lifespan,
-                  generate_unique_id_function=operation_id)
+                  generate_unique_id_function=operation_id, docs_url=None, redoc_url=None)
     errors.install(app)
+    docs.install(app)
     app.include_router(jobs.router)
+    app.include_router(report.router)
     app.include_router(service.router)
+    app.include_router(pages.router)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     return app

@@ -95,6 +95,11 @@ class Queue:
         data = dict(row)
         return data, data.pop("result")
 
+    def problem(self, job_id: str) -> dict[str, Any] | None:
+        """The job's problem as submitted (None for an unknown id)."""
+        with self.engine.connect() as conn:
+            return conn.execute(select(Job.problem).where(Job.id == job_id)).scalar_one_or_none()
+
     def counts(self) -> dict[str, int]:
         with self.engine.connect() as conn:
             rows = conn.execute(select(Job.status, func.count()).group_by(Job.status)).all()

@@ -1,0 +1,120 @@
+"""The /ui/ pages: jobs list, submit form, one job (report, live progress, plots). HTML for people, JSON stays the API's."""
+
+from __future__ import annotations
+
+import json
+import math
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
+from fastapi.templating import Jinja2Templates
+
+from solver import api
+
+from ...reports import cached_verdict, job_report
+from ...store.models import UNFINISHED, JobStatus
+from ..deps import QueueDep
+from .plotdata import plot_data
+
+TEMPLATES = Jinja2Templates(directory=Path(__file__).parent / "templates")
+PAGE_SIZE = 25
+
+router = APIRouter(prefix="/ui", include_in_schema=False)
+
+
+def _utc(value: datetime | None) -> datetime | None:
+    return value.replace(tzinfo=timezone.utc) if value is not None and value.tzinfo is None else value
+
+
+def _duration(row: dict[str, Any]) -> str:
+    """Wall time from start to finish (or to now while running), e.g. '12.3 s'."""
+    start, end = _utc(row.get("started_at")), _utc(row.get("finished_at"))
+    if start is None:
+        return ""
+    seconds = ((end or datetime.now(timezone.utc)) - start).total_seconds()
+    return f"{seconds:.1f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+
+
+def _view(row: dict[str, Any]) -> dict[str, Any]:
+    """A job row as the templates show it."""
+    created = _utc(row["created_at"])
+    return {**row, "summary": row.get("summary") or {}, "duration": _duration(row),
+            "created": created.strftime("%Y-%m-%d %H:%M:%S UTC") if created else "",
+            "verdict": cached_verdict(row) if row["status"] not in UNFINISHED else None,
+            "unfinished": row["status"] in UNFINISHED}
+
+
+def _job_or_404(queue: Any, job_id: str) -> dict[str, Any]:
+    row = queue.get(job_id)
+    if row is None:
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    return row
+
+
+@router.get("", response_class=RedirectResponse)
+def ui_home() -> RedirectResponse:
+    return RedirectResponse("/ui/jobs", status_code=307)
+
+
+@router.get("/jobs", response_class=HTMLResponse)
+def jobs_page(request: Request, queue: QueueDep, status: Annotated[list[JobStatus] | None, Query()] = None,
+              page: Annotated[int, Query(ge=1)] = 1) -> HTMLResponse:
+    """Jobs newest first, filtered by status, paged; refreshes itself while jobs run."""
+    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+    jobs = [_view(r) for r in rows]
+    pages = max(1, math.ceil(total / PAGE_SIZE))
+    return TEMPLATES.TemplateResponse(request, "jobs.html", {
+        "jobs": jobs, "total": total, "page": page, "pages": pages, "statuses": [s.value for s in JobStatus],
+        "selected": [s.value for s in status or ()], "refresh": any(j["unfinished"] for j in jobs)})
+
+
+@router.get("/submit", response_class=HTMLResponse)
+def submit_page(request: Request) -> HTMLResponse:
+    """Upload a problem, pick a method, fill its options (the form is built from GET /methods)."""
+    return TEMPLATES.TemplateResponse(request, "submit.html", {"methods": list(api.METHODS)})
+
+
+@router.get("/jobs/{job_id}", response_class=HTMLResponse)
+def job_page(request: Request, job_id: str, queue: QueueDep) -> HTMLResponse:
+    """One job: its trust report, live progress while it runs, plots once it ends, downloads."""
+    row = _job_or_404(queue, job_id)
+    report = None
+    if row["status"] not in UNFINISHED:
+        row, report = job_report(queue, job_id)
+    return TEMPLATES.TemplateResponse(request, "job.html", {"job": _view(row), "report": report})
+
+
+@router.get("/jobs/{job_id}/plots.json")
+def job_plots(job_id: str, queue: QueueDep) -> JSONResponse:
+    """The series the job page draws (muscles grouped by dof, normalized fiber states, torques)."""
+    row, text = queue.result_json(job_id)
+    if row is None:
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    if text is None:
+        raise HTTPException(status_code=409, detail=f"job {job_id} has no result")
+    _, report = job_report(queue, job_id)
+    problem = queue.problem(job_id) or {}
+    return JSONResponse(plot_data(json.loads(text), problem, (report or {}).get("id_torques")))
+
+
+@router.post("/jobs/{job_id}/cancel", response_class=RedirectResponse)
+def cancel_from_page(job_id: str, queue: QueueDep) -> RedirectResponse:
+    """The job page's cancel button (a plain form: works without JavaScript)."""
+    outcome, _ = queue.cancel(job_id)
+    if outcome == "missing":
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    return RedirectResponse(f"/ui/jobs/{job_id}", status_code=303)
+
+
+@router.post("/jobs/{job_id}/delete", response_class=RedirectResponse)
+def delete_from_page(job_id: str, queue: QueueDep) -> RedirectResponse:
+    """The job page's delete button; a queued or running job is kept (cancel it first)."""
+    outcome = queue.delete(job_id)
+    if outcome == "missing":
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    if outcome == "unfinished":
+        raise HTTPException(status_code=409, detail=f"job {job_id} is not finished; cancel it first")
+    return RedirectResponse("/ui/jobs", status_code=303)

@@ -1,0 +1,37 @@
+"""/jobs/{id}/report (the trust report of a finished job) and /jobs/{id}/problem (the problem as submitted)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import JSONResponse
+
+from ...reports import job_report
+from ..deps import QueueDep
+from ..schemas import ErrorResponse
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+_404 = {404: {"model": ErrorResponse, "description": "no such job"}}
+_409 = {409: {"model": ErrorResponse, "description": "the job is queued or running"}}
+
+
+@router.get("/{job_id}/report", responses={**_404, **_409}, summary="Trust report of a finished job")
+def get_report(job_id: str, queue: QueueDep) -> dict[str, Any]:
+    """Checks of the result (convergence, torque balance, reserves, saturation, fibers, ...) and the worst verdict."""
+    row, report = job_report(queue, job_id)
+    if row is None:
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    if report is None:
+        raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}; no report yet")
+    return report
+
+
+@router.get("/{job_id}/problem", responses=_404, summary="The job's problem")
+def get_problem(job_id: str, queue: QueueDep) -> JSONResponse:
+    """The gait data as submitted (for download and for the job page's plots)."""
+    problem = queue.problem(job_id)
+    if problem is None:
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    return JSONResponse(problem, headers={"Content-Disposition": f'attachment; filename="{job_id}-problem.json"'})
