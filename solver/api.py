@@ -18,6 +18,7 @@ from .problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIO
 from .problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
 from .problem import SCHEMA, GaitData, ProblemError
 from .report import build_report
+from .report_inputs import report_inputs
 from .progress import IterationInfo, ProgressCallback
 from .result import Result, SolveStats, SolveStatus
 
@@ -87,8 +88,6 @@ def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[s
 def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True
                  ) -> dict[str, Any]:
     """Checks a person can trust a result by (see :mod:`solver.report`); dynamic methods are compared with static."""
-    from .report_inputs import report_inputs
-
     torques, static = report_inputs(result, problem, compare_static)
     return build_report(result, problem, torques, static)
 

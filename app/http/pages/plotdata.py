@@ -18,11 +18,19 @@ def _rows(value: Any, k: int, n: int) -> np.ndarray | None:
 
 
 def _series(arr: np.ndarray | None) -> list[list[float | None]] | None:
-    """Column-major lists (one per muscle or dof), rounded, NaN as null."""
+    """Column-major lists (one per muscle or dof), rounded to ``DIGITS`` significant digits of each column, NaN as null."""
     if arr is None:
         return None
-    rounded = np.vectorize(lambda x: float(f"{x:.{DIGITS}g}") if np.isfinite(x) else None, otypes=[object])(arr)
-    return [list(col) for col in rounded.T]
+    finite = np.isfinite(arr)
+    peak = np.max(np.where(finite, np.abs(arr), 0.0), axis=0)
+    decimals = DIGITS - 1 - np.floor(np.log10(np.where(peak > 0, peak, 1.0))).astype(int)
+    cols = []
+    for j in range(arr.shape[1]):
+        col = np.round(arr[:, j], int(decimals[j])).tolist()
+        if not finite[:, j].all():
+            col = [v if ok else None for v, ok in zip(col, finite[:, j])]
+        cols.append(col)
+    return cols
 
 
 def _groups(problem: dict[str, Any], dofs: list[str], muscles: list[str]) -> list[dict[str, Any]]:

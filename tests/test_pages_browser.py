@@ -1,0 +1,179 @@
+"""The /ui/ pages in a real browser (Debian's chromium driven by Playwright) against a real `mrs serve`."""
+
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+from solver import api
+from tests.harness import ServiceProcess, wait_for
+from tests.shared_data import shared_path
+
+CHROMIUM = "/usr/bin/chromium"
+#: The one remote URL in ReDoc's bundle: the "API docs by Redocly" badge image (decoration; the docs render without it).
+REDOC_BADGE = "https://cdn.redoc.ly/redoc/logo-mini.svg"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(shutil.which(CHROMIUM) is None,
+                                                   reason=f"no browser at {CHROMIUM} (apt-get install -y chromium)")]
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator["sync_api.Browser"]:
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture
+def service(tmp_path: Path) -> Iterator[ServiceProcess]:
+    service = ServiceProcess(f"sqlite:///{tmp_path / 'pages.db'}", tmp_path / "serve.log", workers=1).start()
+    yield service
+    service.stop(timeout=30)
+
+
+@pytest.fixture
+def page(browser: "sync_api.Browser") -> Iterator["sync_api.Page"]:
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    yield page
+    context.close()
+    assert not errors, f"JavaScript errors: {errors}"
+
+
+def _plots_drawn(page: "sync_api.Page", timeout_ms: float = 60_000) -> list[dict]:
+    """Wait until the job page has drawn its plots; each plot's title, points and whether its canvas has ink."""
+    page.wait_for_selector("body[data-plots]", timeout=timeout_ms)
+    return page.eval_on_selector_all("#plot-groups .plot", """divs => divs.map(d => {
+        const c = d.querySelector('canvas');
+        let ink = 0;
+        if (c && c.width && c.height) {
+            const px = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+            for (let i = 3; i < px.length; i += 4 * 7) if (px[i] > 0) { ink++; if (ink > 50) break; }
+        }
+        return {title: d.dataset.title, drawn: Number(d.dataset.drawn || 0), ink,
+                group: d.closest('section.group').dataset.dof};
+    })""")
+
+
+def test_submit_through_the_form_then_the_job_page_shows_the_report_and_every_plot(
+        service: ServiceProcess, page: "sync_api.Page", tmp_path: Path) -> None:
+    problem = api.example()
+    problem_file = tmp_path / "problem.json"
+    problem_file.write_text(json.dumps(problem))
+    page.goto(f"{service.url}/ui/submit")
+    page.select_option("#method", "tendon-force-implicit")
+    page.wait_for_selector("#opt-mesh_intervals")
+    page.set_input_files("#problem-file", str(problem_file))
+
+    # A refusal lands next to the field the 422 names.
+    page.fill("#opt-mesh_intervals", "0")
+    page.click("#submit-button")
+    error = page.wait_for_selector('.field-error[data-field="options.mesh_intervals"]:not(:empty)')
+    assert "mesh_intervals" in error.inner_text()
+
+    page.fill("#opt-mesh_intervals", "30")
+    page.click("#submit-button")
+    page.wait_for_url("**/ui/jobs/*", timeout=30_000)
+    job_id = page.url.rstrip("/").split("/")[-1]
+    page.wait_for_function("document.getElementById('job-status').textContent === 'succeeded'", timeout=120_000)
+    plots = _plots_drawn(page)
+
+    groups = json.loads(page.evaluate(f"fetch('/ui/jobs/{job_id}/plots.json').then(r => r.text())"))["groups"]
+    assert {p["group"] for p in plots} == {g["dof"] or "other" for g in groups}
+    small = [p for p in plots if p["title"] in problem_names(problem)]
+    assert len(small) == sum(len(g["muscles"]) for g in groups)  # one small multiple per muscle in each group
+    assert all(p["drawn"] > 0 and p["ink"] > 0 for p in plots), [p for p in plots if not p["ink"]]
+    assert "no EMG in the problem" in page.inner_text("#plots-status")
+
+    verdict = page.inner_text("#report-verdict")
+    assert verdict in ("ok", "warn", "fail")
+    assert page.locator("tr.check").count() >= 8
+    page.screenshot(path=str(tmp_path / "job-page.png"), full_page=True)
+    print(f"\nscreenshot: {tmp_path / 'job-page.png'}")
+
+    page.click("a[href$='/report']")
+    report = json.loads(page.evaluate(f"fetch('/jobs/{job_id}/report').then(r => r.text())"))
+    assert report["verdict"] == verdict and report["static_compared"] is True
+
+    page.goto(f"{service.url}/ui/jobs")
+    row = page.locator(f"tr[data-job='{job_id}']")
+    assert row.locator(".status").inner_text() == "succeeded"
+    assert row.locator(".verdict").inner_text() == verdict
+
+
+def problem_names(problem: dict) -> set[str]:
+    return {m["name"] for m in problem["muscles"]}
+
+
+def test_a_running_job_shows_live_progress_and_is_cancelled_from_its_page(
+        service: ServiceProcess, page: "sync_api.Page", tmp_path: Path) -> None:
+    with service.client() as client:
+        job = client.post("/jobs", json={"problem": api.example(), "method": "tendon-force-implicit",
+                                         "options": {"mesh_intervals": 1500, "initial_guess": "constant"}}).json()
+    page.goto(f"{service.url}/ui/jobs/{job['id']}")
+    page.wait_for_function("Number(document.getElementById('progress-plot').dataset.drawn) >= 2", timeout=120_000)
+    assert int(page.inner_text("#iteration")) >= 1
+    page.screenshot(path=str(tmp_path / "running.png"))
+    page.click("#cancel")
+    page.wait_for_function("document.getElementById('job-status').textContent === 'cancelled'", timeout=60_000)
+    assert page.locator("#report").count() == 1  # its last iterate gets a report too
+    assert "did not converge" in page.inner_text("tr[data-check='convergence']")
+
+
+def test_offline_docs_load_their_assets_from_the_package(service: ServiceProcess, page: "sync_api.Page") -> None:
+    external: list[str] = []
+    local = (service.url, "blob:", "data:", REDOC_BADGE)
+    page.on("request", lambda r: external.append(r.url) if not r.url.startswith(local) else None)
+    page.goto(f"{service.url}/docs")
+    page.wait_for_selector(".swagger-ui .opblock", timeout=30_000)
+    page.goto(f"{service.url}/redoc")
+    page.wait_for_selector("redoc .api-content, [role=navigation]", timeout=30_000)
+    assert not external, f"requests left the service: {external}"
+
+
+def _big_problem() -> tuple[dict, str]:
+    """86 muscles: gait2392's both legs when the shared data is there, else the synthetic muscles repeated."""
+    path = shared_path("gait2392_walk_both.json")
+    if path.exists():
+        return json.loads(path.read_text()), "gait2392_walk_both"
+    base = api.example()
+    problem = copy.deepcopy(base)
+    n = len(base["muscles"])
+    problem["muscles"] = [dict(base["muscles"][i % n], name=f"{base['muscles'][i % n]['name']}_{i}",
+                               max_isometric_force=base["muscles"][i % n]["max_isometric_force"] * n / 86)
+                          for i in range(86)]
+    pick = [i % n for i in range(86)]
+    problem["muscle_tendon_lengths"] = [[row[i] for i in pick] for row in base["muscle_tendon_lengths"]]
+    problem["moment_arms"] = [[[arm[i] for i in pick] for arm in frame] for frame in base["moment_arms"]]
+    return problem, "synthetic x86"
+
+
+def test_page_load_of_86_muscles_by_400_points(service: ServiceProcess, page: "sync_api.Page") -> None:
+    problem, label = _big_problem()
+    with service.client() as client:
+        job = client.post("/jobs", json={"problem": problem, "method": "static",
+                                         "options": {"mesh_intervals": 399, "passive_fiber_forces": False}}).json()
+        wait_for(lambda: client.get(f"/jobs/{job['id']}").json()["status"] not in ("queued", "running"), 300, 0.2,
+                 "the 86-muscle job")
+        assert len(client.get(f"/jobs/{job['id']}/result").json()["time"]) == 400
+    figures = []
+    for attempt in ("first (report computed)", "again (report cached)"):
+        page.goto(f"{service.url}/ui/jobs/{job['id']}")
+        plots = _plots_drawn(page)
+        assert plots and all(p["ink"] > 0 for p in plots)
+        timing = page.evaluate("({drawn: window.plotsDrawnAt, html: performance.getEntriesByType('navigation')[0].responseEnd})")
+        figures.append((attempt, timing["drawn"], timing["html"], len(plots)))
+    for attempt, drawn, html, count in figures:
+        print(f"\npage load, {label}, 86 muscles x 400 points, {attempt}: {count} plots drawn {drawn:.0f} ms after "
+              f"navigation start (HTML and report in {html:.0f} ms)")
