@@ -95,12 +95,12 @@
       if (d.tendon_forces) { chart(row, "tendon force (N)", wide, 220, lines(names), [t, ...pick(d.tendon_forces)]); count++; }
       if (d.norm_fiber_lengths) {
         const [lo, hi] = d.bounds.fiber_length;
-        chart(row, "fiber length (lMopt)", wide, 220, [...lines(names), {label: "bounds", stroke: "#000", dash: [6, 4]}, {label: "", stroke: "#000", dash: [6, 4]}],
+        chart(row, "fiber length (lMopt)", wide, 220, [...lines(names), {label: "0.5 lMopt", stroke: "#000", dash: [6, 4]}, {label: "1.5 lMopt", stroke: "#000", dash: [6, 4]}],
           [t, ...pick(d.norm_fiber_lengths), constant(t, lo), constant(t, hi)]); count++;
       }
       if (d.norm_fiber_velocities) {
         const [lo, hi] = d.bounds.fiber_velocity;
-        chart(row, "fiber velocity (vmax lMopt)", wide, 220, [...lines(names), {label: "±vmax", stroke: "#000", dash: [6, 4]}, {label: "", stroke: "#000", dash: [6, 4]}],
+        chart(row, "fiber velocity (vmax lMopt)", wide, 220, [...lines(names), {label: "-vmax", stroke: "#000", dash: [6, 4]}, {label: "+vmax", stroke: "#000", dash: [6, 4]}],
           [t, ...pick(d.norm_fiber_velocities), constant(t, lo), constant(t, hi)]); count++;
       }
       const k = group.dof ? d.dofs.indexOf(group.dof) : -1;
