@@ -57,3 +57,18 @@ def test_unknown_jobs_are_404_and_docs_use_the_package_assets(client: TestClient
     assert "/static/vendor/swagger-ui/swagger-ui-bundle.js" in docs and "cdn.jsdelivr" not in docs
     assert "/static/vendor/redoc/redoc.standalone.js" in redoc and "fonts.googleapis" not in redoc
     assert client.get("/static/vendor/uplot/uPlot.iife.min.js").status_code == 200
+
+
+def test_plot_data_overlays_emg_from_the_problems_emg_block() -> None:
+    """The EMG channels mapped to muscles are sampled at the result's times; unmapped muscles get none."""
+    from app.http.pages.plotdata import plot_data
+    from solver import api
+
+    problem = api.example()
+    result = api.solve(problem, "static").to_dict()
+    names = result["muscles"]
+    problem["emg"] = {"time": problem["time"], "channels": ["CH1"],
+                      "values": [[0.5 * i / len(problem["time"])] for i in range(len(problem["time"]))],
+                      "muscles": {"CH1": names[1]}}
+    emg = plot_data(result, problem, None)["emg"]
+    assert emg[0] is None and emg[1] is not None and len(emg[1]) == len(result["time"])

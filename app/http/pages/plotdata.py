@@ -56,15 +56,16 @@ def _groups(problem: dict[str, Any], dofs: list[str], muscles: list[str]) -> lis
 
 
 def _emg(problem: dict[str, Any], time: np.ndarray, muscles: list[str]) -> list[list[float | None] | None] | None:
-    """EMG per muscle at the result's times, from ``emg`` (or ``metadata.emg``): {time, muscles, values[K][M]}."""
-    block = problem.get("emg") or (problem.get("metadata") or {}).get("emg")
+    """EMG per muscle at the result's times, from the problem's ``emg`` block (see the README):
+    {time, channels, values[sample][channel], muscles: {channel: muscle}}."""
+    block = problem.get("emg")
     if not isinstance(block, dict):
         return None
     try:
         t = np.asarray(block["time"], dtype=float)
-        names = list(block["muscles"])
+        names = [block["muscles"].get(channel) for channel in block["channels"]]
         values = np.asarray(block["values"], dtype=float)
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, AttributeError):
         return None
     if values.shape != (t.size, len(names)) or t.size < 2:
         return None
