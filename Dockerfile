@@ -1,5 +1,7 @@
 # Muscle redundancy service: `mrs serve` (API + one worker process) on 0.0.0.0:8000, SQLite in the /data volume.
+# It refuses to listen open: create an API key in the volume first (the token is printed once).
 #   docker build -t mrs .
+#   docker run --rm -v mrs-data:/data mrs mrs keys create ops --admin
 #   docker run -p 8000:8000 -v mrs-data:/data mrs
 FROM python:3.11-slim
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from pydantic import Field
+from pydantic import ByteSize, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -20,6 +20,7 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="address `mrs serve` listens on")
     port: int = Field(8000, description="port `mrs serve` listens on")
     workers: int = Field(1, ge=0, description="worker processes started by `mrs serve`")
+    allow_open: bool = Field(False, description="let `mrs serve` listen on a non-loopback address with no API key")
     max_body_bytes: int = Field(20 * 1024 * 1024, ge=1024, description="largest accepted request body")
     max_attempts: int = Field(3, ge=1, le=100, description="claims of a job before a lost worker fails it")
     lease_seconds: float = Field(30.0, gt=0, description="a running job's lease; renewed by heartbeat")
@@ -32,6 +33,15 @@ class Settings(BaseSettings):
                                           description="on SIGTERM a worker lets its job run this long, then hands it back")
     worker_seen_seconds: float = Field(60.0, gt=0, description="/health lists workers seen within this window")
     compress_min_bytes: int = Field(4096, ge=0, description="JSON blobs at least this large are zlib-compressed")
+    max_job_memory: ByteSize | None = Field(ByteSize(8 * 1024**3), description="address-space limit of one solve "
+                                            "process (bytes or e.g. 4GiB); none: no limit")
+    max_job_variables: int = Field(2_000_000, ge=1, description="largest accepted problem, in NLP variables plus "
+                                                               "constraint rows (estimated at submission)")
+    max_active_jobs_per_key: int = Field(100, ge=1, description="queued plus running jobs one API key may have")
+    max_stored_bytes_per_key: ByteSize = Field(ByteSize(1024**3), description="problem and result bytes one API "
+                                               "key may keep stored")
+    retention_days: float | None = Field(30.0, gt=0, description="finished jobs are deleted this long after they "
+                                                                "finished; none: kept")
 
 
 @lru_cache

@@ -40,10 +40,13 @@ def problem_summary(data: api.GaitData) -> dict[str, Any]:
 
 
 def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,
-           options: Mapping[str, Any] | None = None, max_attempts: int | None = None) -> dict[str, Any]:
-    """Validate a solve request and queue it; returns the job row. Raises ``api.ProblemError`` before queueing."""
+           options: Mapping[str, Any] | None = None, max_attempts: int | None = None,
+           owner: str | None = None) -> dict[str, Any]:
+    """Validate a solve request and queue it for ``owner`` (an API key id); returns the job row.
+
+    Raises ``api.ProblemError`` before queueing."""
     options = dict(options or {})
     check_time_limit(options, settings.max_time_limit)
     data, _settings = api.validate(problem, method, options)
     return queue.enqueue(problem, method, options, problem_summary(data),
-                         max_attempts=max_attempts or settings.max_attempts)
+                         max_attempts=max_attempts or settings.max_attempts, owner=owner)

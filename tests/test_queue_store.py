@@ -52,10 +52,11 @@ def test_migration_0002_renames_formulation_to_method_and_keeps_the_jobs(blank_d
                 {"summary": '{"name": "t", "frames": 4, "dofs": 1, "muscles": 1}',
                  "problem": encode({"time": [0.0, 0.1]}), "now": now})
         upgrade(blank_db_url)
-        assert current_revision(blank_db_url) == "0002"
+        assert current_revision(blank_db_url) == "0003"
         queue = Queue(engine)
         row = queue.get("old")
         assert row["method"] == "tendon-force-implicit" and row["status"] == "queued" and row["summary"] == SUMMARY
+        assert row["owner"] is None and row["stored_bytes"] == 0  # 0003: submitted while the service was open
         claim = queue.claim_next("w1", 30)
         assert claim.id == "old" and claim.method == "tendon-force-implicit" and claim.problem == {"time": [0.0, 0.1]}
         with pytest.raises(IntegrityError):  # the status CHECK survived the rename

@@ -114,7 +114,7 @@ def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> N
     done = subprocess.run([sys.executable, "-m", "app.cli", "migrate", "--database-url", url],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    assert "revision 0002" in done.stdout
+    assert "revision 0003" in done.stdout
 
 
 def test_readme_documents_every_setting() -> None:

@@ -26,12 +26,13 @@ def add_method_argument(parser: argparse.ArgumentParser, required: bool = False,
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every ``mrs`` command (each sets ``func``, the function that runs it)."""
-    from . import service, solve
+    from . import keys, service, solve
 
     parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
     sub = parser.add_subparsers(dest="command", required=True)
     service.register(sub)
     solve.register(sub)
+    keys.register(sub)
     return parser
 
 

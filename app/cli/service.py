@@ -37,6 +37,31 @@ def cmd_migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def open_access_refusal(settings: Settings, allow_open: bool | None) -> str | None:
+    """Why `mrs serve` must not start open to the network: no API key, a non-loopback address, not allowed."""
+    import ipaddress
+
+    from ..store.db import make_engine
+    from ..store.keys import KeyStore
+
+    host = settings.host.strip("[]")
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False
+    if loopback or allow_open or settings.allow_open:
+        return None
+    engine = make_engine(settings.database_url, pool_size=1)
+    try:
+        if KeyStore(engine).any_active():
+            return None
+    finally:
+        engine.dispose()
+    return (f"refusing to listen on {settings.host} with no API key: anyone who reaches the port could read, "
+            "cancel and delete every job. Create a key (`mrs keys create NAME --admin`), or pass --allow-open "
+            "(MRS_ALLOW_OPEN=1) to serve without access control.")
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -47,6 +72,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     _logging(args.log_level)
     settings = _settings(args)
     upgrade(settings.database_url)
+    refusal = open_access_refusal(settings, args.allow_open)
+    if refusal:
+        print(refusal, file=sys.stderr)
+        return 2
     n_workers = 0 if args.no_worker else settings.workers
 
     def terminate(_signum: int, _frame: Any) -> None:
@@ -154,6 +183,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--no-worker", action="store_true", help="start no worker (run `mrs worker` elsewhere)")
     serve.add_argument("--log-level", default="info", help="debug, info, warning, error")
     serve.add_argument("--access-log", action="store_true", help="log every request")
+    serve.add_argument("--allow-open", action="store_true", default=None,
+                       help="listen on a non-loopback address although no API key exists (MRS_ALLOW_OPEN)")
     _database_arg(serve)
     serve.set_defaults(func=cmd_serve)
 

@@ -11,6 +11,7 @@ from fastapi.routing import APIRoute
 
 from ..config import Settings, get_settings
 from ..store.db import make_engine
+from ..store.keys import KeyStore
 from ..store.queue import Queue
 from . import errors
 from .bodylimit import BodySizeLimit
@@ -41,6 +42,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(settings.database_url, pool_size=API_THREADS)
         app.state.queue = Queue(engine, settings.compress_min_bytes)
         app.state.settings = settings
+        app.state.keys = KeyStore(engine)
         try:
             yield
         finally:

@@ -45,6 +45,11 @@ def _finite(value: Any) -> Any:
     return value
 
 
+def _mine(job_id: str, scope: str | None) -> tuple:
+    """WHERE terms for job ``job_id`` if ``scope`` (an owner id; None: anyone's) may see it."""
+    return (Job.id == job_id,) if scope is None else (Job.id == job_id, Job.owner == scope)
+
+
 class Queue:
     """Queue operations on one engine. Each method runs in its own short transaction."""
 
@@ -56,9 +61,9 @@ class Queue:
     # --- producers and readers -------------------------------------------------------------------
 
     def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
-                max_attempts: int = 3) -> dict[str, Any]:
-        """Store a validated job as ``queued``; returns its row (without blobs)."""
-        values = dict(
+                max_attempts: int = 3, owner: str | None = None, stored_bytes: int = 0) -> dict[str, Any]:
+        """Store a validated job as ``queued`` for ``owner`` (an API key id); returns its row (without blobs)."""
+        values = dict(owner=owner, stored_bytes=stored_bytes,
             id=uuid.uuid4().hex, status=JobStatus.queued, method=method, options=options, summary=summary,
             problem=literal(problem, self._blob), result=None, has_result=False, attempts=0,
             max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
@@ -67,16 +72,21 @@ class Queue:
             row = conn.execute(insert(Job).values(**values).returning(*JOB_COLUMNS)).mappings().one()
         return dict(row)
 
-    def get(self, job_id: str) -> dict[str, Any] | None:
+    def get(self, job_id: str, scope: str | None = None) -> dict[str, Any] | None:
+        """The job (None when missing or not ``scope``'s: an owner id, None for every job)."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS).where(Job.id == job_id)).mappings().first()
+            row = conn.execute(select(*JOB_COLUMNS).where(*_mine(job_id, scope))).mappings().first()
         return dict(row) if row else None
 
-    def list(self, statuses: Iterable[JobStatus] = (), limit: int = 50, offset: int = 0) -> tuple[list[dict[str, Any]], int]:
-        """Jobs newest first (optionally of the given statuses) and the total count."""
+    def list(self, statuses: Iterable[JobStatus] = (), limit: int = 50, offset: int = 0,
+             scope: str | None = None) -> tuple[list[dict[str, Any]], int]:
+        """Jobs newest first (optionally of the given statuses, of ``scope``'s only) and the total count."""
         statuses = list(statuses)
         query = select(*JOB_COLUMNS)
         count = select(func.count()).select_from(Job)
+        if scope is not None:
+            query = query.where(Job.owner == scope)
+            count = count.where(Job.owner == scope)
         if statuses:
             query = query.where(Job.status.in_(statuses))
             count = count.where(Job.status.in_(statuses))
@@ -86,10 +96,11 @@ class Queue:
             total = conn.execute(count).scalar_one()
         return rows, int(total)
 
-    def result_json(self, job_id: str) -> tuple[dict[str, Any] | None, bytes | None]:
+    def result_json(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, bytes | None]:
         """The job row and its result's JSON text (None when there is no result)."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS, type_coerce(Job.result, CompressedJSON(parse=False)).label("result")).where(Job.id == job_id)).mappings().first()
+            row = conn.execute(select(*JOB_COLUMNS, type_coerce(Job.result, CompressedJSON(parse=False)).label("result"))
+                               .where(*_mine(job_id, scope))).mappings().first()
         if row is None:
             return None, None
         data = dict(row)
@@ -104,33 +115,34 @@ class Queue:
 
     # --- user actions --------------------------------------------------------------------------------
 
-    def cancel(self, job_id: str) -> tuple[Literal["cancelled", "requested", "finished", "missing"], dict | None]:
+    def cancel(self, job_id: str, scope: str | None = None
+               ) -> tuple[Literal["cancelled", "requested", "finished", "missing"], dict | None]:
         """Cancel a queued job at once; ask a running one to stop (its worker checks while solving)."""
         now = utcnow()
         with self.engine.begin() as conn:
             row = conn.execute(
-                update(Job).where(Job.id == job_id, Job.status == JobStatus.queued)
+                update(Job).where(*_mine(job_id, scope), Job.status == JobStatus.queued)
                 .values(status=JobStatus.cancelled, cancel_requested=True, finished_at=now, error="cancelled before it started")
                 .returning(*JOB_COLUMNS)).mappings().first()
         if row:
             return "cancelled", dict(row)
         with self.engine.begin() as conn:
             row = conn.execute(
-                update(Job).where(Job.id == job_id, Job.status == JobStatus.running).values(cancel_requested=True)
+                update(Job).where(*_mine(job_id, scope), Job.status == JobStatus.running).values(cancel_requested=True)
                 .returning(*JOB_COLUMNS)).mappings().first()
         if row:
             return "requested", dict(row)
-        row = self.get(job_id)
+        row = self.get(job_id, scope)
         return ("finished", row) if row else ("missing", None)
 
-    def delete(self, job_id: str) -> Literal["deleted", "unfinished", "missing"]:
+    def delete(self, job_id: str, scope: str | None = None) -> Literal["deleted", "unfinished", "missing"]:
         """Remove a finished job and its result; queued or running jobs are kept (cancel them first)."""
         with self.engine.begin() as conn:
-            gone = conn.execute(delete(Job).where(Job.id == job_id, Job.status.in_(FINISHED))
+            gone = conn.execute(delete(Job).where(*_mine(job_id, scope), Job.status.in_(FINISHED))
                                 .returning(Job.id)).first()
         if gone:
             return "deleted"
-        return "unfinished" if self.get(job_id) else "missing"
+        return "unfinished" if self.get(job_id, scope) else "missing"
 
     # --- workers ------------------------------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ from fastapi.responses import PlainTextResponse
 
 from ... import jobs
 from ...store.models import UNFINISHED, JobStatus
+from ..auth import CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..export import result_csv
 from ..schemas import JOB_CREATE_EXAMPLES, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
@@ -38,33 +39,33 @@ def _not_found(job_id: str) -> HTTPException:
 
 @router.post("", status_code=202, response_model=JobOut, responses={**_422, 413: {"model": ErrorResponse}},
              summary="Submit a solve")
-def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, response: Response) -> JobOut:
+def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
-    row = jobs.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts)
+    row = jobs.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts, owner=caller.key_id)
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
 
 
 @router.get("", response_model=JobList, summary="List jobs")
-def list_jobs(queue: QueueDep, status: StatusFilter = None, limit: Limit = 50, offset: Offset = 0) -> JobList:
+def list_jobs(queue: QueueDep, caller: CallerDep, status: StatusFilter = None, limit: Limit = 50, offset: Offset = 0) -> JobList:
     """Jobs newest first, optionally only those with the given statuses."""
-    rows, total = queue.list(status or (), limit=limit, offset=offset)
+    rows, total = queue.list(status or (), limit=limit, offset=offset, scope=caller.scope)
     return JobList.page(rows, total, limit, offset)
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=_404, summary="Job status")
-def get_job(job_id: str, queue: QueueDep) -> JobOut:
+def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
     """Status, timestamps, attempts, error and (while running) IPOPT progress."""
-    row = queue.get(job_id)
+    row = queue.get(job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
     return JobOut.from_row(row)
 
 
 @router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409}, summary="Job result")
-def get_result(job_id: str, queue: QueueDep, format: ResultFormat = "json", table: CsvTable = "muscles") -> Response:
+def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json", table: CsvTable = "muscles") -> Response:
     """The result (also for failed and cancelled jobs that kept one); 409 while queued or running."""
-    row, text = queue.result_json(job_id)
+    row, text = queue.result_json(job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
     if text is None:
@@ -77,9 +78,9 @@ def get_result(job_id: str, queue: QueueDep, format: ResultFormat = "json", tabl
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses={**_404, **_409}, summary="Cancel a job")
-def cancel_job(job_id: str, queue: QueueDep) -> JobOut:
+def cancel_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
     """A queued job is cancelled at once; a running one is asked to stop (within a few seconds)."""
-    outcome, row = queue.cancel(job_id)
+    outcome, row = queue.cancel(job_id, caller.scope)
     if outcome == "missing":
         raise _not_found(job_id)
     if outcome == "finished":
@@ -88,9 +89,9 @@ def cancel_job(job_id: str, queue: QueueDep) -> JobOut:
 
 
 @router.delete("/{job_id}", status_code=204, responses={**_404, **_409}, summary="Delete a finished job")
-def delete_job(job_id: str, queue: QueueDep) -> Response:
+def delete_job(job_id: str, queue: QueueDep, caller: CallerDep) -> Response:
     """Remove a finished job and its result (cancel a queued or running job first)."""
-    outcome = queue.delete(job_id)
+    outcome = queue.delete(job_id, caller.scope)
     if outcome == "missing":
         raise _not_found(job_id)
     if outcome == "unfinished":

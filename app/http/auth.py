@@ -1,0 +1,57 @@
+"""Who is calling: an API key from ``Authorization: Bearer <token>`` or the ``mrs_key`` cookie.
+
+With no active key the service is open (one person on loopback) and every caller acts as admin.
+Once a key exists every jobs route needs one; a key sees only its own jobs, an admin key all.
+Use :data:`CallerDep` in any route that reads or changes jobs (the browser pages use the cookie).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
+
+from ..store.keys import KeyStore
+
+COOKIE_NAME = "mrs_key"
+
+_bearer = HTTPBearer(auto_error=False, description="an API key from `mrs keys create`")
+_cookie = APIKeyCookie(name=COOKIE_NAME, auto_error=False, description="the API key, for browsers")
+
+
+@dataclass(frozen=True)
+class Caller:
+    """The authenticated caller: its key id (None when the service is open) and whether it sees every job."""
+
+    key_id: str | None
+    admin: bool
+    name: str = ""
+
+    @property
+    def scope(self) -> str | None:
+        """The owner to filter jobs by (None: all jobs)."""
+        return None if self.admin else self.key_id
+
+
+def _unauthorized(reason: str) -> HTTPException:
+    return HTTPException(status_code=401, detail=reason, headers={"WWW-Authenticate": "Bearer"})
+
+
+def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+               cookie: Annotated[str | None, Depends(_cookie)]) -> Caller:
+    """The caller of this request; 401 when keys exist and none (or an unknown one) is given."""
+    keys: KeyStore = request.app.state.keys
+    token = bearer.credentials if bearer is not None else cookie
+    if token:
+        key = keys.lookup(token)
+        if key is None:
+            raise _unauthorized("unknown or revoked API key")
+        return Caller(key_id=key["id"], admin=bool(key["admin"]), name=key["name"])
+    if keys.any_active():
+        raise _unauthorized("an API key is required: send Authorization: Bearer <token> (see `mrs keys create`)")
+    return Caller(key_id=None, admin=True)
+
+
+CallerDep = Annotated[Caller, Depends(get_caller)]

@@ -1,0 +1,116 @@
+"""API keys: open with none, 401 without one once they exist, each key sees only its own jobs (others' are 404),
+an admin key sees all; on SQLite and PostgreSQL. Also `mrs keys` and `mrs serve`'s refusal to listen open."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.config import Settings
+from app.http.main import create_app
+from app.store.db import make_engine
+from app.store.keys import KeyStore, token_hash
+from app.store.models import ApiKey
+from sqlalchemy import select
+from solver import api
+
+PROBLEM = api.example(n_frames=21, muscles=3)
+BODY = {"problem": PROBLEM, "method": "static"}
+
+
+@pytest.fixture
+def app_and_keys(db_url: str):
+    engine = make_engine(db_url, pool_size=1)
+    store = KeyStore(engine)
+    with TestClient(create_app(Settings(database_url=db_url))) as client:
+        yield client, store
+    engine.dispose()
+
+
+def _auth(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def test_open_without_keys_then_closed_once_a_key_exists(app_and_keys) -> None:
+    client, store = app_and_keys
+    assert client.post("/jobs", json=BODY).status_code == 202
+    _key, token = store.create("alice")
+    response = client.get("/jobs")
+    assert response.status_code == 401 and response.headers["www-authenticate"] == "Bearer"
+    assert client.get("/jobs", headers=_auth("mrs_wrong")).status_code == 401
+    assert client.get("/jobs", headers=_auth(token)).status_code == 200
+    assert client.get("/health").status_code == 200  # health stays open for load balancers
+
+
+def test_only_the_hash_of_a_token_is_stored(app_and_keys) -> None:
+    _client, store = app_and_keys
+    key, token = store.create("alice")
+    with store.engine.connect() as conn:
+        row = conn.execute(select(ApiKey).where(ApiKey.id == key["id"])).mappings().one()
+    stored = " ".join(str(v) for v in dict(row).values())
+    assert token not in stored and token_hash(token) in stored and len(token) > 40
+
+
+def test_each_key_sees_and_changes_only_its_own_jobs_on_every_route(app_and_keys) -> None:
+    client, store = app_and_keys
+    _a, alice = store.create("alice")
+    _b, bob = store.create("bob")
+    _c, admin = store.create("root", admin=True)
+    mine = client.post("/jobs", json=BODY, headers=_auth(alice)).json()["id"]
+    theirs = client.post("/jobs", json=BODY, headers=_auth(bob)).json()["id"]
+    listed = client.get("/jobs", headers=_auth(alice)).json()
+    assert [j["id"] for j in listed["items"]] == [mine] and listed["total"] == 1
+    for method, path in (("GET", f"/jobs/{theirs}"), ("GET", f"/jobs/{theirs}/result"),
+                         ("POST", f"/jobs/{theirs}/cancel"), ("DELETE", f"/jobs/{theirs}")):
+        response = client.request(method, path, headers=_auth(alice))
+        assert response.status_code == 404, (method, path, response.text)
+    assert client.get(f"/jobs/{theirs}", headers=_auth(bob)).json()["status"] == "queued"  # untouched
+    assert client.get(f"/jobs/{mine}/result", headers=_auth(alice)).status_code == 409
+    assert client.post(f"/jobs/{mine}/cancel", headers=_auth(alice)).json()["status"] == "cancelled"
+    assert client.delete(f"/jobs/{mine}", headers=_auth(alice)).status_code == 204
+    everyone = client.get("/jobs", headers=_auth(admin)).json()
+    assert [j["id"] for j in everyone["items"]] == [theirs]
+    assert client.post(f"/jobs/{theirs}/cancel", headers=_auth(admin)).json()["status"] == "cancelled"
+    assert client.delete(f"/jobs/{theirs}", headers=_auth(admin)).status_code == 204
+
+
+def test_the_cookie_carries_the_key_for_browsers(app_and_keys) -> None:
+    client, store = app_and_keys
+    _a, alice = store.create("alice")
+    job = client.post("/jobs", json=BODY, headers=_auth(alice)).json()["id"]
+    client.cookies.set("mrs_key", alice)
+    assert client.get(f"/jobs/{job}").status_code == 200
+    client.cookies.clear()
+    assert client.get(f"/jobs/{job}").status_code == 401
+
+
+def test_a_revoked_key_is_refused(app_and_keys) -> None:
+    client, store = app_and_keys
+    key, token = store.create("alice")
+    store.create("bob")
+    assert store.revoke(key["id"]) and not store.revoke(key["id"])
+    assert client.get("/jobs", headers=_auth(token)).status_code == 401
+
+
+def _mrs(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_creates_lists_and_revokes_keys(sqlite_url: str) -> None:
+    created = _mrs("keys", "create", "lab-pc", "--admin", "--database-url", sqlite_url)
+    assert created.returncode == 0, created.stderr
+    token = created.stdout.strip()
+    key = KeyStore(make_engine(sqlite_url, pool_size=1)).lookup(token)
+    assert key is not None and key["admin"] and key["name"] == "lab-pc"
+    listed = _mrs("keys", "list", "--database-url", sqlite_url)
+    assert key["id"] in listed.stdout and token not in listed.stdout
+    assert _mrs("keys", "revoke", key["id"], "--database-url", sqlite_url).returncode == 0
+    assert KeyStore(make_engine(sqlite_url, pool_size=1)).lookup(token) is None
+
+
+def test_serve_refuses_a_network_address_without_keys(sqlite_url: str) -> None:
+    refused = _mrs("serve", "--host", "0.0.0.0", "--port", "1", "--no-worker", "--database-url", sqlite_url)
+    assert refused.returncode == 2 and "mrs keys create" in refused.stderr and "--allow-open" in refused.stderr
