@@ -107,7 +107,7 @@ def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> No
 def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> None:
     with service.client() as client:
         job_id = client.post("/jobs", json=LONG).json()["id"]
-        wait_for(lambda: client.get(f"/jobs/{job_id}").json()["status"] == "running", 60, 0.05, "running")
+        wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.05, "IPOPT iterations")
         assert client.post(f"/jobs/{job_id}/cancel").json()["cancel_requested"]
         job = _wait(client, job_id, 120)
         assert job["status"] == "cancelled" and job["error"] == "cancelled while running"

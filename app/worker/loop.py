@@ -29,6 +29,7 @@ from typing import Any, Callable
 from solver import api
 
 from .. import jobs
+from . import child
 from ..config import Settings
 from ..store.db import make_engine
 from ..store.models import JobStatus
@@ -179,16 +180,23 @@ class Worker:
                 return Stop.lost
         return Stop.cancel if running.cancel.is_set() else None
 
+    def _check(self) -> bool:
+        """Whether the running solve must stop (asked by the child runner every tick, also during set-up)."""
+        running = self._current
+        if running is None:
+            return False
+        if running.stop is None:
+            running.stop = self._stop_reason(running, time.monotonic())
+        return running.stop is not None
+
     def _on_iteration(self, info: api.IterationInfo) -> bool:
         running = self._current
         if running is None:
             return False
-        now = time.monotonic()
         running.last_progress = {"iteration": info.iteration, "objective": info.objective,
-                                 "infeasibility": info.infeasibility, "elapsed_seconds": round(now - running.started, 3)}
-        if running.stop is None:
-            running.stop = self._stop_reason(running, now)
-        return running.stop is not None
+                                 "infeasibility": info.infeasibility,
+                                 "elapsed_seconds": round(time.monotonic() - running.started, 3)}
+        return self._check()
 
     def run_job(self, claim: Claim) -> str:
         """Solve one claimed job and record its outcome; returns what happened (for logs and tests)."""
@@ -205,8 +213,22 @@ class Worker:
         self._current = running
         try:
             log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.method)
+            memory = self.settings.max_job_memory
             try:
-                solution = api.solve(claim.problem, claim.method, options, on_iteration=self._on_iteration)
+                solution: api.Result | None = child.solve(
+                    claim.problem, claim.method, options, on_iteration=self._on_iteration, check=self._check,
+                    memory_limit=int(memory) if memory else None)
+            except child.Killed:
+                solution = None  # stopped by this worker (running.stop says why) before the solver returned
+            except child.MemoryLimitExceeded as exc:
+                self._finish(running, JobStatus.failed, None,
+                             f"memory limit of {memory.human_readable() if memory else 'the machine'} exceeded "
+                             f"(MRS_MAX_JOB_MEMORY): {exc}")
+                return "failed"
+            except child.ChildError as exc:
+                log.error("worker %s: job %s raised: %s", self.id, claim.id, exc)
+                self._finish(running, JobStatus.failed, None, f"solver error: {exc}")
+                return "failed"
             except api.ProblemError as exc:
                 self._finish(running, JobStatus.failed, None, f"invalid problem: {exc.field}: {exc.reason}")
                 return "failed"
@@ -221,7 +243,11 @@ class Worker:
                 self._with_retries(f"handing back job {claim.id}", lambda: self.queue.release(claim, self.id), 3)
                 log.info("worker %s: handed job %s back to the queue", self.id, claim.id)
                 return "released"
-            status, error = outcome(solution, running.stop, limit)
+            if solution is None:
+                status, error = ((JobStatus.cancelled, "cancelled while running") if running.stop is Stop.cancel
+                                 else (JobStatus.failed, f"time limit of {limit:g} s exceeded"))
+            else:
+                status, error = outcome(solution, running.stop, limit)
             self._finish(running, status, solution, error)
             return status.value
         finally:

@@ -1,0 +1,157 @@
+"""Each solve runs in a child process the worker can stop at any moment, whatever the solver is doing.
+
+The child (a fresh interpreter, multiprocessing's ``spawn``: about 0.4 s to import the solver) sends each IPOPT iteration and then its
+``Result`` (or its error) over a pipe. The worker asks it to stop by a message (the next iteration
+callback returns True, so a cancel keeps the last iterate) and kills it when it has not returned
+within ``STOP_GRACE_SECONDS`` (problem set-up, a long factorization, native code that hangs).
+``RLIMIT_AS`` bounds the child's memory; the child dies with its worker (``PR_SET_PDEATHSIG``, which is
+why it is the worker's direct child: a forkserver would outlive a SIGKILLed worker, and its children too).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import multiprocessing
+import os
+import resource
+import signal
+import time
+from multiprocessing.connection import Connection
+from typing import Any, Callable
+
+from solver import api
+
+#: After asking the child to stop, wait this long for it to answer before killing it.
+STOP_GRACE_SECONDS = 1.0
+#: A child that answered (IPOPT stopped at an iteration) gets this long to send its last iterate.
+STOPPING_GRACE_SECONDS = 10.0
+#: How often the worker looks at the pipe and asks ``check`` whether to stop.
+TICK_SECONDS = 0.1
+_PR_SET_PDEATHSIG = 1
+
+log = logging.getLogger("mrs.worker")
+
+class Killed(Exception):
+    """The child was killed before it returned (the caller knows why: it asked)."""
+
+
+class MemoryLimitExceeded(Exception):
+    """The child ran out of its address-space limit."""
+
+
+class ChildError(Exception):
+    """The solver raised in the child (type name and message)."""
+
+
+def _die_with_parent(parent: int) -> None:
+    """SIGKILL this process when the worker dies (also if it died while this one was starting)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):  # not Linux: the worker still kills the child on its own exit paths
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _is_memory_error(exc: BaseException) -> bool:
+    return isinstance(exc, MemoryError) or "bad_alloc" in str(exc)
+
+
+def _child(conn: Connection, parent: int, problem: Any, method: str, options: dict[str, Any],
+           memory_limit: int | None) -> None:
+    """The child's body: limit memory, solve, send iterations and the outcome."""
+    _die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the worker decides when the solve stops
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if memory_limit:
+        resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
+
+    def on_iteration(info: api.IterationInfo) -> bool:
+        conn.send(("iteration", info.to_dict()))
+        if conn.poll():  # any message from the worker means stop
+            conn.send(("stopping",))
+            return True
+        return False
+
+    try:
+        conn.send(("result", api.solve(problem, method, options, on_iteration=on_iteration)))
+    except api.ProblemError as exc:
+        conn.send(("problem_error", exc.field, exc.reason))
+    except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job
+        conn.send(("memory", str(exc)) if _is_memory_error(exc) else ("error", type(exc).__name__, str(exc)))
+    finally:
+        conn.close()
+
+
+def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Callable[[api.IterationInfo], Any],
+          check: Callable[[], bool], memory_limit: int | None = None) -> api.Result:
+    """Solve in a child; ``check`` is asked every tick whether to stop (then: stop message, kill after a grace).
+
+    Raises :class:`Killed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or ``api.ProblemError``.
+    """
+    ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
+    ours, theirs = ctx.Pipe()
+    proc = ctx.Process(target=_child, args=(theirs, os.getpid(), problem, method, options, memory_limit), daemon=True,
+                       name="mrs-solve")
+    proc.start()
+    theirs.close()
+    log.info("solve process %d started", proc.pid)
+    stop_sent_at: float | None = None
+    grace = STOP_GRACE_SECONDS
+    try:
+        while True:
+            if ours.poll(TICK_SECONDS):
+                try:
+                    message = ours.recv()
+                except (EOFError, OSError):
+                    message = None
+                if message is not None:
+                    kind, *payload = message
+                    if kind == "iteration":
+                        on_iteration(api.IterationInfo(**payload[0]))
+                        continue
+                    if kind == "stopping":
+                        grace = STOPPING_GRACE_SECONDS
+                        continue
+                    return _outcome(kind, payload)
+            if not proc.is_alive() and not ours.poll():
+                proc.join()
+                if stop_sent_at is not None:
+                    raise Killed()
+                code = proc.exitcode
+                if memory_limit and code in (-signal.SIGSEGV, -signal.SIGABRT, -signal.SIGKILL, -signal.SIGBUS):
+                    raise MemoryLimitExceeded(f"the solve process died ({_signal_name(code)})")
+                raise ChildError(f"the solve process died ({_signal_name(code)})")
+            now = time.monotonic()
+            if stop_sent_at is None and check():
+                stop_sent_at = now
+                try:
+                    ours.send("stop")
+                except (BrokenPipeError, OSError):
+                    pass
+            elif stop_sent_at is not None and now - stop_sent_at >= grace:
+                proc.kill()
+                proc.join()
+                raise Killed()
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+        ours.close()
+
+
+def _outcome(kind: str, payload: list[Any]) -> api.Result:
+    if kind == "result":
+        return payload[0]
+    if kind == "problem_error":
+        raise api.ProblemError(*payload)
+    if kind == "memory":
+        raise MemoryLimitExceeded(payload[0])
+    raise ChildError(f"{payload[0]}: {payload[1]}")
+
+
+def _signal_name(code: int | None) -> str:
+    if code is not None and code < 0:
+        return f"signal {signal.Signals(-code).name}"
+    return f"exit code {code}"
