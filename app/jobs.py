@@ -6,10 +6,12 @@ effective time limit from :func:`time_limit`, so ``MRS_MAX_TIME_LIMIT`` is appli
 
 from __future__ import annotations
 
+import json
 from typing import Any, Mapping
 
 from solver import api
 
+from . import hygiene, quota
 from .config import Settings
 from .store.queue import Queue
 
@@ -34,6 +36,16 @@ def check_time_limit(options: Mapping[str, Any], cap: float | None) -> None:
         raise api.ProblemError("options.max_wall_time", f"must be at most {cap:g} s on this service, got {limit:g}")
 
 
+def check_size(data: api.GaitData, method: str, full: Mapping[str, Any], limit: int) -> None:
+    """Refuse a job whose NLP would be larger than ``limit`` variables plus rows (``MRS_MAX_JOB_VARIABLES``)."""
+    size = api.estimate_size(data, method, full)
+    if size > limit:
+        field = "options.mesh_intervals" if "mesh_intervals" in full else "problem"
+        raise api.ProblemError(field, f"makes a problem of about {size:,} NLP variables and constraint rows "
+                                      f"({data.n_muscles} muscles, {data.n_dofs} dofs, {method}); the limit of this "
+                                      f"service is {limit:,} (MRS_MAX_JOB_VARIABLES)")
+
+
 def problem_summary(data: api.GaitData) -> dict[str, Any]:
     """What a job listing shows of its problem (without loading the problem)."""
     return {"name": data.name, "frames": data.n_frames, "dofs": data.n_dofs, "muscles": data.n_muscles}
@@ -46,7 +58,13 @@ def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: st
 
     Raises ``api.ProblemError`` before queueing."""
     options = dict(options or {})
+    hygiene.check_problem(problem)
+    hygiene.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
-    data, _settings = api.validate(problem, method, options)
+    data, full = api.validate(problem, method, options)
+    check_size(data, method, full, settings.max_job_variables)
+    stored = len(json.dumps(problem))
+    if owner is not None:
+        quota.check(queue, settings, owner, stored)
     return queue.enqueue(problem, method, options, problem_summary(data),
-                         max_attempts=max_attempts or settings.max_attempts, owner=owner)
+                         max_attempts=max_attempts or settings.max_attempts, owner=owner, stored_bytes=stored)

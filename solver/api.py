@@ -40,6 +40,7 @@ __all__ = [
     "SolveStatus",
     "OpenSimUnavailableError",
     "describe_options",
+    "estimate_size",
     "example",
     "import_opensim",
     "opensim_available",
@@ -80,6 +81,13 @@ def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[s
     """Solve one problem with one method; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
     data, settings = methods.prepare(problem, method, options)
     return methods.run(data, method, settings, on_iteration)
+
+
+def estimate_size(data: GaitData, method: str, settings: Mapping[str, Any]) -> int:
+    """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
+    from .size import estimate_size as size
+
+    return size(data.n_frames, data.n_dofs, data.n_muscles, method, settings)
 
 
 def study(problem: Mapping[str, Any] | GaitData, method: str | None = None,

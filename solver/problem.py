@@ -159,6 +159,12 @@ def _parse_muscle(raw: Any, index: int) -> MuscleParameters:
     path = f"muscles[{index}]"
     if not isinstance(raw, dict):
         raise ProblemError(path, "must be an object with the muscle's parameters")
+    known = MUSCLE_REQUIRED_KEYS + tuple(MUSCLE_OPTIONAL_KEYS)
+    for key in raw:  # as for the top-level keys: an unknown key is usually a misspelling
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"
+            raise ProblemError(f"{path}.{key}", f"is not a key of a muscle; {hint}")
     for key in MUSCLE_REQUIRED_KEYS:
         if key not in raw:
             raise ProblemError(f"{path}.{key}", "is required")

@@ -16,6 +16,9 @@ from fastapi.responses import JSONResponse
 
 from solver import api
 
+from ..hygiene import shorten
+from ..quota import QuotaExceeded
+
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
 
@@ -48,6 +51,7 @@ def request_field(problem_field: str) -> str:
 
 def field_error(field: str, reason: str, kind: str) -> JSONResponse:
     """A 422 naming ``field`` (a path inside the request body)."""
+    field, reason = shorten(field, 200), shorten(reason, 500)  # never echo a huge key or value back
     loc: list[str | int] = ["body", *field_to_loc(field)] if field != "body" else ["body"]
     return JSONResponse(status_code=422,
                         content={"detail": [{"loc": loc, "msg": reason, "type": kind, "field": field}]})
@@ -68,7 +72,13 @@ async def validation_error_handler(_request: Request, exc: RequestValidationErro
     return JSONResponse(status_code=422, content=jsonable_encoder({"detail": details}))
 
 
+async def quota_error_handler(_request: Request, exc: QuotaExceeded) -> JSONResponse:
+    return JSONResponse(status_code=429, content={"detail": [{"loc": ["body"], "msg": str(exc), "type": "quota_exceeded",
+                                                              "field": "body"}]})
+
+
 def install(app: FastAPI) -> None:
     """Register the handlers on ``app``."""
+    app.add_exception_handler(QuotaExceeded, quota_error_handler)
     app.add_exception_handler(api.ProblemError, problem_error_handler)
     app.add_exception_handler(RequestValidationError, validation_error_handler)

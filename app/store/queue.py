@@ -10,16 +10,18 @@ holds it (same worker id and attempt, status ``running``). Expired leases are sw
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
-from sqlalchemy import Engine, String, cast, delete, func, insert, literal, select, type_coerce, update
+from sqlalchemy import Engine, String, cast, delete, false, func, insert, literal, select, type_coerce, update
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
-from .models import FINISHED, Job, JobStatus, Worker, utcnow
+from .models import FINISHED, UNFINISHED, Job, JobStatus, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
 JOB_COLUMNS = tuple(c for c in Job.__table__.c if c.name not in ("problem", "result"))
@@ -45,8 +47,13 @@ def _finite(value: Any) -> Any:
     return value
 
 
+_JOB_ID = re.compile(r"[0-9A-Za-z_-]{1,32}")
+
+
 def _mine(job_id: str, scope: str | None) -> tuple:
-    """WHERE terms for job ``job_id`` if ``scope`` (an owner id; None: anyone's) may see it."""
+    """WHERE terms for job ``job_id`` if ``scope`` (an owner id; None: anyone's) may see it (none if malformed)."""
+    if not _JOB_ID.fullmatch(job_id):
+        return (false(),)  # e.g. a NUL byte, which PostgreSQL refuses in text
     return (Job.id == job_id,) if scope is None else (Job.id == job_id, Job.owner == scope)
 
 
@@ -105,6 +112,21 @@ class Queue:
             return None, None
         data = dict(row)
         return data, data.pop("result")
+
+    def usage(self, owner: str) -> tuple[int, int]:
+        """``owner``'s queued plus running jobs and stored bytes (for the quotas)."""
+        with self.engine.connect() as conn:
+            active = conn.execute(select(func.count()).select_from(Job).where(
+                Job.owner == owner, Job.status.in_(UNFINISHED))).scalar_one()
+            stored = conn.execute(select(func.coalesce(func.sum(Job.stored_bytes), 0)).where(Job.owner == owner)).scalar_one()
+        return int(active), int(stored)
+
+    def delete_finished_before(self, cutoff: datetime) -> int:
+        """Delete the jobs that finished before ``cutoff`` (retention); returns how many."""
+        with self.engine.begin() as conn:
+            gone = conn.execute(delete(Job).where(Job.status.in_(FINISHED), Job.finished_at < cutoff)
+                                .returning(Job.id)).all()
+        return len(gone)
 
     def counts(self) -> dict[str, int]:
         with self.engine.connect() as conn:
@@ -190,6 +212,7 @@ class Queue:
         assert status in FINISHED
         values: dict[str, Any] = dict(status=status, error=error, finished_at=utcnow(), lease_expires_at=None,
                                       has_result=result is not None,
+                                      stored_bytes=Job.stored_bytes + (len(json.dumps(result)) if result else 0),
                                       result=literal(result, self._blob))
         if progress is not None:
             values["progress"] = _finite(progress)

@@ -24,6 +24,7 @@ import time
 import traceback
 import uuid
 from dataclasses import dataclass, field
+from datetime import timedelta
 from typing import Any, Callable
 
 from solver import api
@@ -32,7 +33,7 @@ from .. import jobs
 from . import child
 from ..config import Settings
 from ..store.db import make_engine
-from ..store.models import JobStatus
+from ..store.models import JobStatus, utcnow
 from ..store.queue import Claim, Queue
 
 log = logging.getLogger("mrs.worker")
@@ -293,6 +294,10 @@ class Worker:
                         swept = self.queue.requeue_expired()
                         if any(swept.values()):
                             log.warning("worker %s: expired leases: %s", self.id, swept)
+                        if self.settings.retention_days is not None:
+                            cutoff = utcnow() - timedelta(days=self.settings.retention_days)
+                            if deleted := self.queue.delete_finished_before(cutoff):
+                                log.info("worker %s: deleted %d jobs past retention", self.id, deleted)
                     claim = (self.queue.claim_next(self.id, self.settings.lease_seconds)
                              if self.queue.has_queued() else None)
                 except Exception:  # noqa: BLE001 - database unavailable: wait and retry

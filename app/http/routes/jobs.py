@@ -28,7 +28,7 @@ _409 = {409: {"model": ErrorResponse, "description": "the job is not in a state 
 NewJob = Annotated[JobCreate, Body(openapi_examples=JOB_CREATE_EXAMPLES)]
 StatusFilter = Annotated[list[JobStatus] | None, Query(description="filter; may repeat")]
 Limit = Annotated[int, Query(ge=1, le=500)]
-Offset = Annotated[int, Query(ge=0)]
+Offset = Annotated[int, Query(ge=0, le=10**9)]
 ResultFormat = Annotated[Literal["json", "csv"], Query(description="json or tidy csv")]
 CsvTable = Annotated[Literal["muscles", "dofs"], Query(description="csv rows per muscle or per dof")]
 
@@ -37,7 +37,7 @@ def _not_found(job_id: str) -> HTTPException:
     return HTTPException(status_code=404, detail=f"job {job_id} not found")
 
 
-@router.post("", status_code=202, response_model=JobOut, responses={**_422, 413: {"model": ErrorResponse}},
+@router.post("", status_code=202, response_model=JobOut, responses={**_422, 413: {"model": ErrorResponse}, 429: {"model": ErrorResponse, "description": "over the key's quota"}},
              summary="Submit a solve")
 def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""

@@ -20,7 +20,8 @@ def get_health(queue: QueueDep, settings: SettingsDep) -> Health:
     """200 when the database answers; also the queue depth and the workers seen recently."""
     try:
         counts = queue.counts()
-        workers = queue.recent_workers(settings.worker_seen_seconds)
+        # A worker beats every heartbeat_seconds: three missed beats mean it is dead (e.g. SIGKILLed).
+        workers = queue.recent_workers(min(settings.worker_seen_seconds, 3 * settings.heartbeat_seconds))
     except Exception as exc:  # noqa: BLE001 - any database failure means unhealthy
         raise HTTPException(status_code=503, detail=f"database unavailable: {type(exc).__name__}") from exc
     return Health(status="ok", database=queue.engine.dialect.name, queue=counts, queue_depth=counts[JobStatus.queued],

@@ -1,0 +1,83 @@
+"""Checks on the raw JSON of a request before the solver sees it: everything a 500 once came from.
+
+Strings must be valid Unicode (no lone surrogates) and of bounded length, numbers finite and of a
+size a float can hold, keys short, nesting shallow, free-form parts (``metadata``, ``source``, ...)
+small, and ``name`` a string. Each refusal is an ``api.ProblemError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from solver import api
+
+MAX_NAME_CHARS = 200
+MAX_STRING_CHARS = 10_000
+MAX_KEY_CHARS = 100
+MAX_DEPTH = 12
+#: The free-form parts of a problem, each at most this many bytes as JSON.
+FREE_FORM_KEYS = ("metadata", "source", "gait_events", "description")
+MAX_FREE_FORM_BYTES = 64 * 1024
+#: Names whose length is limited to MAX_NAME_CHARS.
+NAME_KEYS = ("name",)
+
+
+def shorten(text: str, limit: int = 80) -> str:
+    """``text`` cut to ``limit`` characters (what an error may echo back)."""
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+
+
+def _join(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def check_value(value: Any, path: str, depth: int = 0) -> None:
+    """Raise ``api.ProblemError`` for the first value under ``path`` that JSON, the database or a float cannot hold."""
+    if depth > MAX_DEPTH:
+        raise api.ProblemError(path, f"is nested more than {MAX_DEPTH} levels deep")
+    if isinstance(value, str):
+        _check_string(value, path, MAX_NAME_CHARS if path.rsplit(".", 1)[-1] in NAME_KEYS else MAX_STRING_CHARS)
+    elif isinstance(value, bool) or value is None:
+        return
+    elif isinstance(value, int):
+        if abs(value) > 2**63:
+            raise api.ProblemError(path, f"is an integer of {len(str(abs(value)))} digits; too large for a number here")
+    elif isinstance(value, float):
+        if not math.isfinite(value):
+            raise api.ProblemError(path, f"must be a finite number, got {value!r}")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise api.ProblemError(path, "keys must be strings")
+            _check_string(key, path, MAX_KEY_CHARS, what="a key")
+            check_value(item, _join(path, key), depth + 1)
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            check_value(item, _join(path, index), depth + 1)
+
+
+def _check_string(text: str, path: str, limit: int, what: str = "text") -> None:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise api.ProblemError(path, f"{what} is not valid Unicode (a lone surrogate such as \\ud800)") from None
+    if len(text) > limit:
+        raise api.ProblemError(path, f"{what} has {len(text)} characters; the limit is {limit}")
+
+
+def check_problem(problem: Any) -> None:
+    """The request-level rules on a problem (before ``api.validate``)."""
+    if not isinstance(problem, dict):
+        return  # the solver says what a problem must be
+    check_value(problem, "")
+    if "name" in problem and not isinstance(problem["name"], str):
+        raise api.ProblemError("name", f"must be a string, got {type(problem['name']).__name__}")
+    for key in FREE_FORM_KEYS:
+        if key in problem:
+            size = len(json.dumps(problem[key]))
+            if size > MAX_FREE_FORM_BYTES:
+                raise api.ProblemError(key, f"is {size} bytes as JSON; the limit is {MAX_FREE_FORM_BYTES}")

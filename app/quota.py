@@ -1,0 +1,22 @@
+"""Per-key quotas, checked at submission: queued plus running jobs, and stored bytes (429 when over)."""
+
+from __future__ import annotations
+
+from .config import Settings
+from .store.queue import Queue
+
+
+class QuotaExceeded(Exception):
+    """A submission over its key's quota (answered 429 with this message)."""
+
+
+def check(queue: Queue, settings: Settings, owner: str, new_bytes: int) -> None:
+    """Raise :class:`QuotaExceeded` if ``owner`` may not queue a job of ``new_bytes`` more."""
+    active, stored = queue.usage(owner)
+    if active >= settings.max_active_jobs_per_key:
+        raise QuotaExceeded(f"this key has {active} queued or running jobs; the limit is "
+                            f"{settings.max_active_jobs_per_key} (MRS_MAX_ACTIVE_JOBS_PER_KEY): wait for some to finish")
+    limit = int(settings.max_stored_bytes_per_key)
+    if stored + new_bytes > limit:
+        raise QuotaExceeded(f"this key stores {stored:,} bytes and the job adds {new_bytes:,}; the limit is {limit:,} "
+                            "(MRS_MAX_STORED_BYTES_PER_KEY): delete finished jobs first")
