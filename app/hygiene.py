@@ -76,8 +76,21 @@ def check_problem(problem: Any) -> None:
     check_value(problem, "")
     if "name" in problem and not isinstance(problem["name"], str):
         raise api.ProblemError("name", f"must be a string, got {type(problem['name']).__name__}")
+    angles = problem.get("joint_angles")
+    if angles is not None and not _is_matrix(angles):
+        # checked here because solver/plausibility.py reads it with np.asarray(dtype=float), which raises
+        raise api.ProblemError("joint_angles", "must be a [N][D] list of lists of numbers (rad)")
     for key in FREE_FORM_KEYS:
         if key in problem:
             size = len(json.dumps(problem[key]))
             if size > MAX_FREE_FORM_BYTES:
                 raise api.ProblemError(key, f"is {size} bytes as JSON; the limit is {MAX_FREE_FORM_BYTES}")
+
+
+def _is_matrix(value: Any) -> bool:
+    """A non-empty rectangular list of lists of numbers (not booleans)."""
+    if not isinstance(value, list) or not value or not all(isinstance(row, list) for row in value):
+        return False
+    width = len(value[0])
+    return all(len(row) == width and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in row)
+               for row in value)
