@@ -143,3 +143,14 @@ def test_retention_deletes_only_jobs_finished_before_the_cutoff(db_url: str) -> 
     assert queue.delete_finished_before(utcnow() - timedelta(days=1)) == 0
     assert queue.delete_finished_before(utcnow() + timedelta(seconds=1)) == 2
     assert queue.get(old) is None and queue.get(waiting)["status"] == "queued"
+
+
+@pytest.mark.parametrize("body", [b"[" * 5000 + b"]" * 5000, b'{"problem": ' + b"9" * 5000 + b"}", b"\xff\xfe"])
+def test_unreadable_bodies_are_422_naming_the_body(client: TestClient, body: bytes) -> None:
+    assert _field(client.post("/jobs", content=body, headers={"content-type": "application/json"})) == "body"
+
+
+def test_json_sent_as_text_gets_a_content_type_hint(client: TestClient) -> None:
+    response = client.post("/jobs", content=json.dumps({"problem": PROBLEM, "method": "static"}),
+                           headers={"content-type": "text/plain"})
+    assert _field(response) == "body" and "Content-Type: application/json" in response.json()["detail"][0]["msg"]

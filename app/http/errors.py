@@ -11,7 +11,9 @@ from typing import Any, Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from fastapi.responses import JSONResponse
 
 from solver import api
@@ -61,13 +63,25 @@ async def problem_error_handler(_request: Request, exc: api.ProblemError) -> JSO
     return field_error(request_field(exc.field), exc.reason, "problem_error")
 
 
-async def validation_error_handler(_request: Request, exc: RequestValidationError) -> JSONResponse:
+async def body_parse_error_handler(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    """FastAPI's bare 400 for a body its JSON parser gave up on becomes a 422 saying why it may be."""
+    if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
+        return field_error("body", "is not JSON this service can read: nested too deeply, a number with too "
+                                   "many digits, or not UTF-8", "json_invalid")
+    return await http_exception_handler(request, exc)
+
+
+async def validation_error_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
     details: list[dict[str, Any]] = []
     for error in exc.errors():
         item = {k: v for k, v in error.items() if k in ("loc", "msg", "type", "input", "ctx")}
         if "input" in item and len(repr(item["input"])) > 200:
             item.pop("input")  # do not echo large payloads
         item["field"] = loc_to_field(error.get("loc", ()))
+        item["msg"] = shorten(str(item.get("msg", "")), 500)
+        media = request.headers.get("content-type", "")
+        if item["field"] == "body" and "json" not in media:
+            item["msg"] += f"; the body must be sent as Content-Type: application/json (it was {media or 'none'})"
         details.append(item)
     return JSONResponse(status_code=422, content=jsonable_encoder({"detail": details}))
 
@@ -82,3 +96,4 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(QuotaExceeded, quota_error_handler)
     app.add_exception_handler(api.ProblemError, problem_error_handler)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
+    app.add_exception_handler(StarletteHTTPException, body_parse_error_handler)
