@@ -6,11 +6,13 @@ effective time limit from :func:`time_limit`, so ``MRS_MAX_TIME_LIMIT`` is appli
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Mapping
 
 from solver import api
 
+from . import hygiene, quota
 from .config import Settings
 from .store.queue import Queue
 
@@ -35,19 +37,38 @@ def check_time_limit(options: Mapping[str, Any], cap: float | None) -> None:
         raise api.ProblemError("options.max_wall_time", f"must be at most {cap:g} s on this service, got {limit:g}")
 
 
+def check_size(data: api.GaitData, method: str, full: Mapping[str, Any], limit: int) -> None:
+    """Refuse a job whose NLP would be larger than ``limit`` variables plus rows (``MRS_MAX_JOB_VARIABLES``)."""
+    size = api.estimate_size(data, method, full)
+    if size > limit:
+        field = "options.mesh_intervals" if "mesh_intervals" in full else "problem"
+        raise api.ProblemError(field, f"makes a problem of about {size:,} NLP variables and constraint rows "
+                                      f"({data.n_muscles} muscles, {data.n_dofs} dofs, {method}); the limit of this "
+                                      f"service is {limit:,} (MRS_MAX_JOB_VARIABLES)")
+
+
 def problem_summary(data: api.GaitData) -> dict[str, Any]:
     """What a job listing shows of its problem (without loading the problem)."""
     return {"name": data.name, "frames": data.n_frames, "dofs": data.n_dofs, "muscles": data.n_muscles}
 
 
 def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,
-           options: Mapping[str, Any] | None = None, max_attempts: int | None = None) -> dict[str, Any]:
-    """Validate a solve request and queue it; returns the job row. Raises ``api.ProblemError`` before queueing."""
+           options: Mapping[str, Any] | None = None, max_attempts: int | None = None,
+           owner: str | None = None) -> dict[str, Any]:
+    """Validate a solve request and queue it for ``owner`` (an API key id); returns the job row.
+
+    Raises ``api.ProblemError`` before queueing."""
     options = dict(options or {})
+    hygiene.check_problem(problem)
+    hygiene.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
-    data, _settings = api.validate(problem, method, options)
+    data, full = api.validate(problem, method, options)
+    check_size(data, method, full, settings.max_job_variables)
+    stored = len(json.dumps(problem))
+    if owner is not None:
+        quota.check(queue, settings, owner, stored)
     return queue.enqueue(problem, method, options, problem_summary(data),
-                         max_attempts=max_attempts or settings.max_attempts)
+                         max_attempts=max_attempts or settings.max_attempts, owner=owner, stored_bytes=stored)
 
 
 #: The files of an import job and the import choices it may carry (form fields of POST /jobs/import).
@@ -57,11 +78,12 @@ IMPORT_CHOICES = ("side", "dofs", "start", "end", "muscles", "emg_map")
 
 def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[str, str]],
                   choices: Mapping[str, Any], method: str, options: Mapping[str, Any] | None = None,
-                  max_attempts: int | None = None) -> dict[str, Any]:
+                  max_attempts: int | None = None, owner: str | None = None) -> dict[str, Any]:
     """Queue an import job: the OpenSim files (role -> (file name, text)) and choices are stored; a worker
     imports, then solves. The method and options are checked now; the problem is ``{}`` until imported.
     """
     options = dict(options or {})
+    hygiene.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
     api.check_method_options(method, options)
     if choices.get("emg_map") and not files.get("emg"):
@@ -72,5 +94,8 @@ def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[st
                "choices": {k: v for k, v in choices.items() if v is not None}}
     name = choices.get("name") or Path(files["ik"][0]).stem
     summary = {"name": name, "frames": 0, "dofs": 0, "muscles": 0}
+    stored = sum(len(text) for text in uploads["files"].values())
+    if owner is not None:
+        quota.check(queue, settings, owner, stored)
     return queue.enqueue({}, method, options, summary, max_attempts=max_attempts or settings.max_attempts,
-                         uploads=uploads)
+                         uploads=uploads, owner=owner, stored_bytes=stored)

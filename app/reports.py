@@ -29,9 +29,10 @@ def cached_verdict(row: dict[str, Any]) -> str | None:
     return report["verdict"] if report else None
 
 
-def job_report(queue: Queue, job_id: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+def job_report(queue: Queue, job_id: str, scope: str | None = None
+               ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
     """The job row and its report; the report is None while the job is queued or running (row None: no such job)."""
-    row, text = queue.result_json(job_id)
+    row, text = queue.result_json(job_id, scope)
     if row is None or row["status"] in UNFINISHED:
         return row, None
     with _lock:

@@ -46,6 +46,7 @@ __all__ = [
     "at_frames",
     "emg_block",
     "parse_emg_mapping",
+    "estimate_size",
     "example",
     "import_opensim",
     "opensim_available",
@@ -102,6 +103,11 @@ def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_
     """Checks a person can trust a result by (see :mod:`solver.report`); dynamic methods are compared with static."""
     torques, static = report_inputs(result, problem, compare_static)
     return build_report(result, problem, torques, static)
+def estimate_size(data: GaitData, method: str, settings: Mapping[str, Any]) -> int:
+    """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
+    from .size import estimate_size as size
+
+    return size(data.n_frames, data.n_dofs, data.n_muscles, method, settings)
 
 
 def study(problem: Mapping[str, Any] | GaitData, method: str | None = None,

@@ -113,8 +113,10 @@ def test_export_refusals_name_the_parameter(service, dynamic_job):
 
 
 def _mrs(*args: str, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    """`mrs ARGS` against the open test service (no API key from the environment)."""
+    base = {k: v for k, v in os.environ.items() if k != "MRS_API_KEY"}
     return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, **(env or {})})
+                          timeout=timeout, env={**base, **(env or {})})
 
 
 def test_mrs_submit_waits_shows_progress_and_writes_the_result(service, tmp_path):
@@ -122,7 +124,7 @@ def test_mrs_submit_waits_shows_progress_and_writes_the_result(service, tmp_path
     assert _mrs("example", "synthetic-leg", "-o", str(problem)).returncode == 0
     out = tmp_path / "result.json"
     done = _mrs("submit", str(problem), "--method", "fiber-length-implicit", "--option", "mesh_intervals=50",
-                "--server", service.url, "--wait", "--at-frames", "-o", str(out), env={"MRS_API_KEY": "k"})
+                "--server", service.url, "--wait", "--at-frames", "-o", str(out))
     assert done.returncode == 0, done.stderr
     assert "succeeded" in done.stderr and "iteration" in done.stderr and "objective" in done.stderr
     result = json.loads(out.read_text())

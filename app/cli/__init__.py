@@ -27,7 +27,7 @@ def add_method_argument(parser: argparse.ArgumentParser, required: bool = False,
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every ``mrs`` command (each sets ``func``, the function that runs it)."""
-    from . import client, data, service, solve
+    from . import client, data, keys, service, solve
 
     parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -35,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     solve.register(sub)
     data.register(sub)
     client.register(sub)
+    keys.register(sub)
     return parser
 
 

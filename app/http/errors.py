@@ -11,10 +11,15 @@ from typing import Any, Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from fastapi.responses import JSONResponse
 
 from solver import api
+
+from ..hygiene import shorten
+from ..quota import QuotaExceeded
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
@@ -48,6 +53,7 @@ def request_field(problem_field: str) -> str:
 
 def field_error(field: str, reason: str, kind: str) -> JSONResponse:
     """A 422 naming ``field`` (a path inside the request body)."""
+    field, reason = shorten(field, 200), shorten(reason, 500)  # never echo a huge key or value back
     loc: list[str | int] = ["body", *field_to_loc(field)] if field != "body" else ["body"]
     return JSONResponse(status_code=422,
                         content={"detail": [{"loc": loc, "msg": reason, "type": kind, "field": field}]})
@@ -57,18 +63,37 @@ async def problem_error_handler(_request: Request, exc: api.ProblemError) -> JSO
     return field_error(request_field(exc.field), exc.reason, "problem_error")
 
 
-async def validation_error_handler(_request: Request, exc: RequestValidationError) -> JSONResponse:
+async def body_parse_error_handler(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    """FastAPI's bare 400 for a body its JSON parser gave up on becomes a 422 saying why it may be."""
+    if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
+        return field_error("body", "is not JSON this service can read: nested too deeply, a number with too "
+                                   "many digits, or not UTF-8", "json_invalid")
+    return await http_exception_handler(request, exc)
+
+
+async def validation_error_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
     details: list[dict[str, Any]] = []
     for error in exc.errors():
         item = {k: v for k, v in error.items() if k in ("loc", "msg", "type", "input", "ctx")}
         if "input" in item and len(repr(item["input"])) > 200:
             item.pop("input")  # do not echo large payloads
         item["field"] = loc_to_field(error.get("loc", ()))
+        item["msg"] = shorten(str(item.get("msg", "")), 500)
+        media = request.headers.get("content-type", "")
+        if item["field"] == "body" and "json" not in media:
+            item["msg"] += f"; the body must be sent as Content-Type: application/json (it was {media or 'none'})"
         details.append(item)
     return JSONResponse(status_code=422, content=jsonable_encoder({"detail": details}))
 
 
+async def quota_error_handler(_request: Request, exc: QuotaExceeded) -> JSONResponse:
+    return JSONResponse(status_code=429, content={"detail": [{"loc": ["body"], "msg": str(exc), "type": "quota_exceeded",
+                                                              "field": "body"}]})
+
+
 def install(app: FastAPI) -> None:
     """Register the handlers on ``app``."""
+    app.add_exception_handler(QuotaExceeded, quota_error_handler)
     app.add_exception_handler(api.ProblemError, problem_error_handler)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
+    app.add_exception_handler(StarletteHTTPException, body_parse_error_handler)

@@ -10,16 +10,18 @@ holds it (same worker id and attempt, status ``running``). Expired leases are sw
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
-from sqlalchemy import Engine, String, cast, delete, func, insert, literal, select, type_coerce, update
+from sqlalchemy import Engine, String, cast, delete, false, func, insert, literal, select, type_coerce, update
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
-from .models import FINISHED, Job, JobStatus, Worker, utcnow
+from .models import FINISHED, UNFINISHED, Job, JobStatus, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
 JOB_COLUMNS = tuple(c for c in Job.__table__.c if c.name not in ("problem", "result", "uploads"))
@@ -47,6 +49,16 @@ def _finite(value: Any) -> Any:
     return value
 
 
+_JOB_ID = re.compile(r"[0-9A-Za-z_-]{1,32}")
+
+
+def _mine(job_id: str, scope: str | None) -> tuple:
+    """WHERE terms for job ``job_id`` if ``scope`` (an owner id; None: anyone's) may see it (none if malformed)."""
+    if not _JOB_ID.fullmatch(job_id):
+        return (false(),)  # e.g. a NUL byte, which PostgreSQL refuses in text
+    return (Job.id == job_id,) if scope is None else (Job.id == job_id, Job.owner == scope)
+
+
 class Queue:
     """Queue operations on one engine. Each method runs in its own short transaction."""
 
@@ -58,27 +70,34 @@ class Queue:
     # --- producers and readers -------------------------------------------------------------------
 
     def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
-                max_attempts: int = 3, uploads: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Store a validated job as ``queued``; returns its row (without blobs)."""
+                max_attempts: int = 3, uploads: dict[str, Any] | None = None, owner: str | None = None,
+                stored_bytes: int = 0) -> dict[str, Any]:
+        """Store a validated job as ``queued`` for ``owner`` (an API key id); returns its row (without blobs)."""
         values = dict(
             id=uuid.uuid4().hex, status=JobStatus.queued, method=method, options=options, summary=summary,
-            problem=literal(problem, self._blob), uploads=literal(uploads, self._blob), result=None, has_result=False, attempts=0,
-            max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
+            problem=literal(problem, self._blob), uploads=literal(uploads, self._blob), result=None,
+            has_result=False, attempts=0, max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
+            owner=owner, stored_bytes=stored_bytes,
         )
         with self.engine.begin() as conn:
             row = conn.execute(insert(Job).values(**values).returning(*JOB_COLUMNS)).mappings().one()
         return dict(row)
 
-    def get(self, job_id: str) -> dict[str, Any] | None:
+    def get(self, job_id: str, scope: str | None = None) -> dict[str, Any] | None:
+        """The job (None when missing or not ``scope``'s: an owner id, None for every job)."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS).where(Job.id == job_id)).mappings().first()
+            row = conn.execute(select(*JOB_COLUMNS).where(*_mine(job_id, scope))).mappings().first()
         return dict(row) if row else None
 
-    def list(self, statuses: Iterable[JobStatus] = (), limit: int = 50, offset: int = 0) -> tuple[list[dict[str, Any]], int]:
-        """Jobs newest first (optionally of the given statuses) and the total count."""
+    def list(self, statuses: Iterable[JobStatus] = (), limit: int = 50, offset: int = 0,
+             scope: str | None = None) -> tuple[list[dict[str, Any]], int]:
+        """Jobs newest first (optionally of the given statuses, of ``scope``'s only) and the total count."""
         statuses = list(statuses)
         query = select(*JOB_COLUMNS)
         count = select(func.count()).select_from(Job)
+        if scope is not None:
+            query = query.where(Job.owner == scope)
+            count = count.where(Job.owner == scope)
         if statuses:
             query = query.where(Job.status.in_(statuses))
             count = count.where(Job.status.in_(statuses))
@@ -88,23 +107,39 @@ class Queue:
             total = conn.execute(count).scalar_one()
         return rows, int(total)
 
-    def result_json(self, job_id: str) -> tuple[dict[str, Any] | None, bytes | None]:
+    def result_json(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, bytes | None]:
         """The job row and its result's JSON text (None when there is no result)."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS, type_coerce(Job.result, CompressedJSON(parse=False)).label("result")).where(Job.id == job_id)).mappings().first()
+            row = conn.execute(select(*JOB_COLUMNS, type_coerce(Job.result, CompressedJSON(parse=False)).label("result"))
+                               .where(*_mine(job_id, scope))).mappings().first()
         if row is None:
             return None, None
         data = dict(row)
         return data, data.pop("result")
 
-    def problem(self, job_id: str) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    def problem(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
         """The job row and its problem (``{}`` for an import job a worker has not imported yet)."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS, Job.problem).where(Job.id == job_id)).mappings().first()
+            row = conn.execute(select(*JOB_COLUMNS, Job.problem).where(*_mine(job_id, scope))).mappings().first()
         if row is None:
             return None, None
         data = dict(row)
         return data, data.pop("problem")
+
+    def usage(self, owner: str) -> tuple[int, int]:
+        """``owner``'s queued plus running jobs and stored bytes (for the quotas)."""
+        with self.engine.connect() as conn:
+            active = conn.execute(select(func.count()).select_from(Job).where(
+                Job.owner == owner, Job.status.in_(UNFINISHED))).scalar_one()
+            stored = conn.execute(select(func.coalesce(func.sum(Job.stored_bytes), 0)).where(Job.owner == owner)).scalar_one()
+        return int(active), int(stored)
+
+    def delete_finished_before(self, cutoff: datetime) -> int:
+        """Delete the jobs that finished before ``cutoff`` (retention); returns how many."""
+        with self.engine.begin() as conn:
+            gone = conn.execute(delete(Job).where(Job.status.in_(FINISHED), Job.finished_at < cutoff)
+                                .returning(Job.id)).all()
+        return len(gone)
 
     def counts(self) -> dict[str, int]:
         with self.engine.connect() as conn:
@@ -115,33 +150,34 @@ class Queue:
 
     # --- user actions --------------------------------------------------------------------------------
 
-    def cancel(self, job_id: str) -> tuple[Literal["cancelled", "requested", "finished", "missing"], dict | None]:
+    def cancel(self, job_id: str, scope: str | None = None
+               ) -> tuple[Literal["cancelled", "requested", "finished", "missing"], dict | None]:
         """Cancel a queued job at once; ask a running one to stop (its worker checks while solving)."""
         now = utcnow()
         with self.engine.begin() as conn:
             row = conn.execute(
-                update(Job).where(Job.id == job_id, Job.status == JobStatus.queued)
+                update(Job).where(*_mine(job_id, scope), Job.status == JobStatus.queued)
                 .values(status=JobStatus.cancelled, cancel_requested=True, finished_at=now, error="cancelled before it started")
                 .returning(*JOB_COLUMNS)).mappings().first()
         if row:
             return "cancelled", dict(row)
         with self.engine.begin() as conn:
             row = conn.execute(
-                update(Job).where(Job.id == job_id, Job.status == JobStatus.running).values(cancel_requested=True)
+                update(Job).where(*_mine(job_id, scope), Job.status == JobStatus.running).values(cancel_requested=True)
                 .returning(*JOB_COLUMNS)).mappings().first()
         if row:
             return "requested", dict(row)
-        row = self.get(job_id)
+        row = self.get(job_id, scope)
         return ("finished", row) if row else ("missing", None)
 
-    def delete(self, job_id: str) -> Literal["deleted", "unfinished", "missing"]:
+    def delete(self, job_id: str, scope: str | None = None) -> Literal["deleted", "unfinished", "missing"]:
         """Remove a finished job and its result; queued or running jobs are kept (cancel them first)."""
         with self.engine.begin() as conn:
-            gone = conn.execute(delete(Job).where(Job.id == job_id, Job.status.in_(FINISHED))
+            gone = conn.execute(delete(Job).where(*_mine(job_id, scope), Job.status.in_(FINISHED))
                                 .returning(Job.id)).first()
         if gone:
             return "deleted"
-        return "unfinished" if self.get(job_id) else "missing"
+        return "unfinished" if self.get(job_id, scope) else "missing"
 
     # --- workers ------------------------------------------------------------------------------------------
 
@@ -198,6 +234,7 @@ class Queue:
         assert status in FINISHED
         values: dict[str, Any] = dict(status=status, error=error, finished_at=utcnow(), lease_expires_at=None,
                                       has_result=result is not None,
+                                      stored_bytes=Job.stored_bytes + (len(json.dumps(result)) if result else 0),
                                       result=literal(result, self._blob))
         if progress is not None:
             values["progress"] = _finite(progress)

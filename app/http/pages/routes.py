@@ -15,6 +15,7 @@ from fastapi.templating import Jinja2Templates
 from solver import api
 
 from ...reports import cached_verdict, job_report
+from ..auth import CallerDep
 from ...store.models import UNFINISHED, JobStatus
 from ..deps import QueueDep
 from .plotdata import plot_data
@@ -47,8 +48,8 @@ def _view(row: dict[str, Any]) -> dict[str, Any]:
             "unfinished": row["status"] in UNFINISHED}
 
 
-def _job_or_404(queue: Any, job_id: str) -> dict[str, Any]:
-    row = queue.get(job_id)
+def _job_or_404(queue: Any, job_id: str, scope: str | None) -> dict[str, Any]:
+    row = queue.get(job_id, scope)
     if row is None:
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     return row
@@ -60,10 +61,10 @@ def ui_home() -> RedirectResponse:
 
 
 @router.get("/jobs", response_class=HTMLResponse)
-def jobs_page(request: Request, queue: QueueDep, status: Annotated[list[JobStatus] | None, Query()] = None,
+def jobs_page(request: Request, queue: QueueDep, caller: CallerDep, status: Annotated[list[JobStatus] | None, Query()] = None,
               page: Annotated[int, Query(ge=1)] = 1) -> HTMLResponse:
     """Jobs newest first, filtered by status, paged; refreshes itself while jobs run."""
-    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE)
+    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE, scope=caller.scope)
     jobs = [_view(r) for r in rows]
     pages = max(1, math.ceil(total / PAGE_SIZE))
     return TEMPLATES.TemplateResponse(request, "jobs.html", {
@@ -78,41 +79,41 @@ def submit_page(request: Request) -> HTMLResponse:
 
 
 @router.get("/jobs/{job_id}", response_class=HTMLResponse)
-def job_page(request: Request, job_id: str, queue: QueueDep) -> HTMLResponse:
+def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep) -> HTMLResponse:
     """One job: its trust report, live progress while it runs, plots once it ends, downloads."""
-    row = _job_or_404(queue, job_id)
+    row = _job_or_404(queue, job_id, caller.scope)
     report = None
     if row["status"] not in UNFINISHED:
-        row, report = job_report(queue, job_id)
+        row, report = job_report(queue, job_id, caller.scope)
     return TEMPLATES.TemplateResponse(request, "job.html", {"job": _view(row), "report": report})
 
 
 @router.get("/jobs/{job_id}/plots.json")
-def job_plots(job_id: str, queue: QueueDep) -> JSONResponse:
+def job_plots(job_id: str, queue: QueueDep, caller: CallerDep) -> JSONResponse:
     """The series the job page draws (muscles grouped by dof, normalized fiber states, torques)."""
-    row, text = queue.result_json(job_id)
+    row, text = queue.result_json(job_id, caller.scope)
     if row is None:
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     if text is None:
         raise HTTPException(status_code=409, detail=f"job {job_id} has no result")
-    _, report = job_report(queue, job_id)
-    problem = queue.problem(job_id)[1] or {}
+    _, report = job_report(queue, job_id, caller.scope)
+    problem = queue.problem(job_id, caller.scope)[1] or {}
     return JSONResponse(plot_data(json.loads(text), problem, (report or {}).get("id_torques")))
 
 
 @router.post("/jobs/{job_id}/cancel", response_class=RedirectResponse)
-def cancel_from_page(job_id: str, queue: QueueDep) -> RedirectResponse:
+def cancel_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> RedirectResponse:
     """The job page's cancel button (a plain form: works without JavaScript)."""
-    outcome, _ = queue.cancel(job_id)
+    outcome, _ = queue.cancel(job_id, caller.scope)
     if outcome == "missing":
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     return RedirectResponse(f"/ui/jobs/{job_id}", status_code=303)
 
 
 @router.post("/jobs/{job_id}/delete", response_class=RedirectResponse)
-def delete_from_page(job_id: str, queue: QueueDep) -> RedirectResponse:
+def delete_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> RedirectResponse:
     """The job page's delete button; a queued or running job is kept (cancel it first)."""
-    outcome = queue.delete(job_id)
+    outcome = queue.delete(job_id, caller.scope)
     if outcome == "missing":
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     if outcome == "unfinished":

@@ -12,6 +12,7 @@ from solver import api
 
 from ... import jobs
 from ...store.models import UNFINISHED
+from ..auth import CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
 from ..schemas import ErrorResponse, JobOut
@@ -50,7 +51,7 @@ def _options(text: str) -> dict[str, Any]:
 @router.post("/import", status_code=202, response_model=JobOut,
              responses={**_422, **_501, 413: {"model": ErrorResponse}}, summary="Submit OpenSim files")
 def create_import_job(
-    queue: QueueDep, settings: SettingsDep, response: Response,
+    queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response,
     model: Annotated[UploadFile, File(description="OpenSim model (.osim)")],
     ik: Annotated[UploadFile, File(description="inverse kinematics (.mot)")],
     id: Annotated[UploadFile, File(description="inverse dynamics (.sto)")],  # noqa: A002 - the form field
@@ -77,7 +78,8 @@ def create_import_job(
                  (("model", model), ("ik", ik), ("id", id), ("emg", emg)) if upload is not None}
         choices = {"side": side, "dofs": _names(dofs), "start": start, "end": end, "muscles": _names(muscles),
                    "emg_map": _names(emg_map), "name": name}
-        row = jobs.submit_import(queue, settings, files, choices, method, _options(options), max_attempts)
+        row = jobs.submit_import(queue, settings, files, choices, method, _options(options), max_attempts,
+                                 owner=caller.key_id)
     except api.ProblemError as exc:
         return field_error(exc.field, exc.reason, "problem_error")
     response.headers["Location"] = f"/jobs/{row['id']}"
@@ -86,9 +88,9 @@ def create_import_job(
 
 @router.get("/{job_id}/problem", responses={200: {"description": "the job's problem (gait data)", "content": {
     "application/json": {}}}, 404: {"model": ErrorResponse}, 409: {"model": ErrorResponse}}, summary="Job problem")
-def get_problem(job_id: str, queue: QueueDep) -> Response:
+def get_problem(job_id: str, queue: QueueDep, caller: CallerDep) -> Response:
     """The submitted or imported problem; 409 for an import job whose files are not imported (yet)."""
-    row, problem = queue.problem(job_id)
+    row, problem = queue.problem(job_id, caller.scope)
     if row is None:
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     if not problem:

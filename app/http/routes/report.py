@@ -7,6 +7,7 @@ from typing import Any
 from fastapi import APIRouter, HTTPException
 
 from ...reports import job_report
+from ..auth import CallerDep
 from ..deps import QueueDep
 from ..schemas import ErrorResponse
 
@@ -17,9 +18,9 @@ _409 = {409: {"model": ErrorResponse, "description": "the job is queued or runni
 
 
 @router.get("/{job_id}/report", responses={**_404, **_409}, summary="Trust report of a finished job")
-def get_report(job_id: str, queue: QueueDep) -> dict[str, Any]:
+def get_report(job_id: str, queue: QueueDep, caller: CallerDep) -> dict[str, Any]:
     """Checks of the result (convergence, torque balance, reserves, saturation, fibers, ...) and the worst verdict."""
-    row, report = job_report(queue, job_id)
+    row, report = job_report(queue, job_id, caller.scope)
     if row is None:
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     if report is None:

@@ -1,7 +1,7 @@
 """jobs.uploads: the OpenSim files of an import job (model, IK, ID, EMG, import settings), imported by a worker
 
-Revision ID: 0003b
-Revises: 0002
+Revision ID: 0004
+Revises: 0003
 Create Date: 2026-12-22
 """
 from __future__ import annotations
@@ -9,8 +9,8 @@ from __future__ import annotations
 from alembic import op
 import sqlalchemy as sa
 
-revision = "0003b"
-down_revision = "0002"
+revision = "0004"
+down_revision = "0003"
 branch_labels = None
 depends_on = None
 
