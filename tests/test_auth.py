@@ -114,3 +114,32 @@ def test_cli_creates_lists_and_revokes_keys(sqlite_url: str) -> None:
 def test_serve_refuses_a_network_address_without_keys(sqlite_url: str) -> None:
     refused = _mrs("serve", "--host", "0.0.0.0", "--port", "1", "--no-worker", "--database-url", sqlite_url)
     assert refused.returncode == 2 and "mrs keys create" in refused.stderr and "--allow-open" in refused.stderr
+
+
+def test_report_problem_and_pages_are_scoped_to_the_key(app_and_keys) -> None:
+    """The routes added for pages and import follow the same rule: another key's job is 404."""
+    client, store = app_and_keys
+    _a, alice = store.create("alice")
+    _b, bob = store.create("bob")
+    theirs = client.post("/jobs", json=BODY, headers=_auth(bob)).json()["id"]
+    for path in (f"/jobs/{theirs}/report", f"/jobs/{theirs}/problem", f"/ui/jobs/{theirs}",
+                 f"/ui/jobs/{theirs}/plots.json"):
+        assert client.get(path, headers=_auth(alice)).status_code == 404, path
+    assert client.get(f"/jobs/{theirs}/problem", headers=_auth(bob)).status_code == 200
+    assert client.get("/ui/jobs").status_code == 401
+    client.cookies.set("mrs_key", alice)
+    page = client.get("/ui/jobs")
+    assert page.status_code == 200 and theirs not in page.text
+    client.cookies.clear()
+
+
+def test_the_login_page_sets_the_cookie_for_a_valid_key_only(app_and_keys) -> None:
+    client, store = app_and_keys
+    _a, alice = store.create("alice")
+    refused = client.post("/ui/login", data={"key": "mrs_wrong"}, follow_redirects=False)
+    assert refused.status_code == 401 and "unknown or revoked" in refused.text
+    accepted = client.post("/ui/login", data={"key": alice}, follow_redirects=False)
+    assert accepted.status_code == 303 and accepted.cookies.get("mrs_key") == alice
+    client.cookies.set("mrs_key", alice)
+    assert client.get("/ui/jobs").status_code == 200
+    client.cookies.clear()

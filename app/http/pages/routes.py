@@ -8,14 +8,14 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi import APIRouter, Form, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from fastapi.templating import Jinja2Templates
 
 from solver import api
 
 from ...reports import cached_verdict, job_report
-from ..auth import CallerDep
+from ..auth import COOKIE_NAME, CallerDep
 from ...store.models import UNFINISHED, JobStatus
 from ..deps import QueueDep
 from .plotdata import plot_data
@@ -119,3 +119,28 @@ def delete_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> Redirec
     if outcome == "unfinished":
         raise HTTPException(status_code=409, detail=f"job {job_id} is not finished; cancel it first")
     return RedirectResponse("/ui/jobs", status_code=303)
+
+
+@router.get("/login", response_class=HTMLResponse)
+def login_page(request: Request) -> HTMLResponse:
+    """A form for the API key, kept in the ``mrs_key`` cookie (pages need it once the service has keys)."""
+    return TEMPLATES.TemplateResponse(request, "login.html", {"error": None})
+
+
+@router.post("/login", response_class=HTMLResponse, response_model=None)
+def login(request: Request, key: Annotated[str, Form()]) -> HTMLResponse | RedirectResponse:
+    """Check the key, set the cookie (HTTP only, same site) and go to the jobs list."""
+    if request.app.state.keys.lookup(key.strip()) is None:
+        return TEMPLATES.TemplateResponse(request, "login.html", {"error": "unknown or revoked API key"},
+                                          status_code=401)
+    response = RedirectResponse("/ui/jobs", status_code=303)
+    response.set_cookie(COOKIE_NAME, key.strip(), httponly=True, samesite="strict")
+    return response
+
+
+@router.post("/logout", response_class=RedirectResponse)
+def logout() -> RedirectResponse:
+    """Forget the key in this browser."""
+    response = RedirectResponse("/ui/login", status_code=303)
+    response.delete_cookie(COOKIE_NAME)
+    return response
