@@ -1,4 +1,5 @@
-"""Trust reports of finished jobs: computed on request from the stored result and problem, kept in a small cache."""
+"""Trust reports of finished jobs: stored with the result by the worker (or, for older jobs, computed here
+without the static comparison), kept in a small cache."""
 
 from __future__ import annotations
 
@@ -45,7 +46,9 @@ def job_report(queue: Queue, job_id: str, scope: str | None = None
                   "message": row.get("error") or "no result was stored"}
     else:
         result = json.loads(text)
-    report = api.trust_report(result, problem)
+    # The worker stores the report with the result; older jobs get one here, without the static
+    # comparison (which would run the solver in the API process).
+    report = result.get("report") or api.trust_report(result, problem, compare_static=False)
     report["job_id"] = job_id
     with _lock:
         _cache[_key(row)] = report

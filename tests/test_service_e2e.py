@@ -87,6 +87,10 @@ def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(se
             assert result["converged"] and result["method"] == job["method"]
             _check_physics(problem, result, frames)
         dyn = client.get(f"/jobs/{dynamic.json()['id']}/result").json()
+        # the worker stores the trust report with the result, so static optimization never runs in the API
+        stored = {check["name"]: check for check in dyn["report"]["checks"]}
+        assert stored["static_agreement"]["value"] is not None
+        assert client.get(f"/jobs/{dynamic.json()['id']}/report").json()["verdict"] == dyn["report"]["verdict"]
         assert np.asarray(dyn["excitations"]).shape == np.asarray(dyn["activations"]).shape
         rows = list(csv.DictReader(io.StringIO(
             client.get(f"/jobs/{static.json()['id']}/result", params={"format": "csv"}).text)))

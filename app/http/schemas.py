@@ -284,6 +284,8 @@ class ResultOut(BaseModel):
     warnings: list[str] = []
     sampled_at: Literal["frames"] | None = Field(None, description="present when resampled at the problem's frames")
     emg: dict[str, Any] | None = Field(None, description="the problem's emg block, carried along")
+    report: dict[str, Any] | None = Field(None, description="the trust report (GET /jobs/{id}/report), "
+                                                            "stored by the worker with the result")
 
 
 #: The documented answers of GET /jobs/{id}/result.
