@@ -256,6 +256,9 @@ def _parse(data: Any) -> GaitData:
 
     if "emg" in data:
         _parse_emg(data["emg"], set(names))
+    for key in ("joint_angles", "joint_velocities", "joint_accelerations"):  # optional, but numeric when given
+        if key in data:
+            _array(data, key, (n_frames, n_dofs))
     name = data.get("name", "")
     extra = {k: v for k, v in data.items() if k not in REQUIRED_KEYS}
     return GaitData(

@@ -89,3 +89,14 @@ def test_a_model_that_evaluates_to_nan_ends_with_status_error_and_a_reason():
                         np.zeros(0), np.zeros(0), {"tolerance": 1e-8})
     assert outcome.status is api.SolveStatus.ERROR
     assert "NaN" in outcome.message or "failed" in outcome.message
+
+
+@pytest.mark.parametrize("key", ["joint_angles", "joint_velocities", "joint_accelerations"])
+def test_optional_joint_signals_must_be_numeric_matrices(problem, key):
+    bad = copy.deepcopy(problem)
+    bad[key] = [[0.0] * len(bad["dofs"]) for _ in bad["time"]]
+    bad[key][2][0] = "1.0"
+    error = _refusal(bad)
+    assert error.field == f"{key}[2][0]" and "number" in error.reason
+    bad[key] = bad[key][:-1]
+    assert _refusal(bad).field == key

@@ -55,7 +55,8 @@ def test_dockerfile_is_slim_python_311_non_root_with_a_volume_and_a_healthcheck(
 
 def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
     quick = README.split("## Quick start", 1)[1].split("\n## ", 1)[0]
-    assert "pip install -e '.[test]'" in quick and "mrs serve" in quick and "python -m pytest -q" in quick
+    assert "pip install -e '.[test]' && mrs serve" in quick
+    assert "pip install -e '.[test,opensim]' && python -m pytest -q" in quick  # the same install as CI's
     ci = (ROOT / ".ci" / "run").read_text()
     assert "pip install --quiet -e '.[test,opensim]'" in ci  # CI also runs the OpenSim tests
     assert [line.strip() for line in ci.splitlines() if "pytest" in line and not line.startswith("#")] == [
