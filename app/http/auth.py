@@ -8,14 +8,19 @@ Use :data:`CallerDep` in any route that reads or changes jobs (the browser pages
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 
 from ..store.keys import KeyStore
+from .schemas import ErrorResponse
 
 COOKIE_NAME = "mrs_key"
+
+#: The documented 401 of every route taking :data:`CallerDep` (its routers add it to their responses).
+UNAUTHORIZED: dict[int | str, dict[str, Any]] = {401: {
+    "model": ErrorResponse, "description": "no API key, or an unknown or revoked one (once any key exists)"}}
 
 _bearer = HTTPBearer(auto_error=False, description="an API key from `mrs keys create`")
 _cookie = APIKeyCookie(name=COOKIE_NAME, auto_error=False, description="the API key, for browsers")

@@ -9,13 +9,13 @@ from fastapi import APIRouter, Body, HTTPException, Query, Response
 
 from ... import jobs
 from ...store.models import UNFINISHED, JobStatus
-from ..auth import CallerDep
+from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..export import CSV_TABLES, STO_TABLES
 from ..views import result_view
 from ..schemas import JOB_CREATE_EXAMPLES, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
 
-router = APIRouter(prefix="/jobs", tags=["jobs"])
+router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 
 _422 = {422: {"model": ErrorResponse, "description": "invalid request; `field` names the offending field",
               "content": {"application/json": {"example": {"detail": [{

@@ -12,12 +12,12 @@ from solver import api
 
 from ... import jobs
 from ...store.models import UNFINISHED
-from ..auth import CallerDep
+from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
 from ..schemas import ErrorResponse, JobOut
 
-router = APIRouter(prefix="/jobs", tags=["jobs"])
+router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 
 _422 = {422: {"model": ErrorResponse, "description": "invalid form; `field` names the form field"}}
 _501 = {501: {"model": ErrorResponse, "description": "this service cannot import OpenSim files (no opensim extra)"}}

@@ -7,11 +7,11 @@ from typing import Any
 from fastapi import APIRouter, HTTPException
 
 from ...reports import job_report
-from ..auth import CallerDep
+from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep
 from ..schemas import ErrorResponse
 
-router = APIRouter(prefix="/jobs", tags=["jobs"])
+router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 
 _404 = {404: {"model": ErrorResponse, "description": "no such job"}}
 _409 = {409: {"model": ErrorResponse, "description": "the job is queued or running"}}
