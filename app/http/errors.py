@@ -63,11 +63,16 @@ async def problem_error_handler(_request: Request, exc: api.ProblemError) -> JSO
     return field_error(request_field(exc.field), exc.reason, "problem_error")
 
 
+_FORMS = ("multipart/", "application/x-www-form-urlencoded")
+
+
 async def body_parse_error_handler(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-    """FastAPI's bare 400 for a body its JSON parser gave up on becomes a 422 saying why it may be."""
+    """The bare 400s for a body FastAPI's JSON or Starlette's form parser gave up on become 422s saying why."""
     if exc.status_code == 400 and exc.detail == "There was an error parsing the body":
         return field_error("body", "is not JSON this service can read: nested too deeply, a number with too "
                                    "many digits, or not UTF-8", "json_invalid")
+    if exc.status_code == 400 and request.headers.get("content-type", "").lower().startswith(_FORMS):
+        return field_error("body", f"is not a form this service can read: {exc.detail}", "form_invalid")
     return await http_exception_handler(request, exc)
 
 
