@@ -1,0 +1,65 @@
+"""Schemathesis against a real `mrs serve`: no generated request may get a 5xx, an undocumented status, or an
+answer whose body, content type or headers break the live ``/openapi.json``; schema-invalid input is refused.
+
+It runs schemathesis' CLI (all its phases: examples, coverage, fuzzing, and stateful chains that follow the
+``Location`` of created jobs into cancel/result/report/problem/delete, so real solved and cancelled jobs are
+checked too). The CLI rather than ``schemathesis.pytest.from_fixture``: the latter reads pytest's private
+``Function._nodeid``, which pytest 9 no longer has, and a module-level schema would need the service at import.
+
+No operation is excluded: ``POST /jobs/import`` gets generated multipart forms (garbage files are queued and
+fail in the worker, which is fine), and ``DELETE`` only removes finished jobs, so it cannot wipe what other
+cases need. The deprecated ``GET /formulations`` is not in the schema, so it is not fuzzed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+from harness import ServiceProcess
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(
+    importlib.util.find_spec("schemathesis") is None,
+    reason="schemathesis is not installed (pip install -e '.[test]')")]
+
+#: What fails the run: a 5xx, a status the operation does not document, an answer that breaks its schema, and
+#: schema-invalid input that is not refused. Not checked: positive_data_acceptance (the solver's rules, e.g.
+#: strictly increasing time, are stricter than JSON Schema can say), the auth checks (this service has no key,
+#: so it is open by design; tests/test_auth.py covers keys), allow_header_conformance and unsupported_method
+#: (Starlette's 405 names only the first route matching the path; routing, not this API's contract).
+CHECKS = ("not_a_server_error", "status_code_conformance", "response_schema_conformance",
+          "content_type_conformance", "response_headers_conformance", "negative_data_rejection")
+#: Generated cases per operation and phase: about a minute and a half for all eleven operations on two cores.
+EXAMPLES_PER_OPERATION = 200
+#: A bound on the whole run, far above its usual length, so a hung request cannot stall CI.
+RUN_TIMEOUT_SECONDS = 900
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceProcess]:
+    """One real service with one worker, so submitted jobs really run, finish and have results and reports."""
+    tmp = Path(tmp_path_factory.mktemp("fuzz"))
+    service = ServiceProcess(f"sqlite:///{tmp / 'fuzz.db'}", tmp / "serve.log", workers=1).start()
+    yield service
+    service.stop(timeout=30)
+
+
+def test_no_generated_request_gets_a_server_error_or_an_undocumented_answer(service: ServiceProcess,
+                                                                             tmp_path: Path) -> None:
+    args = [sys.executable, "-m", "schemathesis.cli", "run", f"{service.url}/openapi.json",
+            "--checks", ",".join(CHECKS), "--max-examples", str(EXAMPLES_PER_OPERATION), "--workers", "2",
+            "--request-timeout", "30", "--generation-database", "none", "--no-color",
+            "--suppress-health-check", "all"]
+    run = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=RUN_TIMEOUT_SECONDS)
+    summary = run.stdout[-20000:] + run.stderr[-3000:]
+    print("\n".join(run.stdout.splitlines()[-22:]))  # the run's summary (pytest -s shows it)
+    assert run.returncode == 0, f"schemathesis found failures:\n{summary}"
+    assert re.search(r"Test cases:\s+[1-9]\d* generated", run.stdout), f"schemathesis generated no case:\n{summary}"
+    log = service.log()
+    assert "Traceback" not in log, f"the service logged a traceback:\n{log[-5000:]}"
