@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -13,7 +14,7 @@ import pytest
 from app import jobs
 from app.config import Settings
 from app.store.db import make_engine
-from app.store.models import FINISHED
+from app.store.models import FINISHED, JobStatus
 from app.store.queue import Queue
 from harness import WorkerProcess, wait_for
 from solver import api
@@ -24,7 +25,7 @@ SMALL = api.example(n_frames=21, muscles=3)
 #: A dynamic solve of a few seconds (about 5 s on 2 cores in 2026-12; about a third before IPOPT's first
 #: iteration), long enough to be caught running, cancelled, killed or timed out.
 MEDIUM = api.example(n_frames=401, muscles=6)
-MEDIUM_OPTIONS = {"mesh_intervals": 1200, "transcription": "trapezoidal"}  # first IPOPT iteration after ~2 s
+MEDIUM_OPTIONS = {"mesh_intervals": 2400, "transcription": "trapezoidal"}  # first IPOPT iteration after ~4 s
 
 
 @pytest.fixture
@@ -157,3 +158,15 @@ def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease
     assert row["status"] == "succeeded" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
     assert json.loads(text)["stats"]["total_seconds"] > 1.8  # three times the 0.6 s lease
+
+
+def test_a_stop_that_arrives_after_convergence_does_not_undo_the_solution() -> None:
+    """The worker's outcome table: a converged solve succeeds whatever stop crossed it in the pipe."""
+    from app.worker.loop import Stop, outcome
+
+    converged = api.solve(api.example(n_frames=21, muscles=3), "static")
+    for stop in (None, Stop.cancel, Stop.time_limit):
+        assert outcome(converged, stop, 10.0) == (JobStatus.succeeded, None)
+    stopped = dataclasses.replace(converged, status=api.SolveStatus.STOPPED)
+    assert outcome(stopped, Stop.cancel, None) == (JobStatus.cancelled, "cancelled while running")
+    assert outcome(stopped, Stop.time_limit, 10.0)[1] == "time limit of 10 s exceeded"

@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 
 #: A dynamic solve of a few seconds (long enough to be caught running).
 LONG = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
-        "options": {"mesh_intervals": 1200, "transcription": "trapezoidal"}}
+        "options": {"mesh_intervals": 2400, "transcription": "trapezoidal"}}  # iterations of ~0.2 s: a cancel lands
 
 
 def _wait(client, job_id: str, timeout: float = 120.0) -> dict:

@@ -65,7 +65,12 @@ class Stop(enum.Enum):
 
 
 def outcome(solution: api.Result, stop: Stop | None, limit: float | None) -> tuple[JobStatus, str | None]:
-    """The job's status and error for a returned solve (a lost job or a shutdown never gets here)."""
+    """The job's status and error for a returned solve (a lost job or a shutdown never gets here).
+
+    A cancel or time limit that reaches the solver only after it converged does not undo the solution:
+    the job succeeds (the stop message and the last iteration can cross in the pipe)."""
+    if solution.status is api.SolveStatus.CONVERGED:
+        return OUTCOMES[api.SolveStatus.CONVERGED]
     if stop is Stop.cancel:
         return JobStatus.cancelled, "cancelled while running"
     status = api.SolveStatus.TIME_LIMIT if stop is Stop.time_limit else solution.status
