@@ -11,7 +11,6 @@ why it is the worker's direct child: a forkserver would outlive a SIGKILLed work
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import logging
 import multiprocessing
 import os
@@ -76,24 +75,13 @@ def _child(conn: Connection, parent: int, problem: Any, method: str, options: di
         return False
 
     try:
-        conn.send(("result", _with_report(api.solve(problem, method, options, on_iteration=on_iteration), problem)))
+        conn.send(("result", api.solve(problem, method, options, on_iteration=on_iteration)))
     except api.ProblemError as exc:
         conn.send(("problem_error", exc.field, exc.reason))
     except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job
         conn.send(("memory", str(exc)) if _is_memory_error(exc) else ("error", type(exc).__name__, str(exc)))
     finally:
         conn.close()
-
-
-def _with_report(result: api.Result, problem: Any) -> api.Result:
-    """The result with its trust report (``report`` in its JSON), made here, under the same limits as the solve.
-
-    The report's static-optimization comparison is a solve too, so it must not run in the worker or the API."""
-    try:
-        report = api.trust_report(result.to_dict(), problem)
-    except Exception:  # noqa: BLE001 - a report failure must not lose the result; the API makes one later
-        return result
-    return dataclasses.replace(result, extra={**result.extra, "report": report})
 
 
 def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Callable[[api.IterationInfo], Any],

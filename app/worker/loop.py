@@ -259,7 +259,7 @@ class Worker:
                                  else (JobStatus.failed, f"time limit of {limit:g} s exceeded"))
             else:
                 status, error = outcome(solution, running.stop, limit)
-            self._finish(running, status, solution, error)
+            self._finish(running, status, solution, error, problem)
             return status.value
         finally:
             self._current = None
@@ -297,13 +297,24 @@ class Worker:
                 time.sleep(2.0 ** attempt)
         return False
 
-    def _finish(self, running: _Running, status: JobStatus, solution: api.Result | None, error: str | None) -> None:
+    def _finish(self, running: _Running, status: JobStatus, solution: api.Result | None, error: str | None,
+                problem: dict | None = None) -> None:
         claim = running.claim
-        result = None if solution is None else solution.to_dict()  # the JSON form (with its report), at storage
+        result = None if solution is None else solution.to_dict()  # the JSON form, at the storage edge
+        if result is not None and problem:
+            result["report"] = self._report(result, problem)
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):
             log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
                         self.id, claim.id, status)
+
+    def _report(self, result: dict, problem: dict) -> dict | None:
+        """The trust report, made here so that its static-optimization comparison never runs in the API process."""
+        try:
+            return api.trust_report(result, problem)
+        except Exception:  # noqa: BLE001 - a report failure must not lose the result; the API makes one later
+            log.error("worker %s: trust report failed\n%s", self.id, traceback.format_exc())
+            return None
 
     # --- the loop ------------------------------------------------------------------------------------------
 
