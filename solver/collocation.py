@@ -7,6 +7,15 @@ defect constraints and their quadrature weights (as in Moco's CasOC transcriptio
 - ``hermite-simpson`` (separated form): points are nodes and interval midpoints (2N+1); per interval
   x_m - (x_k + x_{k+1})/2 - h/8 (f_k - f_{k+1}) = 0 and x_{k+1} - x_k - h/6 (f_k + 4 f_m + f_{k+1}) = 0;
   Simpson quadrature. Fourth-order accurate in the states.
+- ``radau`` (Radau IIA, 2 stages): points are nodes and t_k + h/3 (2N+1); per interval the quadratic
+  through x_k, x_(k+1/3), x_(k+1) has slope f at t_k + h/3 and at t_(k+1); Radau quadrature.
+  Third-order accurate and stiffly accurate. The dynamics at a node enter only the interval that
+  ends there, so neighbouring intervals share only the node's states, not its controls: the KKT
+  system's separators are half as wide as Hermite-Simpson's, and IPOPT's factorizations cheaper.
+
+:meth:`Transcription.start_condition` gives rows for where t0 is no collocation point (Radau): the
+first polynomial's slope equals f(t0) there; the caller applies them to the states whose rate at t0
+depends on an otherwise free control (the activations), so the excitations at t0 are determined.
 """
 
 from __future__ import annotations
@@ -56,6 +65,10 @@ class Transcription:
     def quadrature_weights(self) -> np.ndarray:
         """w with sum_j w_j L(t_j) ~ integral of L over the mesh."""
         raise NotImplementedError
+
+    def start_condition(self, x: Any, xdot: Any) -> Any | None:
+        """Extra equality rows at t0 (None where t0 is already a collocation point)."""
+        return None
 
 
 def _row(values: np.ndarray) -> ca.DM:
@@ -117,7 +130,62 @@ class HermiteSimpson(Transcription):
         return w
 
 
-TRANSCRIPTIONS: dict[str, type[Transcription]] = {cls.name: cls for cls in (Trapezoidal, HermiteSimpson)}
+def lagrange_derivative_matrix(tau: np.ndarray) -> np.ndarray:
+    """D[i, j] = d l_j / d tau at tau_i, for the Lagrange basis l_j on the nodes ``tau``."""
+    out = np.zeros((len(tau), len(tau)))
+    for j in range(len(tau)):
+        others = np.delete(tau, j)
+        basis = np.poly(others) / np.prod(tau[j] - others)
+        out[:, j] = np.polyval(np.polyder(basis), tau)
+    return out
+
+
+class Radau(Transcription):
+    """Two-stage Radau IIA collocation: nodes tau = 0, 1/3, 1 on each interval, collocation at 1/3 and 1."""
+
+    name = "radau"
+    TAU = np.array([0.0, 1.0 / 3.0, 1.0])
+    WEIGHTS = np.array([0.0, 0.75, 0.25])  # Radau quadrature on [0, 1], exact for quadratics
+
+    def points(self) -> np.ndarray:
+        pts = np.empty(2 * self.n_intervals + 1)
+        pts[0::2] = self.mesh
+        pts[1::2] = self.mesh[:-1] + self.h * self.TAU[1]
+        return pts
+
+    def node_indices(self) -> np.ndarray:
+        return np.arange(0, 2 * self.n_intervals + 1, 2)
+
+    def _slope_residual(self, row: int, x: Any, xdot: Any, columns: list[list[int]], at: list[int], h: np.ndarray) -> Any:
+        """h * (polynomial slope at TAU[row]) - h * f there, for the intervals whose points are ``columns``."""
+        d = lagrange_derivative_matrix(self.TAU)[row]
+        slope = d[0] * x[:, columns[0]] + d[1] * x[:, columns[1]] + d[2] * x[:, columns[2]]
+        return slope - _scale_columns(xdot[:, at], h)
+
+    def defects(self, x, xdot):
+        n = self.n_intervals
+        columns = [list(range(0, 2 * n, 2)), list(range(1, 2 * n, 2)), list(range(2, 2 * n + 1, 2))]
+        stage1 = self._slope_residual(1, x, xdot, columns, columns[1], self.h)
+        stage2 = self._slope_residual(2, x, xdot, columns, columns[2], self.h)
+        if isinstance(x, np.ndarray):
+            return np.concatenate([stage1, stage2], axis=0)
+        return ca.vertcat(stage1, stage2)
+
+    def start_condition(self, x, xdot):
+        return self._slope_residual(0, x, xdot, [[0], [1], [2]], [0], self.h[:1])
+
+    def quadrature_weights(self):
+        """Radau weights, except on the first interval: t0 carries no Radau weight, which would leave the
+        excitations and reserves at t0 out of the cost, so that interval uses the trapezoidal rule on its
+        three points (weights h/6, h/2, h/3; exact for linear functions)."""
+        w = np.zeros(2 * self.n_intervals + 1)
+        w[1::2] += self.WEIGHTS[1] * self.h
+        w[2::2] += self.WEIGHTS[2] * self.h
+        w[:3] += np.array([1 / 6, 1 / 2 - self.WEIGHTS[1], 1 / 3 - self.WEIGHTS[2]]) * self.h[0]
+        return w
+
+
+TRANSCRIPTIONS: dict[str, type[Transcription]] = {cls.name: cls for cls in (Trapezoidal, HermiteSimpson, Radau)}
 
 
 def make_transcription(name: str, mesh: np.ndarray) -> Transcription:

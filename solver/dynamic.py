@@ -1,6 +1,6 @@
 """Direct-collocation dynamic optimization of the muscle redundancy problem (De Groote et al. 2016).
 
-min  integral of sum_m e_m^2 + w sum_d (R_d / s_R)^2 dt
+min  integral of sum_m e_m^2 + w sum_d (R_d / s_R)^2 + w_v sum_m vM~_m^2 dt (w_v: compliant tendons only)
 s.t. da/dt = activation dynamics(e, a), contraction dynamics of the chosen formulation,
      sum_m r_dm F_T,m + R_d = tau_d at every point, Hill equilibrium (implicit formulations),
      a(t0) = static-optimization activation at t0 (``initial_activation: static``, the default).
@@ -131,6 +131,8 @@ def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout
     path = [torque_balance] + ([contraction.residual] if contraction.residual is not None else [])
     inequalities = [contraction.norm_fiber_velocity] if formulation.velocity_path_constraint else []
     integrand = ca.sumsqr(v["e"]) + settings["reserve_weight"] * ca.sumsqr(v["r"])
+    if formulation.has_state:  # with a rigid tendon vM~ follows the data: the penalty would be a constant
+        integrand = integrand + settings["fiber_velocity_weight"] * ca.sumsqr(contraction.norm_fiber_velocity)
     return ca.Function("point", [w, p], [ca.vertcat(*rates), ca.vertcat(*path), ca.vertcat(*inequalities),
                                           integrand, contraction.norm_tendon_force, contraction.norm_fiber_length,
                                           contraction.norm_fiber_velocity],
@@ -161,8 +163,15 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
     z = ca.MX.sym("z", layout.rows, n_points)
     rates, path, inequalities, integrand, force, length, velocity = mapped(z, ca.DM(point_data(inputs, pattern)))
     n_states = rates.size1()
-    defects = transcription.defects(z[:n_states, :], rates)
-    constraints = ca.vertcat(ca.vec(defects), ca.vec(path), ca.vec(inequalities))
+    defects = ca.vec(transcription.defects(z[:n_states, :], rates))
+    # where t0 is no collocation point (Radau) the excitation there would be free: the first activation
+    # polynomial's slope must equal the activation dynamics at t0 (the contraction state's rate at t0
+    # is already fixed by the path constraints there)
+    m = muscles.size
+    start = transcription.start_condition(z[:m, :], rates[:m, :])
+    if start is not None:
+        defects = ca.vertcat(defects, ca.vec(start))
+    constraints = ca.vertcat(defects, ca.vec(path), ca.vec(inequalities))
     n_equalities = defects.numel() + path.numel()
     lbg = np.concatenate([np.zeros(n_equalities), -np.ones(inequalities.numel())])
     ubg = np.concatenate([np.zeros(n_equalities), np.ones(inequalities.numel())])

@@ -94,12 +94,18 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
         name: {
             "mesh_intervals": OptionSpec(200, "int", minimum=2, maximum=MAX_MESH_INTERVALS,
                                          help="number of collocation mesh intervals"),
-            "transcription": OptionSpec("hermite-simpson", "choice", ("hermite-simpson", "trapezoidal"),
+            "transcription": OptionSpec("hermite-simpson", "choice", ("hermite-simpson", "radau", "trapezoidal"),
                                         help="collocation scheme: hermite-simpson (4th order, default, as in "
-                                             "Moco) or trapezoidal (2nd order, about 6x the mesh error here)"),
+                                             "Moco), radau (Radau IIA, 3rd order, cheaper KKT factorizations) or "
+                                             "trapezoidal (2nd order, about 6x the mesh error here)"),
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
                                         help="static: from the static-optimization solution; constant: a = e = 0.1, isometric fibers"),
+            "fiber_velocity_weight": OptionSpec(1e-3, "float", minimum=0.0, maximum=1e3,
+                                                help="weight w_v of w_v * sum_m vM~^2 in the cost integrand (compliant "
+                                                     "tendons): a small penalty on normalized fiber velocity that "
+                                                     "removes near-flat directions of the NLP (on 43 muscles it cuts "
+                                                     "IPOPT's iterations 2.5x for a +0.04% objective); 0 turns it off"),
             "min_activation": OptionSpec(0.01, "float", minimum=0.0, maximum=0.5,
                                          help="lower bound of a for every formulation (explicit ones divide by a, so "
                                               "they need >= 0.001); one bound for all keeps the four equivalent"),

@@ -24,5 +24,5 @@ def estimate_size(n_frames: int, n_dofs: int, n_muscles: int, method: str, setti
     if "nodes" in settings and "mesh_intervals" not in settings:
         return int(settings["nodes"]) * PLANAR_LEG_PER_NODE
     intervals = int(settings.get("mesh_intervals") or n_frames)
-    points = 2 * intervals + 1 if settings.get("transcription") == "hermite-simpson" else intervals + 1
+    points = 2 * intervals + 1 if settings.get("transcription") in ("hermite-simpson", "radau") else intervals + 1
     return points * ((4 * m + d) + (2 * m + d))

@@ -27,15 +27,15 @@ def problem() -> dict:
     return make_problem(n_frames=N_FRAMES, duration=0.8, muscles=6)
 
 
-@pytest.fixture(scope="module", params=["hermite-simpson", "trapezoidal"])
+@pytest.fixture(scope="module", params=["hermite-simpson", "radau", "trapezoidal"])
 def solutions(problem, request) -> dict[str, api.Result]:
     options = {"mesh_intervals": MESH, "tolerance": 1e-8, "transcription": request.param}
     return {name: at_mesh_nodes(api.solve(problem, name, options)) for name in DYNAMIC_FORMULATIONS}
 
 
 def at_mesh_nodes(result: api.Result) -> api.Result:
-    """The result restricted to the mesh nodes (Hermite-Simpson also reports interval midpoints)."""
-    step = 2 if result.settings["transcription"] == "hermite-simpson" else 1
+    """The result restricted to the mesh nodes (Hermite-Simpson and Radau also report a point inside each interval)."""
+    step = 1 if result.settings["transcription"] == "trapezoidal" else 2
     keys = ("time", "excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
             "reserve_torques", "muscle_torques")
     return dataclasses.replace(result, **{key: getattr(result, key)[::step] for key in keys})
@@ -199,3 +199,33 @@ def test_ignoring_passive_fiber_forces_zeroes_them_in_every_method(problem):
         assert without.converged and np.all(without.passive_forces == 0)
         assert np.max(np.abs(with_passive.passive_forces)) > 0
         assert without.stats.extra["passive_share"] == [0.0] * len(without.muscles)
+
+
+@pytest.mark.parametrize("transcription", ["hermite-simpson", "radau", "trapezoidal"])
+def test_objective_is_the_documented_cost_recomputed_from_the_result(problem, transcription):
+    """objective = quadrature of sum e^2 + w_R sum R^2 + w_v sum vM~^2 over the result's points."""
+    from solver.collocation import make_transcription
+
+    result = api.solve(problem, "tendon-force-implicit", {"mesh_intervals": 20, "transcription": transcription})
+    assert result.converged
+    mesh = np.linspace(problem["time"][0], problem["time"][-1], 21)
+    scheme = make_transcription(transcription, mesh)
+    np.testing.assert_allclose(scheme.points(), result.time, atol=1e-12)
+    vmax, lopt = params(problem, "max_contraction_velocity"), params(problem, "optimal_fiber_length")
+    norm_velocity = result.fiber_velocities / (vmax * lopt)
+    s = result.settings
+    integrand = (np.sum(result.excitations ** 2, axis=1)
+                 + s["reserve_weight"] * np.sum((result.reserve_torques / s["reserve_scale"]) ** 2, axis=1)
+                 + s["fiber_velocity_weight"] * np.sum(norm_velocity ** 2, axis=1))
+    assert scheme.quadrature_weights() @ integrand == pytest.approx(result.objective, rel=1e-9)
+    assert s["fiber_velocity_weight"] * (scheme.quadrature_weights() @ np.sum(norm_velocity ** 2, axis=1)) > 0
+
+
+def test_fiber_velocity_penalty_changes_the_optimum_little(problem):
+    options = {"mesh_intervals": 40}
+    penalized = api.solve(problem, "fiber-length-implicit", options)
+    plain = api.solve(problem, "fiber-length-implicit", {**options, "fiber_velocity_weight": 0.0})
+    assert penalized.converged and plain.converged
+    assert 0 < penalized.objective / plain.objective - 1 < 2e-3
+    peak = np.max(np.abs(plain.excitations))
+    assert np.sqrt(np.mean((penalized.excitations - plain.excitations) ** 2)) < 0.01 * peak
