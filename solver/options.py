@@ -94,10 +94,11 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
         name: {
             "mesh_intervals": OptionSpec(200, "int", minimum=2, maximum=MAX_MESH_INTERVALS,
                                          help="number of collocation mesh intervals"),
-            "transcription": OptionSpec("hermite-simpson", "choice", ("hermite-simpson", "radau", "trapezoidal"),
-                                        help="collocation scheme: hermite-simpson (4th order, default, as in "
-                                             "Moco), radau (Radau IIA, 3rd order, cheaper KKT factorizations) or "
-                                             "trapezoidal (2nd order, about 6x the mesh error here)"),
+            "transcription": OptionSpec("radau", "choice", ("radau", "hermite-simpson", "trapezoidal"),
+                                        help="collocation scheme: radau (Radau IIA, 3rd order, stiffly accurate, "
+                                             "default: 1.5-1.8x faster on 43-86 muscles), hermite-simpson (4th "
+                                             "order, Moco's default, about 0.6x radau's mesh error) or trapezoidal "
+                                             "(2nd order, about 4x radau's mesh error)"),
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
                                         help="static: from the static-optimization solution; constant: a = e = 0.1, isometric fibers"),

@@ -66,7 +66,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="table 2 only at 50, 100 and 200 intervals")
     parser.add_argument("--method", default="tendon-force-implicit")
-    parser.add_argument("--transcription", default="hermite-simpson")
+    parser.add_argument("--transcription", default="radau")
     parser.add_argument("--robustness", action="store_true", help="every method from both guesses on gait2392")
     args = parser.parse_args()
     if not shared_path(DATASETS[0][0] + ".json").exists():
