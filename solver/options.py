@@ -79,6 +79,22 @@ _REDUNDANCY_SPECS: dict[str, OptionSpec] = {
     "reserve_scale": OptionSpec(1.0, "float", minimum=1e-6, maximum=1e6, help="reserve torque scale (N*m)"),
 }
 
+def _fiber_velocity_weight(method: str) -> OptionSpec:
+    """The fiber-velocity penalty: on by default where vM~ is a control or a rational function of one.
+
+    In the explicit formulations vM~ comes from inverting the force-velocity curve, whose exponential
+    tails give the penalty an exploding curvature far from the optimum (from the constant guess on
+    gait2392, fiber-length-explicit stalled at 20-60 s per iteration); there it is off by default.
+    """
+    implicit = method.endswith("-implicit")
+    return OptionSpec(1e-3 if implicit else 0.0, "float", minimum=0.0, maximum=1e3,
+                      help="weight w_v of w_v * sum_m vM~^2 in the cost integrand (compliant tendons): a small "
+                           "penalty on normalized fiber velocity that removes near-flat directions of the NLP (on "
+                           "43 muscles it cuts IPOPT's iterations from 71 to 26 for a +0.04% objective); default "
+                           "1e-3 for the implicit formulations, 0 for the explicit ones (their vM~ inverts the "
+                           "force-velocity curve, and the penalty's curvature then explodes far from the optimum)")
+
+
 OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
     STATIC: {
         **_REDUNDANCY_SPECS,
@@ -102,11 +118,7 @@ OPTION_SPECS: dict[str, dict[str, OptionSpec]] = {
             "tendon": OptionSpec("compliant", "choice", ("compliant", "rigid"), help="tendon model"),
             "initial_guess": OptionSpec("static", "choice", ("static", "constant"),
                                         help="static: from the static-optimization solution; constant: a = e = 0.1, isometric fibers"),
-            "fiber_velocity_weight": OptionSpec(1e-3, "float", minimum=0.0, maximum=1e3,
-                                                help="weight w_v of w_v * sum_m vM~^2 in the cost integrand (compliant "
-                                                     "tendons): a small penalty on normalized fiber velocity that "
-                                                     "removes near-flat directions of the NLP (on 43 muscles it cuts "
-                                                     "IPOPT's iterations 2.5x for a +0.04% objective); 0 turns it off"),
+            "fiber_velocity_weight": _fiber_velocity_weight(name),
             "min_activation": OptionSpec(0.01, "float", minimum=0.0, maximum=0.5,
                                          help="lower bound of a for every formulation (explicit ones divide by a, so "
                                               "they need >= 0.001); one bound for all keeps the four equivalent"),

@@ -29,7 +29,8 @@ def problem() -> dict:
 
 @pytest.fixture(scope="module", params=["hermite-simpson", "radau", "trapezoidal"])
 def solutions(problem, request) -> dict[str, api.Result]:
-    options = {"mesh_intervals": MESH, "tolerance": 1e-8, "transcription": request.param}
+    # one fiber-velocity weight for all four (the explicit ones default to 0), so they are one problem
+    options = {"mesh_intervals": MESH, "tolerance": 1e-8, "transcription": request.param, "fiber_velocity_weight": 1e-3}
     return {name: at_mesh_nodes(api.solve(problem, name, options)) for name in DYNAMIC_FORMULATIONS}
 
 
