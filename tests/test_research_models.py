@@ -39,15 +39,37 @@ def test_generic_passive_forces_are_reported_and_warned_about():
     assert share["tfl_r"] > 0.5
 
 
-@pytest.mark.slow
-def test_implicit_formulations_agree_and_need_no_reserves_on_43_muscles():
+@pytest.fixture(scope="module")
+def walk_r_solutions() -> tuple[dict, dict[str, api.Result]]:
+    """All four formulations at the default settings (Radau, 200 intervals) on 43 muscles."""
     problem = load_shared("gait2392_walk_r.json")
-    options = {**NO_PASSIVE, "transcription": "trapezoidal", "mesh_intervals": 100}
-    results = {m: api.solve(problem, m, options) for m in ("fiber-length-implicit", "tendon-force-implicit")}
-    for method, result in results.items():
-        assert result.converged, (method, result.message)
-        assert np.all(reserve_share(result, problem) < 0.01), method
-        fmax = np.array([m["max_isometric_force"] for m in problem["muscles"]])
-        assert np.min(result.tendon_forces / fmax) > -1e-6, method
-    objectives = [r.objective for r in results.values()]
+    return problem, {m: api.solve(problem, m, NO_PASSIVE) for m in api.DYNAMIC_FORMULATIONS}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", api.DYNAMIC_FORMULATIONS)
+def test_every_formulation_converges_on_43_muscles_with_torque_balance_and_small_reserves(walk_r_solutions, method):
+    problem, results = walk_r_solutions
+    result = results[method]
+    assert result.converged, (method, result.message)
+    assert np.all(reserve_share(result, problem) < 0.01), method
+    assert result.stats.max_torque_error < 1e-6 * np.max(np.abs(problem["joint_torques"]))
+    fmax = np.array([m["max_isometric_force"] for m in problem["muscles"]])
+    assert np.min(result.tendon_forces / fmax) > -1e-6, method
+
+
+@pytest.mark.slow
+def test_the_four_objectives_agree_on_43_muscles(walk_r_solutions):
+    objectives = [r.objective for r in walk_r_solutions[1].values()]
     assert max(objectives) / min(objectives) - 1 < 0.01
+    implicit = [walk_r_solutions[1][m].objective for m in ("fiber-length-implicit", "tendon-force-implicit")]
+    assert abs(implicit[0] / implicit[1] - 1) < 1e-3
+
+
+@pytest.mark.slow
+def test_tendon_force_implicit_converges_on_86_muscles_without_reserves():
+    problem = load_shared("gait2392_walk_both.json")
+    result = api.solve(problem, "tendon-force-implicit", NO_PASSIVE)
+    assert result.converged, result.message
+    assert np.all(reserve_share(result, problem) < 0.01)
+    assert result.stats.max_torque_error < 1e-6 * np.max(np.abs(problem["joint_torques"]))
