@@ -57,8 +57,8 @@ def _finished(queue: Queue, job_id: str):
 
 
 def _solve_pid(proc: WorkerProcess) -> int:
-    """The pid of the solve process the worker started last (from its log)."""
-    found = wait_for(lambda: re.findall(r"solve process (\d+) started", proc.log()), 60, 0.05, "the solve process")
+    """The pid of the solve process the worker sent its last job to (from its log)."""
+    found = wait_for(lambda: re.findall(r"job sent to solve process (\d+)", proc.log()), 60, 0.05, "the solve process")
     return int(found[-1])
 
 
@@ -88,6 +88,17 @@ def test_cancel_during_problem_setup_kills_the_solve(queue: Queue, worker) -> No
     assert row["status"] == "cancelled" and row["error"] == "cancelled while running" and row["progress"] is None
     assert wait_for(lambda: _gone(pid), 10, 0.05, "the solve process to be gone")
     assert wait_for(lambda: _finished(queue, behind), 60, 0.1)["status"] == "succeeded"  # the worker lives on
+    assert _solve_pid(proc) != pid  # a killed solve process is never reused
+
+
+def test_a_solve_process_that_ended_normally_serves_the_next_jobs(queue: Queue, worker) -> None:
+    """Reuse spares the next job the interpreter start and solver import (about 0.5 s)."""
+    ids = [_submit(queue, SMALL, "static", {}) for _ in range(3)]
+    proc = worker()
+    for job_id in ids:
+        assert wait_for(lambda: _finished(queue, job_id), 60, 0.05)["status"] == "succeeded"
+    pids = re.findall(r"job sent to solve process (\d+)", proc.log())
+    assert len(pids) == 3 and len(set(pids)) == 1
 
 
 def test_time_limit_during_problem_setup_fails_the_job(queue: Queue, worker) -> None:

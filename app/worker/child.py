@@ -1,8 +1,11 @@
 """Each solve runs in a child process the worker can stop at any moment, whatever the solver is doing.
 
-The child (a fresh interpreter, multiprocessing's ``spawn``: about 0.4 s to import the solver) sends each IPOPT iteration and then its
-``Result`` (or its error) over a pipe. The worker asks it to stop by a message (the next iteration
-callback returns True, so a cancel keeps the last iterate) and kills it when it has not returned
+The child (a fresh interpreter, multiprocessing's ``spawn``) receives a job over a pipe, then sends
+each IPOPT iteration and the job's ``Result`` (or its error). Importing the solver takes a fresh
+interpreter about 0.5 s, so a child that ended its job normally (a result, or a problem error) serves
+the worker's next jobs too, up to ``JOBS_PER_CHILD``; one that was killed, ran out of memory or
+raised is replaced, and the replacement starts at once so it is warm when the next job comes.
+The worker asks a child to stop by a message (the next iteration callback returns True, so a cancel keeps the last iterate) and kills it when it has not returned
 within ``STOP_GRACE_SECONDS`` (problem set-up, a long factorization, native code that hangs).
 ``RLIMIT_AS`` bounds the child's memory; the child dies with its worker (``PR_SET_PDEATHSIG``, which is
 why it is the worker's direct child: a forkserver would outlive a SIGKILLed worker, and its children too).
@@ -26,6 +29,8 @@ from solver import api
 STOP_GRACE_SECONDS = 1.0
 #: A child that answered (IPOPT stopped at an iteration) gets this long to send its last iterate.
 STOPPING_GRACE_SECONDS = 10.0
+#: A child serves at most this many jobs, then a fresh one takes over (bounds what a job can leave behind).
+JOBS_PER_CHILD = 50
 #: How often the worker looks at the pipe and asks ``check`` whether to stop.
 TICK_SECONDS = 0.1
 _PR_SET_PDEATHSIG = 1
@@ -58,15 +63,27 @@ def _is_memory_error(exc: BaseException) -> bool:
     return isinstance(exc, MemoryError) or "bad_alloc" in str(exc)
 
 
-def _child(conn: Connection, parent: int, problem: Any, method: str, options: dict[str, Any],
-           memory_limit: int | None) -> None:
-    """The child's body: limit memory, solve, send iterations and the outcome."""
+def _child(conn: Connection, parent: int) -> None:
+    """The child's body: for each job sent, limit memory, solve, send iterations and the outcome."""
     _die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the worker decides when the solve stops
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if memory_limit:
-        resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):  # the worker is done with this child
+            return
+        if not isinstance(job, tuple):  # a stop that crossed the previous job's result in the pipe
+            continue
+        problem, method, options, memory_limit = job
+        # the soft limit only, so that the next job can have its own
+        soft = hard if not memory_limit else memory_limit if hard == resource.RLIM_INFINITY else min(memory_limit, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+        _solve_one(conn, problem, method, options)
 
+
+def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any]) -> None:
     def on_iteration(info: api.IterationInfo) -> bool:
         conn.send(("iteration", info.to_dict()))
         if conn.poll():  # any message from the worker means stop
@@ -80,8 +97,6 @@ def _child(conn: Connection, parent: int, problem: Any, method: str, options: di
         conn.send(("problem_error", exc.field, exc.reason))
     except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job
         conn.send(("memory", str(exc)) if _is_memory_error(exc) else ("error", type(exc).__name__, str(exc)))
-    finally:
-        conn.close()
 
 
 def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Callable[[api.IterationInfo], Any],
@@ -90,15 +105,17 @@ def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Call
 
     Raises :class:`Killed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or ``api.ProblemError``.
     """
-    ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
-    ours, theirs = ctx.Pipe()
-    proc = ctx.Process(target=_child, args=(theirs, os.getpid(), problem, method, options, memory_limit), daemon=True,
-                       name="mrs-solve")
-    proc.start()
-    theirs.close()
-    log.info("solve process %d started", proc.pid)
+    proc, ours = _take_spare()
+    try:
+        ours.send((problem, method, options, memory_limit))
+    except (BrokenPipeError, OSError):  # the spare died while idle: start one for this job
+        _discard(proc, ours)
+        proc, ours = _start_child()
+        ours.send((problem, method, options, memory_limit))
+    log.info("job sent to solve process %d", proc.pid)
     stop_sent_at: float | None = None
     grace = STOP_GRACE_SECONDS
+    healthy = False
     try:
         while True:
             if ours.poll(TICK_SECONDS):
@@ -114,6 +131,7 @@ def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Call
                     if kind == "stopping":
                         grace = STOPPING_GRACE_SECONDS
                         continue
+                    healthy = kind in ("result", "problem_error")
                     return _outcome(kind, payload)
             if not proc.is_alive() and not ours.poll():
                 proc.join()
@@ -135,10 +153,71 @@ def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Call
                 proc.join()
                 raise Killed()
     finally:
-        if proc.is_alive():
-            proc.kill()
-        proc.join()
-        ours.close()
+        _give_back(proc, ours, healthy)
+
+
+_Child = tuple[multiprocessing.process.BaseProcess, Connection]
+_spare: _Child | None = None
+_jobs_served: dict[int, int] = {}
+
+
+def _start_child() -> _Child:
+    """A new child that imports the solver and waits for jobs."""
+    ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
+    ours, theirs = ctx.Pipe()
+    proc = ctx.Process(target=_child, args=(theirs, os.getpid()), daemon=True, name="mrs-solve")
+    proc.start()
+    theirs.close()
+    return proc, ours
+
+
+def _discard(proc: multiprocessing.process.BaseProcess, conn: Connection) -> None:
+    _jobs_served.pop(proc.pid or 0, None)
+    if proc.is_alive():
+        proc.kill()
+    proc.join()
+    conn.close()
+
+
+def _take_spare() -> _Child:
+    """The idle child (warm), or a new one."""
+    global _spare
+    taken, _spare = _spare, None
+    if taken is not None and taken[0].is_alive():
+        return taken
+    if taken is not None:
+        _discard(*taken)
+    return _start_child()
+
+
+def _give_back(proc: multiprocessing.process.BaseProcess, conn: Connection, healthy: bool) -> None:
+    """Keep a child that ended its job normally for the next one; replace any other at once."""
+    global _spare
+    served = _jobs_served.get(proc.pid or 0, 0) + 1
+    if healthy and proc.is_alive() and served < JOBS_PER_CHILD:
+        _jobs_served[proc.pid or 0] = served
+        _spare = (proc, conn)
+        return
+    _discard(proc, conn)
+    _spare = _start_child()
+
+
+def warm_up() -> None:
+    """Start the idle child now, so the worker's first job does not wait for its imports."""
+    global _spare
+    if _spare is None:
+        _spare = _start_child()
+
+
+def stop_spare() -> None:
+    """Stop the idle child (the worker calls this when it stops)."""
+    global _spare
+    if _spare is not None:
+        proc, conn = _spare
+        _spare = None
+        conn.close()  # the child's recv() ends and it returns
+        proc.join(timeout=2.0)
+        _discard(proc, conn)
 
 
 def _outcome(kind: str, payload: list[Any]) -> api.Result:

@@ -324,6 +324,7 @@ class Worker:
         beat = threading.Thread(target=self._heartbeat_loop, name="mrs-heartbeat", daemon=True)
         beat.start()
         handled = 0
+        child.warm_up()
         log.info("worker %s: started on %s", self.id, self.engine.dialect.name)
         try:
             while not self._stop.is_set() and (max_jobs is None or handled < max_jobs):
@@ -358,5 +359,6 @@ class Worker:
             except Exception:  # noqa: BLE001
                 pass
             self.engine.dispose()
+            child.stop_spare()
             log.info("worker %s: stopped after %d jobs", self.id, handled)
         return handled
