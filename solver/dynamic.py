@@ -24,6 +24,7 @@ import numpy as np
 
 from . import muscle as mm
 from .collocation import Transcription, make_transcription
+from .derivatives import NlpDerivatives, nlp_derivatives
 from .formulations import Formulation, TiledMuscles, make_formulation
 from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from .ipopt import IpoptOutcome, solve_nlp
@@ -92,6 +93,7 @@ class DynamicProblem:
     ubg: np.ndarray
     outputs: ca.Function  # z -> (norm tendon force, norm fiber length, norm fiber velocity), each [M, K]
     objective_scale: float
+    derivatives: NlpDerivatives  # per-point exact derivatives handed to IPOPT
 
     @property
     def n_points(self) -> int:
@@ -177,8 +179,11 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
     ubg = np.concatenate([np.zeros(n_equalities), np.ones(inequalities.numel())])
     objective = ca.mtimes(integrand, ca.DM(transcription.quadrature_weights()))
     outputs = ca.Function("outputs", [ca.vec(z)], [force, length, velocity])
+    scale = float(np.mean(transcription.h))
+    derivatives = nlp_derivatives(point, point_data(inputs, pattern), transcription, layout.rows, m,
+                                  transcription.quadrature_weights(), scale)
     return DynamicProblem(data, formulation, transcription, inputs, muscles, layout, settings, ca.vec(z),
-                          objective, constraints, lbg, ubg, outputs, float(np.mean(transcription.h)))
+                          objective, constraints, lbg, ubg, outputs, scale, derivatives)
 
 
 def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np.ndarray, np.ndarray]:
@@ -243,7 +248,8 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
     return solve_nlp(problem.z, problem.objective / problem.objective_scale, problem.constraints,
                      guess.ravel(order="F"), lower.ravel(order="F"), upper.ravel(order="F"), problem.lbg, problem.ubg,
                      problem.settings, on_iteration, objective_scale=problem.objective_scale,
-                     ipopt_extra=barrier_options(problem.settings["initial_guess"]))
+                     ipopt_extra=barrier_options(problem.settings["initial_guess"]),
+                     nlpsol_extra=problem.derivatives.options())
 
 
 def barrier_options(initial_guess: str) -> dict[str, Any]:

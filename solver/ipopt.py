@@ -98,15 +98,17 @@ def ipopt_options(settings: Mapping[str, Any], extra: Mapping[str, Any] | None =
 def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lbg: np.ndarray, ubg: np.ndarray, settings: Mapping[str, Any],
               on_iteration: ProgressCallback | None = None, objective_scale: float = 1.0,
-              ipopt_extra: Mapping[str, Any] | None = None, name: str = "nlp") -> IpoptOutcome:
+              ipopt_extra: Mapping[str, Any] | None = None, name: str = "nlp",
+              nlpsol_extra: Mapping[str, Any] | None = None) -> IpoptOutcome:
     """Build the solver for min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx and run it once.
 
     ``objective_scale`` converts ``f`` to the physical objective (physical = f * scale) for the
-    progress callback; ``IpoptOutcome.f`` stays in ``f``'s units.
+    progress callback; ``IpoptOutcome.f`` stays in ``f``'s units. ``nlpsol_extra`` adds CasADi
+    nlpsol options (the dynamic methods pass their own ``grad_f``, ``jac_g`` and ``hess_lag``).
     """
     started = time.perf_counter()
     options: dict[str, Any] = {"ipopt": ipopt_options(settings, ipopt_extra), "print_time": False,
-                               "error_on_fail": False}
+                               "error_on_fail": False, **(nlpsol_extra or {})}
     if on_iteration is not None:
         options["iteration_callback"] = IterationCallback(x.numel(), g.numel(), lbg, ubg, on_iteration,
                                                           objective_scale)
