@@ -98,10 +98,14 @@ def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[s
     return methods.run(data, method, settings, on_iteration)
 
 
-def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True
-                 ) -> dict[str, Any]:
-    """Checks a person can trust a result by (see :mod:`solver.report`); dynamic methods are compared with static."""
-    torques, static = report_inputs(result, problem, compare_static)
+def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True,
+                 static_reference: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Checks a person can trust a result by (see :mod:`solver.report`); dynamic methods are compared with static.
+
+    Pass a dynamic ``Result``'s ``static_reference`` to compare with the static solution it started
+    from (at its own points) instead of solving static optimization again.
+    """
+    torques, static = report_inputs(result, problem, compare_static, static_reference)
     return build_report(result, problem, torques, static)
 def estimate_size(data: GaitData, method: str, settings: Mapping[str, Any]) -> int:
     """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""

@@ -15,9 +15,13 @@ from .problem import ProblemError
 SHARED_SETTINGS = ("passive_fiber_forces", "reserve_weight", "reserve_scale", "tendon_stiffness")
 
 
-def report_inputs(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True
+def report_inputs(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True,
+                  static_reference: Mapping[str, Any] | None = None
                   ) -> tuple[np.ndarray | None, dict[str, Any] | None]:
-    """ID torques at the result's times (None when they cannot be sampled) and, for dynamic methods, a static result."""
+    """ID torques at the result's times (None when they cannot be sampled) and, for dynamic methods, a static result.
+
+    ``static_reference`` (a dynamic solve's own static solution at its points) replaces the static solve.
+    """
     try:
         data, _ = methods.prepare(problem, "static", {})
     except ProblemError:
@@ -30,7 +34,9 @@ def report_inputs(result: Mapping[str, Any], problem: Mapping[str, Any], compare
         sampled = sample_inputs(data, np.clip(times, data.time[0], data.time[-1])).joint_torques
         torques = sampled[:, [list(data.dofs).index(d) for d in dofs]]
     static = None
-    if compare_static and result.get("method") in DYNAMIC_FORMULATIONS and times.size > 1:
+    if compare_static and static_reference is not None:
+        static = dict(static_reference)
+    elif compare_static and result.get("method") in DYNAMIC_FORMULATIONS and times.size > 1:
         settings = result.get("settings") or {}
         options = {k: settings[k] for k in SHARED_SETTINGS if k in settings}
         # Uniform points over the data window, like the result's; the report interpolates where they differ.

@@ -111,6 +111,10 @@ class Result:
     passive_forces: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
+    #: Dynamic methods: the static-optimization solution they started from, at the same points, in
+    #: the JSON shape of a static result (time, muscles, tendon_forces, converged). The trust report
+    #: compares with it, so that it needs no second static solve; not part of ``to_dict()``.
+    static_reference: dict[str, Any] | None = None
 
     @property
     def converged(self) -> bool:

@@ -133,6 +133,20 @@ def test_forces_far_from_static_optimization_fail_the_agreement(problem: dict, d
     assert check["verdict"] == "fail" and check["value"] > 0.5
 
 
+def test_the_static_solution_a_dynamic_solve_started_from_gives_the_same_agreement(problem: dict) -> None:
+    """The worker's report compares with the solve's own static solution instead of solving again."""
+    solved = api.solve(problem, "tendon-force-implicit", {"mesh_intervals": 20})
+    reference = solved.static_reference
+    assert reference is not None and reference["converged"] and "static_reference" not in solved.to_dict()
+    np.testing.assert_allclose(reference["time"], solved.time)
+    fresh = _checks(api.trust_report(solved.to_dict(), problem), "static_agreement")[0]
+    reused = _checks(api.trust_report(solved.to_dict(), problem, static_reference=reference), "static_agreement")[0]
+    assert reused["verdict"] == fresh["verdict"]
+    # the fresh one is solved on a uniform grid and interpolated onto the result's points; the reused one
+    # is at those points: close, not equal (0.028 against 0.044 here)
+    assert reused["value"] == pytest.approx(fresh["value"], abs=0.03)
+
+
 def test_a_result_without_arrays_still_gets_a_report(problem: dict) -> None:
     report = build_report({"method": "static", "status": "error", "converged": False, "message": "model is NaN"}, problem)
     assert report["verdict"] == "fail" and [c["name"] for c in report["checks"]] == ["convergence"]

@@ -302,16 +302,19 @@ class Worker:
         claim = running.claim
         result = None if solution is None else solution.to_dict()  # the JSON form, at the storage edge
         if result is not None and problem:
-            result["report"] = self._report(result, problem)
+            result["report"] = self._report(result, problem, solution.static_reference)
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):
             log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
                         self.id, claim.id, status)
 
-    def _report(self, result: dict, problem: dict) -> dict | None:
-        """The trust report, made here so that its static-optimization comparison never runs in the API process."""
+    def _report(self, result: dict, problem: dict, static_reference: dict | None) -> dict | None:
+        """The trust report, made here so that it never runs in the API process.
+
+        A dynamic result brings the static solution it started from, so the report solves nothing.
+        """
         try:
-            return api.trust_report(result, problem)
+            return api.trust_report(result, problem, static_reference=static_reference)
         except Exception:  # noqa: BLE001 - a report failure must not lose the result; the API makes one later
             log.error("worker %s: trust report failed\n%s", self.id, traceback.format_exc())
             return None
