@@ -130,6 +130,16 @@ class HermiteSimpson(Transcription):
         return w
 
 
+def defect_rows(transcription: Transcription, x: Any, xdot: Any, n_start_states: int) -> Any:
+    """vec(defects) and, where the scheme has one, vec(start condition) on the first ``n_start_states``
+    states (SX or MX), in the order of the NLP's constraint vector."""
+    rows = [ca.vec(transcription.defects(x, xdot))]
+    start = transcription.start_condition(x[:n_start_states, :], xdot[:n_start_states, :])
+    if start is not None:
+        rows.append(ca.vec(start))
+    return ca.vertcat(*rows)
+
+
 def lagrange_derivative_matrix(tau: np.ndarray) -> np.ndarray:
     """D[i, j] = d l_j / d tau at tau_i, for the Lagrange basis l_j on the nodes ``tau``."""
     out = np.zeros((len(tau), len(tau)))

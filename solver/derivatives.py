@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .collocation import Transcription
+from .collocation import Transcription, defect_rows
 
 
 @dataclass(frozen=True)
@@ -37,11 +37,7 @@ def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_st
     """A, B with vec(defects) ; vec(start condition) = A vec(z) + B vec(rates) (constant matrices)."""
     z = ca.SX.sym("z", n_rows, n_points)
     rates = ca.SX.sym("r", n_states, n_points)
-    rows = [ca.vec(transcription.defects(z[:n_states, :], rates))]
-    start = transcription.start_condition(z[:n_start_states, :], rates[:n_start_states, :])
-    if start is not None:
-        rows.append(ca.vec(start))
-    defects = ca.vertcat(*rows)
+    defects = defect_rows(transcription, z[:n_states, :], rates, n_start_states)
     a = ca.evalf(ca.jacobian(defects, ca.vec(z)))
     b = ca.evalf(ca.jacobian(defects, ca.vec(rates)))
     return a, b

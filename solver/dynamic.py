@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from . import muscle as mm
-from .collocation import Transcription, make_transcription
+from .collocation import Transcription, defect_rows, make_transcription
 from .derivatives import NlpDerivatives, nlp_derivatives
 from .formulations import Formulation, TiledMuscles, make_formulation
 from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
@@ -165,14 +165,11 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
     z = ca.MX.sym("z", layout.rows, n_points)
     rates, path, inequalities, integrand, force, length, velocity = mapped(z, ca.DM(point_data(inputs, pattern)))
     n_states = rates.size1()
-    defects = ca.vec(transcription.defects(z[:n_states, :], rates))
     # where t0 is no collocation point (Radau) the excitation there would be free: the first activation
     # polynomial's slope must equal the activation dynamics at t0 (the contraction state's rate at t0
-    # is already fixed by the path constraints there)
+    # is already fixed by the path constraints there), so the start condition covers the activations
     m = muscles.size
-    start = transcription.start_condition(z[:m, :], rates[:m, :])
-    if start is not None:
-        defects = ca.vertcat(defects, ca.vec(start))
+    defects = defect_rows(transcription, z[:n_states, :], rates, m)
     constraints = ca.vertcat(defects, ca.vec(path), ca.vec(inequalities))
     n_equalities = defects.numel() + path.numel()
     lbg = np.concatenate([np.zeros(n_equalities), -np.ones(inequalities.numel())])
