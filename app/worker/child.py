@@ -5,8 +5,9 @@ each IPOPT iteration and the job's ``Result`` (or its error). Importing the solv
 interpreter about 0.5 s, so a child that ended its job normally (a result, or a problem error) serves
 the worker's next jobs too, up to ``JOBS_PER_CHILD``; one that was killed, ran out of memory or
 raised is replaced, and the replacement starts at once so it is warm when the next job comes.
-The worker asks a child to stop by a message (the next iteration callback returns True, so a cancel keeps the last iterate) and kills it when it has not returned
-within ``STOP_GRACE_SECONDS`` (problem set-up, a long factorization, native code that hangs).
+The worker asks a child to stop by a message (the next iteration callback returns True, so a
+cancel keeps the last iterate) and kills it when it has not returned within ``STOP_GRACE_SECONDS``
+(problem set-up, a long factorization, native code that hangs).
 ``RLIMIT_AS`` bounds the child's memory; the child dies with its worker (``PR_SET_PDEATHSIG``, which is
 why it is the worker's direct child: a forkserver would outlive a SIGKILLed worker, and its children too).
 """
@@ -20,6 +21,7 @@ import os
 import resource
 import signal
 import time
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any, Callable
 
@@ -105,13 +107,14 @@ def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Call
 
     Raises :class:`Killed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or ``api.ProblemError``.
     """
-    proc, ours = _take_spare()
+    child = _take_spare()
     try:
-        ours.send((problem, method, options, memory_limit))
+        child.conn.send((problem, method, options, memory_limit))
     except (BrokenPipeError, OSError):  # the spare died while idle: start one for this job
-        _discard(proc, ours)
-        proc, ours = _start_child()
-        ours.send((problem, method, options, memory_limit))
+        child.discard()
+        child = _start_child()
+        child.conn.send((problem, method, options, memory_limit))
+    proc, ours = child.proc, child.conn
     log.info("job sent to solve process %d", proc.pid)
     stop_sent_at: float | None = None
     grace = STOP_GRACE_SECONDS
@@ -153,52 +156,56 @@ def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Call
                 proc.join()
                 raise Killed()
     finally:
-        _give_back(proc, ours, healthy)
+        _give_back(child, healthy)
 
 
-_Child = tuple[multiprocessing.process.BaseProcess, Connection]
-_spare: _Child | None = None
-_jobs_served: dict[int, int] = {}
+@dataclass
+class _SolveProcess:
+    """A child, the worker's end of its pipe, and how many jobs it has served."""
+
+    proc: multiprocessing.process.BaseProcess
+    conn: Connection
+    served: int = 0
+
+    def discard(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join()
+        self.conn.close()
 
 
-def _start_child() -> _Child:
+_spare: _SolveProcess | None = None
+
+
+def _start_child() -> _SolveProcess:
     """A new child that imports the solver and waits for jobs."""
     ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
     ours, theirs = ctx.Pipe()
     proc = ctx.Process(target=_child, args=(theirs, os.getpid()), daemon=True, name="mrs-solve")
     proc.start()
     theirs.close()
-    return proc, ours
+    return _SolveProcess(proc, ours)
 
 
-def _discard(proc: multiprocessing.process.BaseProcess, conn: Connection) -> None:
-    _jobs_served.pop(proc.pid or 0, None)
-    if proc.is_alive():
-        proc.kill()
-    proc.join()
-    conn.close()
-
-
-def _take_spare() -> _Child:
+def _take_spare() -> _SolveProcess:
     """The idle child (warm), or a new one."""
     global _spare
     taken, _spare = _spare, None
-    if taken is not None and taken[0].is_alive():
+    if taken is not None and taken.proc.is_alive():
         return taken
     if taken is not None:
-        _discard(*taken)
+        taken.discard()
     return _start_child()
 
 
-def _give_back(proc: multiprocessing.process.BaseProcess, conn: Connection, healthy: bool) -> None:
+def _give_back(child: _SolveProcess, healthy: bool) -> None:
     """Keep a child that ended its job normally for the next one; replace any other at once."""
     global _spare
-    served = _jobs_served.get(proc.pid or 0, 0) + 1
-    if healthy and proc.is_alive() and served < JOBS_PER_CHILD:
-        _jobs_served[proc.pid or 0] = served
-        _spare = (proc, conn)
+    child.served += 1
+    if healthy and child.proc.is_alive() and child.served < JOBS_PER_CHILD:
+        _spare = child
         return
-    _discard(proc, conn)
+    child.discard()
     _spare = _start_child()
 
 
@@ -213,11 +220,10 @@ def stop_spare() -> None:
     """Stop the idle child (the worker calls this when it stops)."""
     global _spare
     if _spare is not None:
-        proc, conn = _spare
-        _spare = None
-        conn.close()  # the child's recv() ends and it returns
-        proc.join(timeout=2.0)
-        _discard(proc, conn)
+        child, _spare = _spare, None
+        child.conn.close()  # the child's recv() ends and it returns
+        child.proc.join(timeout=2.0)
+        child.discard()
 
 
 def _outcome(kind: str, payload: list[Any]) -> api.Result:
