@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
-from .collocation import Transcription, defect_rows
+from .collocation import Transcription
 
 
 @dataclass(frozen=True)
@@ -32,15 +33,34 @@ class NlpDerivatives:
         return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
 
 
+def _to_dm(matrix: sparse.spmatrix) -> ca.DM:
+    """A SciPy sparse matrix as a CasADi DM with the same pattern."""
+    csc = sparse.csc_matrix(matrix)
+    csc.sort_indices()
+    return ca.DM(ca.Sparsity(csc.shape[0], csc.shape[1], csc.indptr.tolist(), csc.indices.tolist()), csc.data)
+
+
 def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_states: int,
                   n_start_states: int) -> tuple[ca.DM, ca.DM]:
-    """A, B with vec(defects) ; vec(start condition) = A vec(z) + B vec(rates) (constant matrices)."""
-    z = ca.SX.sym("z", n_rows, n_points)
-    rates = ca.SX.sym("r", n_states, n_points)
-    defects = defect_rows(transcription, z[:n_states, :], rates, n_start_states)
-    a = ca.evalf(ca.jacobian(defects, ca.vec(z)))
-    b = ca.evalf(ca.jacobian(defects, ca.vec(rates)))
-    return a, b
+    """A, B with vec(defects) ; vec(start condition) = A vec(z) + B vec(rates) (constant matrices).
+
+    Every state row has the same defects, so A and B are Kronecker products of one state's
+    coefficients (from a one-row symbolic transcription) with selectors of the state rows.
+    """
+    x = ca.SX.sym("x", 1, n_points)
+    rate = ca.SX.sym("r", 1, n_points)
+    pick_states = sparse.eye(n_states, n_rows)
+    parts_a, parts_b = [], []
+    for rows, n_selected in ((transcription.defects(x, rate), n_states),
+                             (transcription.start_condition(x, rate), n_start_states)):
+        if rows is None:
+            continue
+        one_a = ca.evalf(ca.jacobian(ca.vec(rows), x)).tocsc()
+        one_b = ca.evalf(ca.jacobian(ca.vec(rows), rate)).tocsc()
+        selector = pick_states.tocsr()[:n_selected]
+        parts_a.append(sparse.kron(one_a, selector))
+        parts_b.append(sparse.kron(one_b, sparse.eye(n_selected, n_states)))
+    return _to_dm(sparse.vstack(parts_a)), _to_dm(sparse.vstack(parts_b))
 
 
 def _block_diagonal(stacked: ca.MX, block: ca.Sparsity, n_points: int) -> ca.MX:

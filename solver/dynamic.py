@@ -309,7 +309,6 @@ def solve_dynamic(data: GaitData, formulation_name: str, settings: dict[str, Any
     started = time.perf_counter()
     settings = {**settings, "method": formulation_name}
     problem = build_problem(data, formulation_name, settings)
-    static_settings = {**settings, "tolerance": 1e-8, "max_wall_time": settings.get("max_wall_time")}
-    static = static_optimization(data, problem.inputs.time, static_settings)
+    static = static_optimization(data, problem.inputs.time, settings, backend="frames")
     outcome = solve_problem(problem, static, on_iteration)
     return make_result(problem, outcome, started, static)

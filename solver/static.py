@@ -19,7 +19,8 @@ from scipy import sparse
 from . import muscle as mm
 from .collocation import trapezoid_weights
 from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
-from .ipopt import solve_nlp
+from .frame_qp import solve_frame_qps
+from .ipopt import IpoptOutcome, solve_nlp
 from .muscle_set import MuscleSet
 from .problem import GaitData
 from .progress import ProgressCallback
@@ -87,19 +88,50 @@ def torque_balance_matrix(inputs: SampledInputs, f_active: np.ndarray, f_passive
 
 
 def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, Any],
-                        on_iteration: ProgressCallback | None = None) -> StaticSolution:
+                        on_iteration: ProgressCallback | None = None, backend: str = "ipopt") -> StaticSolution:
     """Solve static optimization at ``times`` (inside the data window).
 
     Activations are bounded below by ``settings["min_activation"]`` when present (0 otherwise), so
     that a dynamic formulation's guess and pinned a(t0) come from the same feasible set as its own.
+    ``backend`` "ipopt" solves all frames as one NLP (the ``static`` method: progress, time limit);
+    "frames" solves each frame's QP exactly by dual Newton (:mod:`solver.frame_qp`, the dynamic guess).
     """
     started = time.perf_counter()
     muscles = MuscleSet.from_data(data, settings)
     inputs = sample_inputs(data, times)
     f_active, f_passive, lm, vm = rigid_force_components(muscles, inputs)
-    n_times, n_muscles, n_dofs = len(times), muscles.size, data.n_dofs
     scale = torque_scale(data)
+    solve = _solve_frames if backend == "frames" else _solve_stacked_nlp
+    act, reserves, outcome = solve(inputs, f_active, f_passive, scale, settings, on_iteration)
+    weights = trapezoid_weights(times)
+    objective = float(np.dot(weights, np.sum(act ** 2, axis=1)
+                             + settings["reserve_weight"] * np.sum(reserves ** 2, axis=1)))
+    return StaticSolution(
+        inputs=inputs,
+        activations=act,
+        reserves=reserves * settings["reserve_scale"],
+        tendon_forces=act * f_active + f_passive,
+        passive_forces=f_passive,
+        norm_fiber_lengths=lm,
+        norm_fiber_velocities=vm,
+        objective=objective,
+        status=outcome.status,
+        ipopt_status=outcome.ipopt_status,
+        message=outcome.message,
+        iterations=outcome.iterations,
+        solve_seconds=outcome.solve_seconds,
+        build_seconds=time.perf_counter() - started - outcome.solve_seconds,
+        n_variables=act.size + reserves.size,
+        n_constraints=reserves.size,
+    )
 
+
+def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
+                       settings: dict[str, Any], on_iteration: ProgressCallback | None
+                       ) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
+    """All frames as one block-diagonal NLP for IPOPT: ([K, M] activations, [K, D] scaled reserves, outcome)."""
+    times = inputs.time
+    n_times, n_dofs, n_muscles = inputs.moment_arms.shape
     rows_per_point = n_muscles + n_dofs
     z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
     matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings["reserve_scale"])
@@ -119,25 +151,30 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
                         ubx.ravel(order="F"), zero, zero, settings, on_iteration, objective_scale=mean_h,
                         ipopt_extra={"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
     solution = outcome.x.reshape((rows_per_point, n_times), order="F")
-    act, res = solution[:n_muscles].T, solution[n_muscles:].T * settings["reserve_scale"]
-    return StaticSolution(
-        inputs=inputs,
-        activations=act,
-        reserves=res,
-        tendon_forces=act * f_active + f_passive,
-        passive_forces=f_passive,
-        norm_fiber_lengths=lm,
-        norm_fiber_velocities=vm,
-        objective=outcome.f * mean_h,
-        status=outcome.status,
-        ipopt_status=outcome.ipopt_status,
-        message=outcome.message,
-        iterations=outcome.iterations,
-        solve_seconds=outcome.solve_seconds,
-        build_seconds=time.perf_counter() - started - outcome.solve_seconds,
-        n_variables=int(z.numel()),
-        n_constraints=int(g.numel()),
-    )
+    return solution[:n_muscles].T, solution[n_muscles:].T, outcome
+
+
+def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
+                  settings: dict[str, Any], on_iteration: ProgressCallback | None
+                  ) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
+    """Each frame's QP exactly (dual Newton), with an outcome in the stacked NLP's terms."""
+    started = time.perf_counter()
+    arms = inputs.moment_arms * f_active[:, None, :] / scale[None, :, None]
+    rhs = (inputs.joint_torques - np.einsum("kdm,km->kd", inputs.moment_arms, f_passive)) / scale[None, :]
+    solution = solve_frame_qps(arms, settings["reserve_scale"] / scale, rhs, settings["reserve_weight"],
+                               float(settings.get("min_activation", 0.0)))
+    if solution.converged:
+        status, word, message = SolveStatus.CONVERGED, "Solve_Succeeded", f"converged in {solution.iterations} iterations"
+    elif np.isfinite(solution.max_residual):
+        status, word = SolveStatus.NOT_CONVERGED, "Maximum_Iterations_Exceeded"
+        message = f"the frame QPs did not converge (torque residual {solution.max_residual:.1e})"
+    else:
+        status, word = SolveStatus.ERROR, "Invalid_Number_Detected"
+        message = "the model evaluated to NaN or Inf; the input is probably implausible (units, muscle parameters)"
+    outcome = IpoptOutcome(x=np.empty(0), f=float("nan"), status=status, ipopt_status=word,
+                           iterations=solution.iterations, solve_seconds=time.perf_counter() - started,
+                           build_seconds=0.0, message=message)
+    return solution.activations, solution.reserves, outcome
 
 
 def solve_static(data: GaitData, settings: dict[str, Any], on_iteration: ProgressCallback | None = None) -> Result:
