@@ -88,6 +88,9 @@ def ipopt_options(settings: Mapping[str, Any], extra: Mapping[str, Any] | None =
         "mu_strategy": "adaptive",
         "nlp_scaling_method": "gradient-based",
         "mumps_mem_percent": 5,  # MUMPS' default 1000% over-allocates (and zeroes) memory every factorization
+        # no maximum-weight matching before the ordering: on the dynamic NLPs' KKT systems it only
+        # costs time (IPOPT time -8 to -10% on 43 muscles, iterations and objectives unchanged)
+        "mumps_permuting_scaling": 0,
     }
     if settings.get("max_wall_time") is not None:
         opts["max_wall_time"] = float(settings["max_wall_time"])
