@@ -81,8 +81,8 @@ def nlp_derivatives(point: ca.Function, point_data: np.ndarray, transcription: T
     rates, path, inequalities, integrand = point(w, p)[:4]
     n_states, n_path, n_ineq = rates.numel(), path.numel(), inequalities.numel()
     blocks = [ca.jacobian(rates, w), ca.jacobian(path, w), ca.jacobian(inequalities, w)]
-    first = ca.Function("point_first", [w, p],
-                        [rates, path, inequalities, integrand, ca.gradient(integrand, w), *blocks])
+    cost = ca.Function("point_cost", [w, p], [integrand, ca.gradient(integrand, w)])
+    first = ca.Function("point_first", [w, p], [rates, path, inequalities, *blocks])
     mu = [ca.SX.sym("mu_rates", n_states), ca.SX.sym("mu_path", n_path), ca.SX.sym("mu_ineq", n_ineq),
           ca.SX.sym("mu_f")]
     lagrangian = mu[3] * integrand + ca.dot(mu[0], rates) + ca.dot(mu[1], path) + ca.dot(mu[2], inequalities)
@@ -96,7 +96,8 @@ def nlp_derivatives(point: ca.Function, point_data: np.ndarray, transcription: T
     data = ca.DM(point_data)
     quad = ca.DM(np.asarray(weights, dtype=float).reshape(1, -1) / objective_scale)
 
-    r, g_path, g_ineq, integrand_row, grad, j_rates, j_path, j_ineq = first.map(n_points)(z, data)
+    integrand_row, grad = cost.map(n_points)(z, data)
+    r, g_path, g_ineq, j_rates, j_path, j_ineq = first.map(n_points)(z, data)
     f = ca.mtimes(integrand_row, quad.T)
     grad_f = ca.Function("grad_f", [x, empty], [f, ca.vec(grad * ca.repmat(quad, n_rows, 1))],
                          ["x", "p"], ["f", "grad_f_x"])

@@ -141,6 +141,13 @@ def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout
                        ["w", "p"], ["rates", "path", "inequalities", "integrand", "force", "length", "velocity"])
 
 
+def _subset(point: ca.Function, outputs: list[str]) -> ca.Function:
+    """The point function restricted to some outputs; the SX graph keeps only what they need."""
+    w, p = ca.SX.sym("w", point.size1_in(0)), ca.SX.sym("p", point.size1_in(1))
+    values = point.call({"w": w, "p": p})
+    return ca.Function(f"point_{'_'.join(outputs)}", [w, p], [values[name] for name in outputs], ["w", "p"], outputs)
+
+
 def point_data(inputs: SampledInputs, pattern: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """The p columns of the point function: [lMT; vMT; nonzero r; tau] per point ([rows, K])."""
     arms = inputs.moment_arms[:, pattern[0], pattern[1]]  # [K, P]
@@ -160,10 +167,13 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
                     formulation.has_state and formulation.implicit)
     pattern = _moment_arm_pattern(data)
     point = _point_function(formulation, muscles, layout, settings, pattern, torque_scale(data))
-    mapped = point.map(n_points)
 
     z = ca.MX.sym("z", layout.rows, n_points)
-    rates, path, inequalities, integrand, force, length, velocity = mapped(z, ca.DM(point_data(inputs, pattern)))
+    data_columns = ca.DM(point_data(inputs, pattern))
+    # one mapped function per use, each computing only its outputs: IPOPT evaluates f and g apart
+    rates, path, inequalities = _subset(point, ["rates", "path", "inequalities"]).map(n_points)(z, data_columns)
+    integrand = _subset(point, ["integrand"]).map(n_points)(z, data_columns)
+    force, length, velocity = _subset(point, ["force", "length", "velocity"]).map(n_points)(z, data_columns)
     n_states = rates.size1()
     # where t0 is no collocation point (Radau) the excitation there would be free: the first activation
     # polynomial's slope must equal the activation dynamics at t0 (the contraction state's rate at t0
