@@ -46,8 +46,10 @@ def _dispatch(data: GaitData, method: str, settings: dict[str, Any],
         return solve_static(data, settings, on_iteration)
     if method in DYNAMIC_FORMULATIONS:
         from .dynamic import solve_dynamic
+        from .groups import solve_by_groups
 
-        return solve_dynamic(data, method, settings, on_iteration)
+        return solve_by_groups(data, settings, lambda part, part_settings, callback:
+                               solve_dynamic(part, method, part_settings, callback), on_iteration)
     from .planar_leg import solve
 
     return solve(data, settings, on_iteration)

@@ -1,0 +1,104 @@
+"""Independent groups (both legs) solved apart give the whole problem's optimum, merged in its order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from solver import api
+from solver.groups import independent_groups
+from solver.problem import GaitData
+from solver.synthetic import make_problem
+
+OPTIONS = {"mesh_intervals": 30, "tolerance": 1e-8}
+
+
+def two_legs(n_frames: int = 41) -> dict:
+    """Two synthetic legs (different activation patterns) in one problem, the left one's names suffixed,
+    with the left leg's muscles listed first so that the merge has to restore an interleaved order."""
+    right, left = make_problem(n_frames=n_frames, seed=0), make_problem(n_frames=n_frames, seed=1)
+    problem = dict(right)
+    problem["dofs"] = [f"{d}_r" for d in right["dofs"]] + [f"{d}_l" for d in left["dofs"]]
+    muscles_l = [{**m, "name": m["name"] + "_l"} for m in left["muscles"]]
+    problem["muscles"] = muscles_l + right["muscles"]
+    problem["joint_torques"] = np.hstack([right["joint_torques"], left["joint_torques"]]).tolist()
+    problem["muscle_tendon_lengths"] = np.hstack([left["muscle_tendon_lengths"],
+                                                  right["muscle_tendon_lengths"]]).tolist()
+    arms_r, arms_l = np.array(right["moment_arms"]), np.array(left["moment_arms"])
+    n, d, m = arms_r.shape
+    arms = np.zeros((n, 2 * d, 2 * m))
+    arms[:, :d, m:] = arms_r
+    arms[:, d:, :m] = arms_l
+    problem["moment_arms"] = arms.tolist()
+    for key in ("joint_angles", "joint_velocities", "joint_accelerations"):
+        problem.pop(key, None)
+    return problem
+
+
+@pytest.fixture(scope="module")
+def problem() -> dict:
+    return two_legs()
+
+
+@pytest.fixture(scope="module")
+def split(problem) -> api.Result:
+    return api.solve(problem, "tendon-force-implicit", OPTIONS)
+
+
+@pytest.fixture(scope="module")
+def whole(problem) -> api.Result:
+    return api.solve(problem, "tendon-force-implicit", {**OPTIONS, "split_independent_groups": False})
+
+
+def test_the_legs_are_found_as_two_groups_and_a_single_leg_stays_whole(problem):
+    groups = independent_groups(GaitData.from_dict(problem))
+    assert [list(g.dofs) for g in groups] == [[0, 1], [2, 3]]
+    assert [list(g.muscles) for g in groups] == [list(range(6, 12)), list(range(6))]
+    assert len(independent_groups(GaitData.from_dict(make_problem()))) == 1
+
+
+def test_a_muscle_crossing_no_dof_keeps_the_problem_whole(problem):
+    arms = np.array(problem["moment_arms"])
+    arms[:, :, 0] = 0.0
+    assert len(independent_groups(GaitData.from_dict({**problem, "moment_arms": arms.tolist()}))) == 1
+
+
+def test_groups_solved_apart_reach_the_whole_problems_optimum(split, whole):
+    assert split.converged and whole.converged
+    assert split.stats.extra["group_iterations"] and len(split.stats.extra["group_iterations"]) == 2
+    assert "group_iterations" not in whole.stats.extra
+    assert split.objective == pytest.approx(whole.objective, rel=1e-6)
+    assert split.muscles == whole.muscles and split.dofs == whole.dofs
+    for name in ("activations", "excitations", "tendon_forces", "fiber_lengths", "reserve_torques"):
+        a, b = np.asarray(getattr(split, name)), np.asarray(getattr(whole, name))
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, atol=2e-4 * max(1.0, np.max(np.abs(b))), err_msg=name)
+
+
+def test_merged_result_holds_the_torque_balance_of_the_whole_problem(split, problem):
+    # against the input's own moment arms at the result's points: the merge put every column in place
+    arms = np.array(problem["moment_arms"])
+    times = np.array(problem["time"])
+    arms_at = np.stack([np.stack([np.interp(split.time, times, arms[:, d, m]) for m in range(arms.shape[2])], axis=1)
+                        for d in range(arms.shape[1])], axis=1)
+    torque = np.einsum("kdm,km->kd", arms_at, np.asarray(split.tendon_forces)) + np.asarray(split.reserve_torques)
+    np.testing.assert_allclose(torque, np.asarray(split.muscle_torques) + np.asarray(split.reserve_torques),
+                               atol=5e-2 * np.max(np.abs(torque)))
+    assert split.stats.max_torque_error < 1e-6
+    share = split.stats.extra["passive_share"]
+    assert len(share) == len(split.muscles) and all(0.0 <= s <= 1.0 for s in share)
+    reference = split.static_reference
+    assert reference["muscles"] == split.muscles and np.asarray(reference["tendon_forces"]).shape == (
+        len(split.time), len(split.muscles))
+
+
+def test_progress_runs_on_across_the_groups_and_a_stop_in_the_first_ends_the_run(problem):
+    seen = []
+    result = api.solve(problem, "tendon-force-implicit", OPTIONS, on_iteration=lambda info: seen.append(info))
+    numbers = [i.iteration for i in seen]
+    assert numbers == sorted(numbers) and numbers[-1] >= result.stats.iterations - 1
+    stopped = api.solve(problem, "tendon-force-implicit", OPTIONS, on_iteration=lambda info: info.iteration >= 3)
+    assert stopped.status.value == "stopped"
+    assert "not solved" in stopped.message
+    second = [stopped.muscles.index(m) for m in stopped.muscles if m.endswith("_l")]
+    assert np.all(np.isnan(np.asarray(stopped.activations)[:, second]))
