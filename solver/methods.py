@@ -6,6 +6,7 @@ from typing import Any, Mapping
 
 import dataclasses
 
+from .groups import solve_by_groups  # at import time: a solve under a memory limit cannot map new libraries
 from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_method, check_options
 from .plausibility import check_plausibility
 from .problem import GaitData
@@ -46,7 +47,6 @@ def _dispatch(data: GaitData, method: str, settings: dict[str, Any],
         return solve_static(data, settings, on_iteration)
     if method in DYNAMIC_FORMULATIONS:
         from .dynamic import solve_dynamic
-        from .groups import solve_by_groups
 
         return solve_by_groups(data, settings, lambda part, part_settings, callback:
                                solve_dynamic(part, method, part_settings, callback), on_iteration)

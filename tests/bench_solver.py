@@ -7,7 +7,8 @@ torque-balance error.
 Table 1, datasets as rows (9, 18, 43 and 86 muscles): method, mesh intervals, total (build + solve)
 seconds, IPOPT seconds, iterations, seconds per iteration, objective and status, at the defaults
 with ``passive_fiber_forces: false`` on the gait2392 files (their generic passive forces need
-large reserves otherwise). Table 2: 50 to 800 intervals at 43 muscles. Then the fitted exponents
+large reserves otherwise); on the both-legs files the legs are solved apart (``split_independent_groups``)
+and the iterations are their sum. Table 2: 50 to 800 intervals at 43 muscles. Then the fitted exponents
 of time against muscles and against intervals (log-log least squares). Reads ../shared/data.
 """
 
