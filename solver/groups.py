@@ -4,8 +4,8 @@ Dofs and muscles form a bipartite graph (a muscle joins the dofs it crosses). Wh
 several connected components, as with both legs of a gait model, the dynamic NLP is separable:
 its cost is a sum over the groups and no constraint couples two of them. Solving the groups apart
 gives the same optimum (each group's NLP is exactly its block of the whole one), with fewer IPOPT
-iterations than the whole and sparse factorizations of half the size (gait2392 both legs: 31
-iterations for the whole, 26 and 31 for the legs; 19.2 s against 16.0 s in all).
+iterations than the whole and sparse factorizations of half the size (gait2392 both legs,
+tendon-force-implicit: 31 iterations and 18.5 s for the whole, 26 + 31 iterations and 15.0-15.5 s apart).
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ def independent_groups(data: GaitData) -> list[Group]:
     whole = [Group(np.arange(n_dofs), np.arange(data.n_muscles))]
     groups = [Group(np.flatnonzero(labels[:n_dofs] == c), np.flatnonzero(labels[n_dofs:] == c))
               for c in dict.fromkeys(labels[:n_dofs])]
-    if len(groups) < 2 or sum(len(g.muscles) for g in groups) != data.n_muscles:
+    if (len(groups) < 2 or sum(len(g.muscles) for g in groups) != data.n_muscles
+            or any(len(g.muscles) == 0 for g in groups)):
         return whole
     return groups
 

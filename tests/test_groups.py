@@ -63,6 +63,17 @@ def test_a_muscle_crossing_no_dof_keeps_the_problem_whole(problem):
     assert len(independent_groups(GaitData.from_dict({**problem, "moment_arms": arms.tolist()}))) == 1
 
 
+def test_a_dof_no_muscle_crosses_keeps_the_problem_whole(problem):
+    arms = np.array(problem["moment_arms"])
+    arms = np.concatenate([arms, np.zeros_like(arms[:, :1, :])], axis=1)  # a dof left to its reserve
+    torques = np.hstack([np.array(problem["joint_torques"]), np.zeros((arms.shape[0], 1))])
+    extended = {**problem, "dofs": [*problem["dofs"], "lumbar_extension"], "moment_arms": arms.tolist(),
+                "joint_torques": torques.tolist()}
+    data = GaitData.from_dict(extended)
+    assert data.crossing_pattern().any(axis=0).all()  # every muscle still crosses a dof
+    assert len(independent_groups(data)) == 1
+
+
 def test_groups_solved_apart_reach_the_whole_problems_optimum(split, whole):
     assert split.converged and whole.converged
     assert split.stats.extra["group_iterations"] and len(split.stats.extra["group_iterations"]) == 2
