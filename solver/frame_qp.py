@@ -94,6 +94,12 @@ def solve_frame_qps(arms: np.ndarray, reserve_coefficients: np.ndarray, rhs: np.
     """
     n_frames, n_dofs, _ = arms.shape
     s = np.asarray(reserve_coefficients, dtype=float)
+    if reserve_weight <= 0.0:  # free reserves take every torque; the muscles rest at their lower bound
+        a = np.full((n_frames, arms.shape[2]), max(lower, 0.0))
+        r = (rhs - np.einsum("kdm,km->kd", arms, a)) / s
+        finite = bool(np.all(np.isfinite(r)))
+        return FrameQpSolution(activations=a, reserves=r, iterations=0, converged=finite,
+                               max_residual=0.0 if finite else float("nan"))
     lam = np.zeros((n_frames, n_dofs))
     _, residual, a, r, free = _dual_value(arms, s, reserve_weight, lower, rhs, lam)
     limit = tolerance * np.maximum(1.0, np.max(np.abs(rhs), axis=1))

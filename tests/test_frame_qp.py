@@ -47,6 +47,15 @@ def test_saturated_muscles_leave_the_rest_to_the_reserves_exactly():
     np.testing.assert_allclose(sol.reserves, (rhs - arms.sum(axis=2)) / s, rtol=1e-12)
 
 
+def test_unpenalized_reserves_take_every_torque():
+    arms, s, rhs = _random_frames(6)
+    sol = solve_frame_qps(arms, s, rhs, 0.0, lower=0.01)
+    assert sol.converged
+    np.testing.assert_allclose(sol.activations, 0.01)
+    residual = rhs - np.einsum("kdm,km->kd", arms, sol.activations) - s * sol.reserves
+    assert np.max(np.abs(residual)) < 1e-12
+
+
 def test_nan_input_is_reported_not_converged():
     arms, s, rhs = _random_frames(5)
     rhs[3, 1] = np.nan
