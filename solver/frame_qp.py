@@ -8,7 +8,7 @@ with D torque rows (D = 3 to 6), M muscles and unbounded reserves R. Its dual ha
 for multipliers lambda the minimizing point is a(lambda) = clip(A^T lambda / 2, lo, 1) and
 R(lambda) = s * lambda / (2 rho), and the concave dual q(lambda) has the residual b - A a - s R as its
 gradient and -(A_F A_F^T / 2 + diag(s^2 / (2 rho))) as its (generalized) Hessian, F the muscles off
-their bounds. Newton steps on q with a backtracking line search find the active set in a few
+their bounds. Newton steps on q with an exact line search find the active set in a few
 iterations and then solve the KKT conditions to rounding error. Vectorized over frames, this takes
 milliseconds where IPOPT on the stacked NLP takes about a second at 43 muscles and 401 points; the
 dynamic methods use it for their initial guess, and a test checks it against IPOPT's static method.
@@ -40,19 +40,17 @@ def _primal(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, lam: np.ndar
     return a, s * lam / (2.0 * rho), free
 
 
-def _dual_value(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndarray,
-                lam: np.ndarray) -> tuple[np.ndarray, ...]:
-    """q(lam) per frame, the residual b - A a - s R (q's gradient) and the primal point."""
+def _residual(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndarray,
+              lam: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The torque residual b - A a - s R at the primal point of lam (q's gradient), and that point."""
     a, r, free = _primal(arms, s, rho, lo, lam)
-    residual = b - np.einsum("kdm,km->kd", arms, a) - s * r
-    value = np.sum(a ** 2, axis=1) + rho * np.sum(r ** 2, axis=1) + np.sum(lam * residual, axis=1)
-    return value, residual, a, r, free
+    return b - np.einsum("kdm,km->kd", arms, a) - s * r, a, r, free
 
 
 def _slope(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndarray, lam: np.ndarray,
            step: np.ndarray, t: np.ndarray) -> np.ndarray:
     """d/dt q(lam + t step) per frame: step . residual, monotone non-increasing in t (q is concave)."""
-    return np.sum(step * _dual_value(arms, s, rho, lo, b, lam + t[:, None] * step)[1], axis=1)
+    return np.sum(step * _residual(arms, s, rho, lo, b, lam + t[:, None] * step)[0], axis=1)
 
 
 def _exact_step(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndarray, lam: np.ndarray,
@@ -101,7 +99,7 @@ def solve_frame_qps(arms: np.ndarray, reserve_coefficients: np.ndarray, rhs: np.
         return FrameQpSolution(activations=a, reserves=r, iterations=0, converged=finite,
                                max_residual=0.0 if finite else float("nan"))
     lam = np.zeros((n_frames, n_dofs))
-    _, residual, a, r, free = _dual_value(arms, s, reserve_weight, lower, rhs, lam)
+    residual, a, r, free = _residual(arms, s, reserve_weight, lower, rhs, lam)
     limit = tolerance * np.maximum(1.0, np.max(np.abs(rhs), axis=1))
     diagonal = np.diag(s ** 2 / (2.0 * reserve_weight))
     iterations = 0
@@ -115,7 +113,7 @@ def solve_frame_qps(arms: np.ndarray, reserve_coefficients: np.ndarray, rhs: np.
         step = np.linalg.solve(hessian, residual[..., None])[..., 0] * active[:, None]
         t = _exact_step(arms, s, reserve_weight, lower, rhs, lam, step)
         lam = lam + t[:, None] * step
-        _, residual, a, r, free = _dual_value(arms, s, reserve_weight, lower, rhs, lam)
+        residual, a, r, free = _residual(arms, s, reserve_weight, lower, rhs, lam)
     relative = np.abs(residual) / limit[:, None] * tolerance
     converged = bool(np.all(np.isfinite(residual)) and np.all(np.max(np.abs(residual), axis=1) <= limit))
     return FrameQpSolution(activations=a, reserves=r, iterations=iterations, converged=converged,

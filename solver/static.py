@@ -66,25 +66,33 @@ def passive_share(passive_forces: np.ndarray, tendon_forces: np.ndarray) -> list
     return (np.sum(np.abs(passive_forces), axis=0) / np.maximum(total, 1e-12)).tolist()
 
 
+def frame_torque_balance(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray,
+                         scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each frame's scaled torque balance A_k a_k + (s_R / scale) R_k = b_k: A [K, D, M] and b [K, D].
+
+    A_kdm = r_kdm F_act,km / scale_d and b_kd = (tau_kd - sum_m r_kdm F_pas,km) / scale_d.
+    """
+    arms = inputs.moment_arms * f_active[:, None, :] / scale[None, :, None]
+    rhs = (inputs.joint_torques - np.einsum("kdm,km->kd", inputs.moment_arms, f_passive)) / scale[None, :]
+    return arms, rhs
+
+
 def torque_balance_matrix(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
                           reserve_scale: float) -> tuple[sparse.csc_matrix, np.ndarray]:
-    """The torque balance as A z = b for the node-major z = [a_k; R_k]_k, one row per (frame, dof).
+    """The frames' torque balances as one A z = b for the node-major z = [a_k; R_k]_k, a row per (frame, dof).
 
-    Row (k, d): (sum_m r_kdm F_act,km a_km + s_R R_kd) / scale_d = (tau_kd - sum_m r_kdm F_pas,km) / scale_d.
     Moment arms that are zero stay out of the sparsity pattern.
     """
     n_times, n_dofs, n_muscles = inputs.moment_arms.shape
+    arms, rhs = frame_torque_balance(inputs, f_active, f_passive, scale)
     per_point = n_muscles + n_dofs
     k, d, m = np.nonzero(inputs.moment_arms)
     rows = np.concatenate([k * n_dofs + d, np.arange(n_times * n_dofs)])
     kk, dd = np.divmod(np.arange(n_times * n_dofs), n_dofs)
     cols = np.concatenate([k * per_point + m, kk * per_point + n_muscles + dd])
-    values = np.concatenate([inputs.moment_arms[k, d, m] * f_active[k, m] / scale[d],
-                             np.full(n_times * n_dofs, reserve_scale) / scale[dd]])
+    values = np.concatenate([arms[k, d, m], np.full(n_times * n_dofs, reserve_scale) / scale[dd]])
     matrix = sparse.csc_matrix((values, (rows, cols)), shape=(n_times * n_dofs, n_times * per_point))
-    passive_torque = np.einsum("kdm,km->kd", inputs.moment_arms, f_passive)
-    rhs = ((inputs.joint_torques - passive_torque) / scale[None, :]).ravel()
-    return matrix, rhs
+    return matrix, rhs.ravel()
 
 
 def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, Any],
@@ -159,8 +167,7 @@ def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.nda
                   ) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
     """Each frame's QP exactly (dual Newton), with an outcome in the stacked NLP's terms."""
     started = time.perf_counter()
-    arms = inputs.moment_arms * f_active[:, None, :] / scale[None, :, None]
-    rhs = (inputs.joint_torques - np.einsum("kdm,km->kd", inputs.moment_arms, f_passive)) / scale[None, :]
+    arms, rhs = frame_torque_balance(inputs, f_active, f_passive, scale)
     solution = solve_frame_qps(arms, settings["reserve_scale"] / scale, rhs, settings["reserve_weight"],
                                float(settings.get("min_activation", 0.0)))
     if solution.converged:
