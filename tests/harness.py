@@ -84,7 +84,9 @@ class _Process:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
     def __enter__(self) -> "_Process":
-        return self.start()
+        # ``with X(...).start() as x`` has started it already: a second start would leave the first
+        # process running after the block (its port taken, nobody to stop it)
+        return self if self.proc is not None else self.start()
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()
