@@ -255,19 +255,24 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
     return solve_nlp(problem.z, problem.objective / problem.objective_scale, problem.constraints,
                      guess.ravel(order="F"), lower.ravel(order="F"), upper.ravel(order="F"), problem.lbg, problem.ubg,
                      problem.settings, on_iteration, objective_scale=problem.objective_scale,
-                     ipopt_extra=barrier_options(problem.settings["initial_guess"]),
+                     ipopt_extra=start_options(problem.settings["initial_guess"]),
                      nlpsol_extra=problem.derivatives.options())
 
 
-def barrier_options(initial_guess: str) -> dict[str, Any]:
-    """IPOPT's barrier strategy for a starting point.
+def start_options(initial_guess: str) -> dict[str, Any]:
+    """IPOPT's barrier strategy and step refinement for a starting point.
 
     From the static-optimization guess, which is close to the optimum, a small fixed barrier
     (monotone, mu_init 1e-3) halves the iterations of most formulations on the walking data; from the
     constant guess the adaptive strategy is far more robust (monotone needs 250-900 iterations there).
+    From the static guess the steps are also refined only when IPOPT's residual test asks for it
+    (``min_refinement_steps`` 0): one MUMPS back-solve less per iteration, 53 -> 32 solves and IPOPT
+    time -7% on 43 muscles, with the same iterations and objectives for all four formulations. From
+    the constant guess the default single refinement stays: without it fiber-length-explicit needs
+    113 instead of 92 iterations on gait2392.
     """
     if initial_guess == "static":
-        return {"mu_strategy": "monotone", "mu_init": 1e-3}
+        return {"mu_strategy": "monotone", "mu_init": 1e-3, "min_refinement_steps": 0}
     return {"mu_strategy": "adaptive"}
 
 
