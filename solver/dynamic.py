@@ -169,7 +169,8 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
     point = _point_function(formulation, muscles, layout, settings, pattern, torque_scale(data))
 
     z = ca.MX.sym("z", layout.rows, n_points)
-    data_columns = ca.DM(point_data(inputs, pattern))
+    columns = point_data(inputs, pattern)
+    data_columns = ca.DM(columns)
     # one mapped function per use, each computing only its outputs: IPOPT evaluates f and g apart
     rates, path, inequalities = _subset(point, ["rates", "path", "inequalities"]).map(n_points)(z, data_columns)
     integrand = _subset(point, ["integrand"]).map(n_points)(z, data_columns)
@@ -184,11 +185,11 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
     n_equalities = defects.numel() + path.numel()
     lbg = np.concatenate([np.zeros(n_equalities), -np.ones(inequalities.numel())])
     ubg = np.concatenate([np.zeros(n_equalities), np.ones(inequalities.numel())])
-    objective = ca.mtimes(integrand, ca.DM(transcription.quadrature_weights()))
+    weights = transcription.quadrature_weights()
+    objective = ca.mtimes(integrand, ca.DM(weights))
     outputs = ca.Function("outputs", [ca.vec(z)], [force, length, velocity])
     scale = float(np.mean(transcription.h))
-    derivatives = nlp_derivatives(point, point_data(inputs, pattern), transcription, layout.rows, m,
-                                  transcription.quadrature_weights(), scale)
+    derivatives = nlp_derivatives(point, columns, transcription, layout.rows, m, weights, scale)
     return DynamicProblem(data, formulation, transcription, inputs, muscles, layout, settings, ca.vec(z),
                           objective, constraints, lbg, ubg, outputs, scale, derivatives)
 

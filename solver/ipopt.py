@@ -33,6 +33,10 @@ IPOPT_STATUS: dict[str, SolveStatus] = {
 }
 
 
+#: The likely cause named whenever a solve meets NaN or Inf.
+IMPLAUSIBLE_INPUT = "the input is probably implausible (units, muscle parameters)"
+
+
 def status_from_ipopt(return_status: str) -> SolveStatus:
     """The result status for one of IPOPT's return statuses."""
     return IPOPT_STATUS.get(return_status, SolveStatus.ERROR)
@@ -127,7 +131,6 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     message = describe(status, ipopt_status, iterations)
     if not (np.all(np.isfinite(x_opt)) and np.isfinite(f_opt)):
         status = SolveStatus.ERROR
-        message = (f"the model evaluated to NaN or Inf (IPOPT: {ipopt_status}, {iterations} iterations); "
-                   "the input is probably implausible (units, muscle parameters)")
+        message = f"the model evaluated to NaN or Inf (IPOPT: {ipopt_status}, {iterations} iterations); {IMPLAUSIBLE_INPUT}"
     return IpoptOutcome(x=x_opt, f=f_opt, status=status, ipopt_status=ipopt_status, iterations=iterations,
                         solve_seconds=solve_seconds, build_seconds=build_seconds, message=message)

@@ -20,7 +20,7 @@ from . import muscle as mm
 from .collocation import trapezoid_weights
 from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from .frame_qp import solve_frame_qps
-from .ipopt import IpoptOutcome, solve_nlp
+from .ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
 from .muscle_set import MuscleSet
 from .problem import GaitData
 from .progress import ProgressCallback
@@ -177,7 +177,7 @@ def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.nda
         message = f"the frame QPs did not converge (torque residual {solution.max_residual:.1e})"
     else:
         status, word = SolveStatus.ERROR, "Invalid_Number_Detected"
-        message = "the model evaluated to NaN or Inf; the input is probably implausible (units, muscle parameters)"
+        message = f"the model evaluated to NaN or Inf; {IMPLAUSIBLE_INPUT}"
     outcome = IpoptOutcome(x=np.empty(0), f=float("nan"), status=status, ipopt_status=word,
                            iterations=solution.iterations, solve_seconds=time.perf_counter() - started,
                            build_seconds=0.0, message=message)
