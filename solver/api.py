@@ -107,6 +107,8 @@ def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_
     """
     torques, static = report_inputs(result, problem, compare_static, static_reference)
     return build_report(result, problem, torques, static)
+
+
 def estimate_size(data: GaitData, method: str, settings: Mapping[str, Any]) -> int:
     """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
     from .size import estimate_size as size

@@ -13,6 +13,8 @@ from typing import Any, Callable
 
 import httpx
 
+from solver import api
+
 #: Short leases and quick polling so failure tests finish in seconds.
 FAST_ENV = {
     "MRS_LEASE_SECONDS": "2.0",
@@ -22,6 +24,13 @@ FAST_ENV = {
     "MRS_PROGRESS_SECONDS": "0.2",
     "MRS_SHUTDOWN_GRACE_SECONDS": "1.0",
 }
+
+
+#: A job that runs for about 20 s (124 IPOPT iterations of ~0.15 s on 2 cores, first one after ~0.7 s), so a
+#: cancel sent once it shows progress always lands before it converges. Solves got faster over 2026 and
+#: a few-second job once converged before a cancel reached it; this one is far from that edge.
+CANCELLABLE_JOB = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-explicit",
+                   "options": {"mesh_intervals": 2400, "transcription": "trapezoidal", "initial_guess": "constant"}}
 
 
 def free_port() -> int:

@@ -11,7 +11,7 @@ from typing import Iterator
 import pytest
 
 from solver import api
-from tests.harness import ServiceProcess, wait_for
+from tests.harness import CANCELLABLE_JOB, ServiceProcess, wait_for
 from tests.shared_data import shared_path
 
 CHROMIUM = "/usr/bin/chromium"
@@ -119,8 +119,7 @@ def problem_names(problem: dict) -> set[str]:
 def test_a_running_job_shows_live_progress_and_is_cancelled_from_its_page(
         service: ServiceProcess, page: "sync_api.Page", tmp_path: Path) -> None:
     with service.client() as client:
-        job = client.post("/jobs", json={"problem": api.example(), "method": "tendon-force-implicit",
-                                         "options": {"mesh_intervals": 1500, "initial_guess": "constant"}}).json()
+        job = client.post("/jobs", json=CANCELLABLE_JOB).json()
     page.goto(f"{service.url}/ui/jobs/{job['id']}")
     page.wait_for_function("Number(document.getElementById('progress-plot').dataset.drawn) >= 2", timeout=120_000)
     assert int(page.inner_text("#iteration")) >= 1

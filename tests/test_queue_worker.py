@@ -16,16 +16,16 @@ from app.config import Settings
 from app.store.db import make_engine
 from app.store.models import FINISHED, JobStatus
 from app.store.queue import Queue
-from harness import WorkerProcess, wait_for
+from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
 from solver import api
 
 pytestmark = pytest.mark.slow
 
 SMALL = api.example(n_frames=21, muscles=3)
-#: A dynamic solve of a few seconds (about 5 s on 2 cores in 2026-12; about a third before IPOPT's first
-#: iteration), long enough to be caught running, cancelled, killed or timed out.
+#: A dynamic solve of a few seconds (about 2.5 s and 20 iterations on 2 cores in 2026-12, the first one after
+#: ~0.7 s), long enough to be caught running, killed or timed out; cancels use the longer CANCELLABLE_JOB.
 MEDIUM = api.example(n_frames=401, muscles=6)
-MEDIUM_OPTIONS = {"mesh_intervals": 2400, "transcription": "trapezoidal"}  # first IPOPT iteration after ~4 s
+MEDIUM_OPTIONS = {"mesh_intervals": 2400, "transcription": "trapezoidal"}
 
 
 @pytest.fixture
@@ -100,7 +100,7 @@ def test_job_whose_workers_keep_dying_fails_after_max_attempts(queue: Queue, wor
 
 
 def test_cancel_of_a_running_job_stops_the_solve(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    job_id = _enqueue(queue, CANCELLABLE_JOB["problem"], CANCELLABLE_JOB["method"], CANCELLABLE_JOB["options"])
     behind = _enqueue(queue, SMALL)
     (worker,) = workers(1)
     wait_for(lambda: queue.get(job_id)["progress"], 60, 0.05, "IPOPT iterations")
@@ -153,11 +153,11 @@ def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm
 def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease(queue: Queue, workers) -> None:
     job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
     # Progress writes (which also renew the lease) are switched off; a second worker sweeps expired leases.
-    workers(2, MRS_LEASE_SECONDS="0.6", MRS_HEARTBEAT_SECONDS="0.1", MRS_PROGRESS_SECONDS="1000")
+    workers(2, MRS_LEASE_SECONDS="0.4", MRS_HEARTBEAT_SECONDS="0.1", MRS_PROGRESS_SECONDS="1000")
     row = wait_for(lambda: _finished(queue, job_id), 120, 0.1, "the solve")
     assert row["status"] == "succeeded" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
-    assert json.loads(text)["stats"]["total_seconds"] > 1.8  # three times the 0.6 s lease
+    assert json.loads(text)["stats"]["total_seconds"] > 1.2  # three times the 0.4 s lease
 
 
 def test_a_stop_that_arrives_after_convergence_does_not_undo_the_solution() -> None:

@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 
 from app.store.models import FINISHED
-from harness import ServiceProcess, wait_for
+from harness import CANCELLABLE_JOB, ServiceProcess, wait_for
 from solver import api
 
 pytestmark = pytest.mark.slow
 
 #: A dynamic solve of a few seconds (long enough to be caught running).
 LONG = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
-        "options": {"mesh_intervals": 2400, "transcription": "trapezoidal"}}  # iterations of ~0.2 s: a cancel lands
+        "options": {"mesh_intervals": 2400, "transcription": "trapezoidal"}}  # ~2.5 s, 20 iterations
 
 
 def _wait(client, job_id: str, timeout: float = 120.0) -> dict:
@@ -110,7 +110,7 @@ def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> No
 
 def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> None:
     with service.client() as client:
-        job_id = client.post("/jobs", json=LONG).json()["id"]
+        job_id = client.post("/jobs", json=CANCELLABLE_JOB).json()["id"]
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.05, "IPOPT iterations")
         assert client.post(f"/jobs/{job_id}/cancel").json()["cancel_requested"]
         job = _wait(client, job_id, 120)
