@@ -31,7 +31,7 @@ from .ipopt import IpoptOutcome, solve_nlp
 from .muscle_set import MuscleSet
 from .problem import GaitData
 from .progress import ProgressCallback
-from .result import Result, SolveStats, SolveStatus
+from .result import Result, SolveStats, SolveStatus, static_reference
 from .static import StaticSolution, passive_share, static_optimization
 
 
@@ -314,8 +314,8 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
         muscle_torques=muscle_torques,
         stats=stats,
         settings={k: v for k, v in problem.settings.items() if k != "method"},
-        static_reference={"time": problem.inputs.time.tolist(), "muscles": list(muscles.names),
-                          "tendon_forces": static.tendon_forces.tolist(), "converged": static.status is SolveStatus.CONVERGED},
+        static_reference=static_reference(problem.inputs.time, muscles.names, static.tendon_forces,
+                                          static.status is SolveStatus.CONVERGED),
     )
 
 

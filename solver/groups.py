@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .problem import GaitData
 from .progress import IterationInfo, ProgressCallback
-from .result import Result, SolveStats, SolveStatus
+from .result import Result, SolveStats, SolveStatus, static_reference
 
 #: Which outcome of a group decides the merged status: the most severe one.
 SEVERITY = (SolveStatus.CONVERGED, SolveStatus.NOT_CONVERGED, SolveStatus.TIME_LIMIT, SolveStatus.INFEASIBLE,
@@ -106,9 +106,8 @@ def merge(data: GaitData, groups: list[Group], results: list[Result], started: f
     if all(r.static_reference is not None for r in results):
         forces = _scatter([np.asarray(r.static_reference["tendon_forces"]) for r in results], muscle_index,
                           data.n_muscles)
-        reference = {"time": results[0].static_reference["time"], "muscles": list(data.muscle_names),
-                     "tendon_forces": forces.tolist(),
-                     "converged": all(r.static_reference["converged"] for r in results)}
+        reference = static_reference(results[0].static_reference["time"], data.muscle_names, forces,
+                                     all(r.static_reference["converged"] for r in results))
     return dataclasses.replace(
         results[0], status=worst.status, solver_status=worst.solver_status, message=message,
         objective=float(sum(r.objective for r in results)), dofs=list(data.dofs), muscles=list(data.muscle_names),

@@ -84,6 +84,12 @@ class SolveStats:
         return out
 
 
+def static_reference(time: Any, muscles: list[str], tendon_forces: Any, converged: bool) -> dict[str, Any]:
+    """A dynamic result's static solution in the JSON shape of a static result (see ``Result.static_reference``)."""
+    return {"time": np.asarray(time).tolist(), "muscles": list(muscles),
+            "tendon_forces": np.asarray(tendon_forces).tolist(), "converged": bool(converged)}
+
+
 @dataclass(frozen=True, eq=False)
 class Result:
     """A solution (or the last iterate of a failed solve), with named columns and solver stats."""
