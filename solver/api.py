@@ -12,14 +12,14 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 from . import methods
-from .options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, describe_options
-from .problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
-from .problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
-from .problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
-from .problem import SCHEMA, GaitData, ProblemError
-from .report import build_report
-from .report_inputs import report_inputs
-from .progress import IterationInfo, ProgressCallback
+from .model.options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, describe_options
+from .model.problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
+from .model.problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
+from .model.problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
+from .model.problem import SCHEMA, GaitData, ProblemError
+from .analysis.report import build_report
+from .analysis.references import report_inputs
+from .numerics.progress import IterationInfo, ProgressCallback
 from .result import Result, SolveStats, SolveStatus
 
 __all__ = [
@@ -85,7 +85,7 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
 
 def check_method_options(method: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Check a method and its options before the problem exists (an import job); returns the full settings."""
-    from .options import check_method, check_options
+    from .model.options import check_method, check_options
 
     check_method(method)
     return check_options(method, options)
@@ -111,7 +111,7 @@ def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_
 
 def estimate_size(data: GaitData, method: str, settings: Mapping[str, Any]) -> int:
     """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
-    from .size import estimate_size as size
+    from .methods.nlp_size import estimate_size as size
 
     return size(data.n_frames, data.n_dofs, data.n_muscles, method, settings)
 
@@ -120,7 +120,7 @@ def study(problem: Mapping[str, Any] | GaitData, method: str | None = None,
           options: Mapping[str, Any] | None = None,
           report: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The seed papers' comparison tables for this data (see :mod:`solver.study`)."""
-    from .study import run_study
+    from .analysis.study import run_study
 
     return run_study(problem, method, options, report)
 
@@ -129,7 +129,7 @@ def format_study(study_result: Mapping[str, Any]) -> str:
     """The study as a printable table (a method's own ``table`` text when it provides one)."""
     if study_result.get("table"):
         return str(study_result["table"])
-    from .study import format_table
+    from .analysis.study import format_table
 
     return format_table(study_result)
 
@@ -147,22 +147,22 @@ def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
     if name not in EXAMPLES:
         raise ProblemError("example", f"unknown example {name!r}; choose one of {', '.join(EXAMPLES)}")
     if name == "synthetic-leg":
-        from .synthetic_leg import make_problem as make_leg
+        from .examples.leg import make_problem as make_leg
 
         return make_leg(**parameters)
-    from .synthetic import make_problem
+    from .examples.two_dof import make_problem
 
     return make_problem(**parameters)
 
 
 # --- OpenSim files in and out (solver/opensim_import.py runs OpenSim in a fresh interpreter) -------
 
-from .opensim_import import OpenSimUnavailableError  # noqa: E402
-from .opensim_import import import_problem as import_opensim  # noqa: E402
-from .emg import emg_block  # noqa: E402
-from .emg import parse_mapping as parse_emg_mapping  # noqa: E402
-from .resample import at_frames  # noqa: E402
-from .sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+from .io.opensim import OpenSimUnavailableError  # noqa: E402
+from .io.opensim import import_problem as import_opensim  # noqa: E402
+from .io.emg import emg_block  # noqa: E402
+from .io.emg import parse_mapping as parse_emg_mapping  # noqa: E402
+from .io.resample import at_frames  # noqa: E402
+from .io.sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
 
 
 def opensim_available() -> bool:

@@ -22,10 +22,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from shared_data import shared_path  # noqa: E402
-from solver import planar_leg  # noqa: E402
-from solver.options import check_options  # noqa: E402
-from solver.planar_leg.optimize import build_problem  # noqa: E402
-from solver.problem import GaitData  # noqa: E402
+from solver.methods import planar_leg  # noqa: E402
+from solver.model.options import check_options  # noqa: E402
+from solver.methods.planar_leg.optimize import build_problem  # noqa: E402
+from solver.model.problem import GaitData  # noqa: E402
 
 DATA = shared_path("gait10dof18musc_legraise_r.json")
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
@@ -84,8 +84,8 @@ def simplex_vertex(data: GaitData, coordinates: str, nodes: int) -> tuple[float,
 
 def optima(data: GaitData, nodes: int) -> None:
     """How far the mechanical-energy minimizer is from unique, with figures."""
-    import solver.planar_leg.nlp as nlp_module
-    from solver.planar_leg.optima import energy_optimal_ranges
+    import solver.methods.planar_leg.nlp as nlp_module
+    from solver.methods.planar_leg.optima import energy_optimal_ranges
 
     settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10})
     result = planar_leg.solve(data, settings)
@@ -130,7 +130,7 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
     """Natural coordinates fed with the file's joint centres (thigh length not constant) instead of derived ones."""
     from scipy.interpolate import CubicSpline
 
-    from solver.planar_leg.nlp import ParameterNLP
+    from solver.methods.planar_leg.nlp import ParameterNLP
 
     settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
     derived, node, geometry = build_problem(data, settings)

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver.collocation import HermiteSimpson, Radau, Trapezoidal, lagrange_derivative_matrix, make_transcription
+from solver.numerics.collocation import HermiteSimpson, Radau, Trapezoidal, lagrange_derivative_matrix, make_transcription
 
 
 def exact(t: np.ndarray) -> np.ndarray:

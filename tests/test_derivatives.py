@@ -6,10 +6,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver import dynamic, methods
-from solver.options import DYNAMIC_FORMULATIONS
-from solver.static import static_optimization
-from solver.synthetic import make_problem
+from solver import methods
+from solver.methods import dynamic
+from solver.model.options import DYNAMIC_FORMULATIONS
+from solver.methods.static import static_optimization
+from solver.examples.two_dof import make_problem
 
 
 def _generic(problem: dynamic.DynamicProblem):

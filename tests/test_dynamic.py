@@ -11,12 +11,12 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import interp1d
 
 from solver import api
-from solver import muscle as mm
-from solver.formulations import FiberLengthExplicit, TendonForceExplicit, TiledMuscles
-from solver.muscle_set import MuscleSet
-from solver.options import DYNAMIC_FORMULATIONS
-from solver.problem import GaitData
-from solver.synthetic import make_problem
+from solver.model import muscle as mm
+from solver.model.formulations import FiberLengthExplicit, TendonForceExplicit, TiledMuscles
+from solver.model.muscle_set import MuscleSet
+from solver.model.options import DYNAMIC_FORMULATIONS
+from solver.model.problem import GaitData
+from solver.examples.two_dof import make_problem
 
 N_FRAMES = 41
 MESH = N_FRAMES - 1  # mesh nodes on the data frames: torque checks need no interpolation
@@ -173,7 +173,7 @@ def test_wall_time_limit_stops_the_solve(problem):
 
 def test_state_bounds_of_both_states_describe_one_feasible_set(problem):
     """The fiber-length box implied by the tendon-force box maps back onto it, point by point."""
-    from solver.formulations import TENDON_FORCE_BOUNDS, contraction_state_bounds, tendon_force_at_length
+    from solver.model.formulations import TENDON_FORCE_BOUNDS, contraction_state_bounds, tendon_force_at_length
 
     data = GaitData.from_dict(problem)
     muscles = MuscleSet.from_data(data, {})
@@ -205,7 +205,7 @@ def test_ignoring_passive_fiber_forces_zeroes_them_in_every_method(problem):
 @pytest.mark.parametrize("transcription", ["hermite-simpson", "radau", "trapezoidal"])
 def test_objective_is_the_documented_cost_recomputed_from_the_result(problem, transcription):
     """objective = quadrature of sum e^2 + w_R sum R^2 + w_v sum vM~^2 over the result's points."""
-    from solver.collocation import make_transcription
+    from solver.numerics.collocation import make_transcription
 
     result = api.solve(problem, "tendon-force-implicit", {"mesh_intervals": 20, "transcription": transcription})
     assert result.converged

@@ -105,7 +105,7 @@ def test_a_job_too_large_to_set_up_is_refused_with_its_size(client: TestClient) 
 
 def test_default_size_limit_admits_the_86_muscle_file_and_refuses_300_muscles_at_5000_intervals() -> None:
     limit = Settings().max_job_variables
-    from solver.size import estimate_size
+    from solver.methods.nlp_size import estimate_size
 
     assert estimate_size(101, 6, 86, "fiber-length-implicit", {"mesh_intervals": 800, "transcription": "hermite-simpson"}) < limit
     assert estimate_size(74, 6, 300, "fiber-length-implicit", {"mesh_intervals": 5000, "transcription": "hermite-simpson"}) > limit

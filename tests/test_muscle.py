@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver import muscle as mm
+from solver.model import muscle as mm
 
 
 def test_curve_landmarks_match_de_groote_2016():

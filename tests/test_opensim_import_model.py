@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import opensim_import as oi
-from solver.problem import ProblemError
-from solver.sto import write_sto
+from solver.io import opensim as oi
+from solver.model.problem import ProblemError
+from solver.io.sto import write_sto
 
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
                                    reason="OpenSim's Python package is not installed (pip install '.[opensim]')")
@@ -385,7 +385,7 @@ def test_without_opensim_the_error_says_how_to_install_it(monkeypatch, tmp_path)
 @needs_opensim
 def test_in_a_process_with_casadi_only_the_isolated_import_works(files):
     script = ("import json, sys, casadi\n"
-              "from solver import opensim_import as oi\n"
+              "from solver.io import opensim as oi\n"
               "model, ik, id_file = sys.argv[1:4]\n"
               "problem = oi.import_problem(model, ik, id_file, dofs=['knee_q'])\n"
               "try:\n"

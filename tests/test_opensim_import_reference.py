@@ -52,7 +52,7 @@ def rounding(reference: np.ndarray) -> np.ndarray:
 
 def import_case(name: str, reference: dict[str, Any]) -> dict[str, Any]:
     """Run the importer on the case's upstream files, windowed by the reference's heel strikes if any."""
-    from solver.opensim_import import import_problem
+    from solver.io.opensim import import_problem
 
     files, side = CASES[name]
     window = {}

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from solver import api
-from solver.ipopt import IPOPT_STATUS, solve_nlp
+from solver.numerics.ipopt import IPOPT_STATUS, solve_nlp
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from solver import api
-from solver.synthetic import make_problem
+from solver.examples.two_dof import make_problem
 
 
 @pytest.fixture(scope="module")

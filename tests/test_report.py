@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from solver import api
-from solver.report import build_report, worst
+from solver.analysis.report import build_report, worst
 
 
 @pytest.fixture(scope="module")

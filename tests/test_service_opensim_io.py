@@ -17,7 +17,7 @@ from app.store.models import FINISHED
 from harness import ServiceProcess, wait_for
 from shared_data import SHARED_DATA, load_shared
 from solver import api
-from solver.opensim_import import run_fresh_python
+from solver.io.opensim import run_fresh_python
 
 pytestmark = pytest.mark.slow
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,

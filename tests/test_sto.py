@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from shared_data import SHARED_DATA
-from solver.opensim_import import load_opensim, run_fresh_python
-from solver.problem import ProblemError
-from solver.sto import read_header, read_sto, result_tables, write_result_sto, write_sto
+from solver.io.opensim import load_opensim, run_fresh_python
+from solver.model.problem import ProblemError
+from solver.io.sto import read_header, read_sto, result_tables, write_result_sto, write_sto
 
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
                                    reason="OpenSim's Python package is not installed (pip install '.[opensim]')")
@@ -38,7 +38,7 @@ STATE_CASES = {"fiber-length-implicit": "Millard2012EquilibriumMuscle",
 def results() -> dict[str, dict]:
     """Three real solutions of a small synthetic problem: rigid static, fiber-length and tendon-force states."""
     from solver import api
-    from solver.synthetic import make_problem
+    from solver.examples.two_dof import make_problem
 
     problem = make_problem(n_frames=11, muscles=3)
     solved = {m: api.solve(problem, m, {} if m == "static" else {"mesh_intervals": 10}).to_dict()

@@ -18,9 +18,9 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 
-from .problem import GaitData
+from ..model.problem import GaitData
 from .progress import IterationInfo, ProgressCallback
-from .result import Result, SolveStats, SolveStatus, static_reference
+from ..result import Result, SolveStats, SolveStatus, static_reference
 
 #: Which outcome of a group decides the merged status: the most severe one.
 SEVERITY = (SolveStatus.CONVERGED, SolveStatus.NOT_CONVERGED, SolveStatus.TIME_LIMIT, SolveStatus.INFEASIBLE,

@@ -16,15 +16,15 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
-from . import muscle as mm
-from .collocation import trapezoid_weights
-from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
-from .frame_qp import solve_frame_qps
-from .ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
-from .muscle_set import MuscleSet
-from .problem import GaitData
-from .progress import ProgressCallback
-from .result import Result, SolveStats, SolveStatus
+from ..model import muscle as mm
+from ..numerics.collocation import trapezoid_weights
+from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
+from ..numerics.frame_qp import solve_frame_qps
+from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
+from ..model.muscle_set import MuscleSet
+from ..model.problem import GaitData
+from ..numerics.progress import ProgressCallback
+from ..result import Result, SolveStats, SolveStatus
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .problem import ProblemError
+from ..model.problem import ProblemError
 from .sto import read_sto
 
 

@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .problem import SCHEMA, GaitData, ProblemError
+from ..model.problem import SCHEMA, GaitData, ProblemError
 from .sto import read_header
 
 #: The usual sagittal dofs chosen by ``side``, in the shared files' order (``_r`` then ``_l`` for both).
@@ -50,7 +50,7 @@ TIME_TOLERANCE = 1e-5
 TORQUE_SUFFIXES = ("_moment", "_force")
 INSTALL_HINT = "pip install '.[opensim]'"
 #: How a fresh interpreter runs the import, and the folder that holds the ``solver`` package.
-MODULE = "solver.opensim_import"
+MODULE = "solver.io.opensim"
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 #: Bound on one isolated import (s); the 92-muscle gait2392, both legs, takes about 3 s.
 DEFAULT_TIMEOUT = 600.0

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .problem import GaitData
+from ..model.problem import GaitData
 
 
 @dataclass(frozen=True)

@@ -6,12 +6,12 @@ from typing import Any, Mapping
 
 import dataclasses
 
-from .groups import solve_by_groups  # at import time: a solve under a memory limit cannot map new libraries
-from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_method, check_options
-from .plausibility import check_plausibility
-from .problem import GaitData
-from .progress import ProgressCallback
-from .result import Result
+from ..numerics.groups import solve_by_groups  # at import time: a solve under a memory limit cannot map new libraries
+from ..model.options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_method, check_options
+from ..model.plausibility import check_plausibility
+from ..model.problem import GaitData
+from ..numerics.progress import ProgressCallback
+from ..result import Result
 
 
 def prepare(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None

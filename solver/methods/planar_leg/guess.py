@@ -12,7 +12,7 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
-from ..ipopt import IpoptOutcome, solve_nlp
+from ...numerics.ipopt import IpoptOutcome, solve_nlp
 from .nlp import IPOPT_EXTRA, ParameterNLP
 
 #: The static guess's cost is 100 sum a^2 (IPOPT sees it at order 1 to 10).

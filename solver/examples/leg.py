@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from . import muscle as mm
-from .problem import SCHEMA
+from ..model import muscle as mm
+from ..model.problem import SCHEMA
 
 DOFS = ("hip_flexion_r", "knee_angle_r", "ankle_angle_r")
 

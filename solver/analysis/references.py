@@ -6,10 +6,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import methods
-from .inputs import sample_inputs
-from .options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS
-from .problem import ProblemError
+from .. import methods
+from ..numerics.splines import sample_inputs
+from ..model.options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS
+from ..model.problem import ProblemError
 
 #: Settings a static comparison inherits from the result (the rest: static's defaults).
 SHARED_SETTINGS = ("passive_fiber_forces", "reserve_weight", "reserve_scale", "tendon_stiffness")

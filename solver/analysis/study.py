@@ -16,10 +16,10 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from . import methods
-from .options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_options
-from .problem import GaitData
-from .result import Result
+from .. import methods
+from ..model.options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_options
+from ..model.problem import GaitData
+from ..result import Result
 
 EDGE_SECONDS = 0.05
 #: The study solves tightly so that differences measure the discretization, not the tolerance.
@@ -112,7 +112,7 @@ def run_study(problem: Mapping[str, Any] | GaitData, method: str | None = None,
     """Table 1 of De Groote et al. (2016) for this data, or the planar-leg table for parameter optimization."""
     data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
     if method == PARAMETER_OPTIMIZATION:
-        from . import planar_leg
+        from ..methods import planar_leg
 
         planar_leg.check(data)
         return planar_leg.study(data, check_options(PARAMETER_OPTIMIZATION, options), report)

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .problem import ProblemError
+from ..model.problem import ProblemError
 
 #: Result keys that hold one row per point of ``time``.
 PER_POINT_KEYS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",

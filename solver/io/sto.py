@@ -19,7 +19,7 @@ from typing import IO, Any, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
-from .problem import ProblemError
+from ..model.problem import ProblemError
 
 PathOrStream = Union[str, Path, IO[str]]
 #: A table as written: column labels (without ``time``) and a [frames, columns] matrix.

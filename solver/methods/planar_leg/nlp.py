@@ -47,10 +47,10 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
-from .. import muscle as mm
-from ..ipopt import IpoptOutcome, solve_nlp
-from ..muscle_set import MuscleSet
-from ..progress import ProgressCallback
+from ...model import muscle as mm
+from ...numerics.ipopt import IpoptOutcome, solve_nlp
+from ...model.muscle_set import MuscleSet
+from ...numerics.progress import ProgressCallback
 from .data import NodeData
 from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
 from .natural import NaturalModel

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from . import muscle as mm
-from .problem import SCHEMA
+from ..model import muscle as mm
+from ..model.problem import SCHEMA
 
 # name, Fmax (N), lMopt (m), alpha0 (rad), moment arm at q=0 per dof (m), its slope per rad
 _MUSCLES = (

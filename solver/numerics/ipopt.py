@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .progress import IterationCallback, ProgressCallback
-from .result import SolveStatus
+from ..result import SolveStatus
 
 #: IPOPT's return status -> the result's status. Anything not listed is an ERROR.
 IPOPT_STATUS: dict[str, SolveStatus] = {

@@ -22,16 +22,16 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from . import muscle as mm
-from .collocation import Transcription, defect_rows, make_transcription
-from .derivatives import NlpDerivatives, nlp_derivatives
-from .formulations import Formulation, TiledMuscles, make_formulation
-from .inputs import SampledInputs, sample_inputs, torque_scale, uniform_mesh
-from .ipopt import IpoptOutcome, solve_nlp
-from .muscle_set import MuscleSet
-from .problem import GaitData
-from .progress import ProgressCallback
-from .result import Result, SolveStats, SolveStatus, static_reference
+from ..model import muscle as mm
+from ..numerics.collocation import Transcription, defect_rows, make_transcription
+from ..numerics.derivatives import NlpDerivatives, nlp_derivatives
+from ..model.formulations import Formulation, TiledMuscles, make_formulation
+from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
+from ..numerics.ipopt import IpoptOutcome, solve_nlp
+from ..model.muscle_set import MuscleSet
+from ..model.problem import GaitData
+from ..numerics.progress import ProgressCallback
+from ..result import Result, SolveStats, SolveStatus, static_reference
 from .static import StaticSolution, passive_share, static_optimization
 
 

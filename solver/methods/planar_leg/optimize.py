@@ -9,11 +9,11 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ..muscle_set import MuscleSet
-from ..options import PARAMETER_OPTIMIZATION, check_options
-from ..problem import GaitData
-from ..progress import ProgressCallback
-from ..result import Result, SolveStats
+from ...model.muscle_set import MuscleSet
+from ...model.options import PARAMETER_OPTIMIZATION, check_options
+from ...model.problem import GaitData
+from ...numerics.progress import ProgressCallback
+from ...result import Result, SolveStats
 from .data import NodeData, check, node_data
 from .guess import initial_guess
 from .model import LegGeometry
