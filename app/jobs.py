@@ -37,14 +37,14 @@ def check_time_limit(options: Mapping[str, Any], cap: float | None) -> None:
         raise api.ProblemError("options.max_wall_time", f"must be at most {cap:g} s on this service, got {limit:g}")
 
 
-def check_size(data: api.GaitData, method: str, full: Mapping[str, Any], limit: int) -> None:
+def check_size(data: api.GaitData, settings: api.MethodSettings, limit: int) -> None:
     """Refuse a job whose NLP would be larger than ``limit`` variables plus rows (``MRS_MAX_JOB_VARIABLES``)."""
-    size = api.estimate_size(data, method, full)
+    size = api.estimate_size(data, settings)
     if size > limit:
-        field = "options.mesh_intervals" if "mesh_intervals" in full else "problem"
+        field = "options.mesh_intervals" if hasattr(settings, "mesh_intervals") else "problem"
         raise api.ProblemError(field, f"makes a problem of about {size:,} NLP variables and constraint rows "
-                                      f"({data.n_muscles} muscles, {data.n_dofs} dofs, {method}); the limit of this "
-                                      f"service is {limit:,} (MRS_MAX_JOB_VARIABLES)")
+                                      f"({data.n_muscles} muscles, {data.n_dofs} dofs, {settings.method}); the "
+                                      f"limit of this service is {limit:,} (MRS_MAX_JOB_VARIABLES)")
 
 
 def problem_summary(data: api.GaitData) -> dict[str, Any]:
@@ -55,25 +55,20 @@ def problem_summary(data: api.GaitData) -> dict[str, Any]:
 def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,
            options: Mapping[str, Any] | None = None, max_attempts: int | None = None,
            owner: str | None = None) -> dict[str, Any]:
-    """Validate a solve request and queue it for ``owner`` (an API key id); returns the job row.
-
-    Raises ``api.ProblemError`` before queueing."""
+    """Validate a solve request and queue it for ``owner`` (an API key id) with its normalized settings; returns
+    the job row. Raises ``api.ProblemError`` before queueing."""
     options = dict(options or {})
     hygiene.check_problem(problem)
     hygiene.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
-    data, full = api.validate(problem, method, options)
-    check_size(data, method, full, settings.max_job_variables)
+    data, checked = api.validate(problem, method, options)
+    check_size(data, checked, settings.max_job_variables)
     stored = len(json.dumps(problem))
     if owner is not None:
         quota.check(queue, settings, owner, stored)
-    return queue.enqueue(problem, method, options, problem_summary(data),
+    return queue.enqueue(problem, method, checked.to_dict(), problem_summary(data),
                          max_attempts=max_attempts or settings.max_attempts, owner=owner, stored_bytes=stored)
 
-
-#: The files of an import job and the import choices it may carry (form fields of POST /jobs/import).
-UPLOAD_FILES = ("model", "ik", "id", "emg")
-IMPORT_CHOICES = ("side", "dofs", "start", "end", "muscles", "emg_map")
 
 
 def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[str, str]],
@@ -85,7 +80,7 @@ def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[st
     options = dict(options or {})
     hygiene.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
-    api.check_method_options(method, options)
+    checked = api.settings_for(method, options)
     if choices.get("emg_map") and not files.get("emg"):
         raise api.ProblemError("emg_map", "needs the emg file")
     api.parse_emg_mapping(choices.get("emg_map") or [])
@@ -97,5 +92,5 @@ def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[st
     stored = sum(len(text) for text in uploads["files"].values())
     if owner is not None:
         quota.check(queue, settings, owner, stored)
-    return queue.enqueue({}, method, options, summary, max_attempts=max_attempts or settings.max_attempts,
+    return queue.enqueue({}, method, checked.to_dict(), summary, max_attempts=max_attempts or settings.max_attempts,
                          uploads=uploads, owner=owner, stored_bytes=stored)

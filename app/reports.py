@@ -19,6 +19,17 @@ _cache: OrderedDict[tuple[str, str], dict[str, Any]] = OrderedDict()
 _lock = threading.Lock()
 
 
+def problem_data(queue: Queue, job_id: str) -> api.GaitData | None:
+    """A job's problem, parsed (None when it has none, e.g. an import job that was never imported)."""
+    problem = queue.problem(job_id)[1]
+    if not problem:
+        return None
+    try:
+        return api.GaitData.from_dict(problem)
+    except api.ProblemError:
+        return None
+
+
 def _key(row: dict[str, Any]) -> tuple[str, str]:
     return row["id"], str(row.get("finished_at"))
 
@@ -40,15 +51,13 @@ def job_report(queue: Queue, job_id: str, scope: str | None = None
         if (hit := _cache.get(_key(row))) is not None:
             _cache.move_to_end(_key(row))
             return row, hit
-    problem = queue.problem(job_id)[1] or {}
-    if text is None:  # finished without an iterate: the report says why
-        result = {"method": row["method"], "status": row["status"], "converged": False,
-                  "message": row.get("error") or "no result was stored"}
-    else:
-        result = json.loads(text)
+    stored = {"method": row["method"], "status": "error", "message": row.get("error") or "no result was stored"}
+    if text is not None:
+        stored = json.loads(text)
     # The worker stores the report with the result; older jobs get one here, without the static
     # comparison (which would run the solver in the API process).
-    report = result.get("report") or api.trust_report(result, problem, compare_static=False)
+    report = stored.get("report") or api.trust_report(api.Result.from_dict(stored), problem_data(queue, job_id),
+                                                      compare_static=False)
     report["job_id"] = job_id
     with _lock:
         _cache[_key(row)] = report

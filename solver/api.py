@@ -1,9 +1,12 @@
-"""The solver's one door: ``validate``, ``solve``, ``study``, the examples and the limits.
+"""The solver's one door: ``validate``, ``solve``, ``trust_report``, ``study``, the examples, the limits and the
+OpenSim files in and out.
 
-The app imports nothing else of ``solver``. ``solve`` returns a frozen :class:`Result` whose
-``status`` is a :class:`SolveStatus`; call ``Result.to_dict()`` at the edges (HTTP, CLI, storage).
-A solve that does not converge is returned with its status and last iterate; it never raises for
-numerical reasons. Bad input raises :class:`ProblemError` (field and reason).
+The app imports nothing else of ``solver``. ``validate`` checks a request once into a typed
+:class:`GaitData` and the typed settings of its method; ``solve_checked`` solves those, ``solve``
+does both. A solve returns a frozen :class:`Result` whose ``status`` is a :class:`SolveStatus`; call
+``Result.to_dict()`` and ``Result.from_dict()`` at the edges (HTTP, CLI, storage). A solve that does
+not converge is returned with its status and last iterate; it never raises for numerical reasons.
+Bad input raises :class:`ProblemError` (field and reason).
 """
 
 from __future__ import annotations
@@ -12,53 +15,26 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 from . import methods
-from .model.options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, describe_options
+from .analysis.references import id_torques_at, static_reference
+from .analysis.report import build_report
 from .model.problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
 from .model.problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
 from .model.problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
 from .model.problem import SCHEMA, GaitData, ProblemError
-from .analysis.report import build_report
-from .analysis.references import report_inputs
+from .model.settings import (DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, DynamicSettings,
+                             MethodSettings, describe_options, settings_for)
 from .numerics.progress import IterationInfo, ProgressCallback
-from .result import Result, SolveStats, SolveStatus
+from .result import COLUMNS as RESULT_COLUMNS
+from .result import Column, Result, SolveStats, SolveStatus, as_array
 
 __all__ = [
-    "DYNAMIC_FORMULATIONS",
-    "EXAMPLES",
-    "LIMITS",
-    "METHODS",
-    "MUSCLE_OPTIONAL_KEYS",
-    "MUSCLE_REQUIRED_KEYS",
-    "PROBLEM_EXTRA_KEYS",
-    "PROBLEM_REQUIRED_KEYS",
-    "SCHEMA",
-    "GaitData",
-    "IterationInfo",
-    "Limits",
-    "ProblemError",
-    "ProgressCallback",
-    "Result",
-    "SolveStats",
-    "SolveStatus",
-    "OpenSimUnavailableError",
-    "check_method_options",
-    "describe_options",
-    "at_frames",
-    "emg_block",
-    "parse_emg_mapping",
-    "estimate_size",
-    "example",
-    "import_opensim",
-    "opensim_available",
-    "read_sto",
-    "result_tables",
-    "write_result_sto",
-    "write_sto",
-    "format_study",
-    "solve",
-    "study",
-    "trust_report",
-    "validate",
+    "DYNAMIC_FORMULATIONS", "EXAMPLES", "LIMITS", "METHODS", "MUSCLE_OPTIONAL_KEYS", "MUSCLE_REQUIRED_KEYS",
+    "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
+    "DynamicSettings", "GaitData", "IterationInfo", "Limits", "MethodSettings", "OpenSimUnavailableError",
+    "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames", "describe_options",
+    "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
+    "parse_emg_mapping", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
+    "trust_report", "validate", "write_result_sto", "write_sto",
 ]
 
 
@@ -78,48 +54,50 @@ LIMITS = Limits()
 
 
 def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None
-             ) -> tuple[GaitData, dict[str, Any]]:
-    """Check a problem, method and options without solving; returns the parsed data and full settings."""
-    return methods.prepare(problem, method, options)
+             ) -> tuple[GaitData, MethodSettings]:
+    """Check a problem, method and options without solving: the typed data and settings (ProblemError otherwise).
+
+    ``options`` may be raw request options or a settings' ``to_dict()``; both check into the same settings.
+    """
+    return methods.validate(problem, method, options)
 
 
-def check_method_options(method: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Check a method and its options before the problem exists (an import job); returns the full settings."""
-    from .model.options import check_method, check_options
-
-    check_method(method)
-    return check_options(method, options)
+def solve_checked(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None) -> Result:
+    """Solve what :func:`validate` returned; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
+    return methods.solve(data, settings, on_iteration)
 
 
 def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None,
           on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve one problem with one method; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
-    data, settings = methods.prepare(problem, method, options)
-    return methods.run(data, method, settings, on_iteration)
+    """Validate and solve one problem with one method (see :func:`solve_checked`)."""
+    data, settings = validate(problem, method, options)
+    return methods.solve(data, settings, on_iteration)
 
 
-def trust_report(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True,
-                 static_reference: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Checks a person can trust a result by (see :mod:`solver.report`); dynamic methods are compared with static.
+def trust_report(result: Result, data: GaitData | None, compare_static: bool = True) -> dict[str, Any]:
+    """Checks a person can trust a result by (see :mod:`solver.analysis.report`).
 
-    Pass a dynamic ``Result``'s ``static_reference`` to compare with the static solution it started
-    from (at its own points) instead of solving static optimization again.
+    A dynamic result is compared with static optimization at its points: the static solution it started
+    from when it carries one (``Result.static_reference``), else a static solve (with ``compare_static``).
     """
-    torques, static = report_inputs(result, problem, compare_static, static_reference)
-    return build_report(result, problem, torques, static)
+    id_torques = None if data is None else id_torques_at(result, data)
+    static = None
+    if compare_static and data is not None:
+        static = static_reference(result, data)
+    return build_report(result, data, id_torques, static, compare_static=compare_static and data is not None)
 
 
-def estimate_size(data: GaitData, method: str, settings: Mapping[str, Any]) -> int:
+def estimate_size(data: GaitData, settings: MethodSettings) -> int:
     """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
     from .methods.nlp_size import estimate_size as size
 
-    return size(data.n_frames, data.n_dofs, data.n_muscles, method, settings)
+    return size(data.n_frames, data.n_dofs, data.n_muscles, settings)
 
 
 def study(problem: Mapping[str, Any] | GaitData, method: str | None = None,
           options: Mapping[str, Any] | None = None,
           report: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """The seed papers' comparison tables for this data (see :mod:`solver.study`)."""
+    """The seed papers' comparison tables for this data (see :mod:`solver.analysis.study`)."""
     from .analysis.study import run_study
 
     return run_study(problem, method, options, report)
@@ -134,35 +112,17 @@ def format_study(study_result: Mapping[str, Any]) -> str:
     return format_table(study_result)
 
 
-#: Problems the project synthesizes itself (name -> one-line description).
-EXAMPLES: dict[str, str] = {
-    "synthetic-leg": "hip, knee and ankle over a gait-like cycle, nine gait10dof18musc-like muscles, "
-                     "torques from a gait-like activation pattern (101 frames)",
-    "synthetic-2dof": "two joints, six muscles, torques from a chosen activation pattern (small, fast)",
-}
+from .examples import EXAMPLES, example  # noqa: E402
 
 
-def example(name: str = "synthetic-2dof", **parameters: Any) -> dict[str, Any]:
-    """A synthesized problem in the gait-data schema (see :data:`EXAMPLES`)."""
-    if name not in EXAMPLES:
-        raise ProblemError("example", f"unknown example {name!r}; choose one of {', '.join(EXAMPLES)}")
-    if name == "synthetic-leg":
-        from .examples.leg import make_problem as make_leg
-
-        return make_leg(**parameters)
-    from .examples.two_dof import make_problem
-
-    return make_problem(**parameters)
-
-
-# --- OpenSim files in and out (solver/opensim_import.py runs OpenSim in a fresh interpreter) -------
+# --- OpenSim files in and out (solver/io/opensim.py runs OpenSim in a fresh interpreter) -------------
 
 from .io.opensim import OpenSimUnavailableError  # noqa: E402
 from .io.opensim import import_problem as import_opensim  # noqa: E402
 from .io.emg import emg_block  # noqa: E402
 from .io.emg import parse_mapping as parse_emg_mapping  # noqa: E402
 from .io.resample import at_frames  # noqa: E402
-from .io.sto import read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+from .io.sto import RESULT_TABLES, read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
 
 
 def opensim_available() -> bool:

@@ -1,29 +1,25 @@
-"""The typed solution of every method (Moco's ``MocoSolution`` idea) and its JSON form.
+"""The typed solution of every method (Moco's ``MocoSolution`` idea), its per-point columns and its JSON form.
 
 ``Result`` is frozen: it carries named columns, the outcome as a :class:`SolveStatus` and the
-solver's statistics. ``to_dict()`` is called only at the edges (HTTP, CLI, storage). JSON keys
-(arrays are frames x muscles unless noted):
-``method``, ``status``, ``converged``, ``solver_status`` (IPOPT's own word, for the curious),
-``objective``, ``objective_unit``, ``time`` [s], ``dofs``, ``muscles``, ``excitations``,
-``activations``, ``tendon_forces`` [N], ``fiber_lengths`` [m], ``fiber_velocities`` [m/s],
-``reserve_torques`` and ``muscle_torques`` (frames x dofs, N*m), ``passive_forces`` [N] (the
-passive fiber force along the tendon), ``message`` (how the solve ended), ``stats`` (``iterations``,
-``solve_seconds``, ``total_seconds``, ``n_variables``, ``n_constraints``, ``max_torque_error``, ...),
-``settings`` (every setting used), ``warnings``, and method-specific ``extra`` keys at the top level.
+solver's statistics. :data:`COLUMNS` is the one list of its per-point columns (name, over muscles
+or dofs, unit, what it is): JSON, CSV, ``.sto``, the group merge, resampling and the API's schema
+all read it. ``to_dict()`` and ``from_dict()`` convert at the edges (HTTP, CLI, storage); JSON
+``null`` is NaN in the arrays. Method-specific keys travel in ``extra`` at the JSON's top level.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, Mapping
 
 import numpy as np
 
 
 class SolveStatus(str, enum.Enum):
-    """How a solve ended; mapped from IPOPT's return status once, in :mod:`solver.ipopt`."""
+    """How a solve ended; mapped from IPOPT's return status once, in :mod:`solver.numerics.ipopt`."""
 
     #: The optimality conditions hold at the requested tolerance.
     CONVERGED = "converged"
@@ -39,14 +35,51 @@ class SolveStatus(str, enum.Enum):
     ERROR = "error"
 
 
-def _jsonable(value: Any) -> Any:
+@dataclass(frozen=True)
+class Column:
+    """One per-point column of a result: a [points, muscles] or [points, dofs] array."""
+
+    key: str
+    #: The column's name in a tidy CSV (one row per point and muscle or dof).
+    header: str
+    over: Literal["muscles", "dofs"]
+    unit: str
+    description: str
+    #: The name of its OpenSim Storage table (None: not written as a table of its own).
+    sto_table: str | None = None
+
+
+#: Every per-point column, in the order of the JSON, the CSV and the docs.
+COLUMNS: tuple[Column, ...] = (
+    Column("excitations", "excitation", "muscles", "", "neural excitation e, 0 to 1 (static: equal to the "
+           "activation)", "excitations"),
+    Column("activations", "activation", "muscles", "", "activation a, 0 to 1", "activations"),
+    Column("tendon_forces", "tendon_force", "muscles", "N", "tendon force, the muscle-tendon unit's force",
+           "tendon_forces"),
+    Column("fiber_lengths", "fiber_length", "muscles", "m", "fiber length lM", "fiber_lengths"),
+    Column("fiber_velocities", "fiber_velocity", "muscles", "m/s", "fiber velocity dlM/dt (positive when "
+           "lengthening)", "fiber_velocities"),
+    Column("passive_forces", "passive_force", "muscles", "N", "passive fiber force along the tendon",
+           "passive_forces"),
+    Column("reserve_torques", "reserve_torque", "dofs", "N*m", "reserve actuator torque (N for a translation)",
+           "reserves"),
+    Column("muscle_torques", "muscle_torque", "dofs", "N*m", "sum over the muscles of moment arm times tendon "
+           "force"),
+)
+COLUMN_KEYS = tuple(c.key for c in COLUMNS)
+#: Top-level JSON keys of a result other than its columns and ``extra``.
+FIELD_KEYS = ("method", "status", "converged", "message", "solver_status", "objective", "objective_unit", "time",
+              "dofs", "muscles", "stats", "settings", "warnings")
+
+
+def jsonable(value: Any) -> Any:
     """Arrays to nested lists, non-finite floats to None (JSON has no NaN)."""
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
+        return {k: jsonable(v) for k, v in value.items()}
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, (np.floating, float)):
@@ -56,6 +89,30 @@ def _jsonable(value: Any) -> Any:
         return int(value)
     if isinstance(value, np.bool_):
         return bool(value)
+    return value
+
+
+def as_array(rows: Any, shape: tuple[int, ...] | None = None) -> np.ndarray | None:
+    """JSON rows (nulls for gaps) as a float array, NaN in the gaps; None when absent or not of ``shape``."""
+    if rows is None:
+        return None
+    if isinstance(rows, np.ndarray):
+        array = rows.astype(float)
+    else:
+        try:
+            array = np.array(_nulls_to_nan(rows), dtype=float)
+        except (TypeError, ValueError):
+            return None
+    if shape is not None and array.shape != shape:
+        return None
+    return array
+
+
+def _nulls_to_nan(value: Any) -> Any:
+    if value is None:
+        return np.nan
+    if isinstance(value, list):
+        return [_nulls_to_nan(v) for v in value]
     return value
 
 
@@ -83,11 +140,17 @@ class SolveStats:
         out.update(self.extra)
         return out
 
-
-def static_reference(time: Any, muscles: list[str], tendon_forces: Any, converged: bool) -> dict[str, Any]:
-    """A dynamic result's static solution in the JSON shape of a static result (see ``Result.static_reference``)."""
-    return {"time": np.asarray(time).tolist(), "muscles": list(muscles),
-            "tendon_forces": np.asarray(tendon_forces).tolist(), "converged": bool(converged)}
+    @classmethod
+    def from_dict(cls, stats: Mapping[str, Any] | None) -> "SolveStats":
+        stats = dict(stats or {})
+        known = {f.name for f in dataclasses.fields(cls)} - {"extra"}
+        values = {key: stats.pop(key) for key in list(stats) if key in known}
+        values.setdefault("iterations", 0)
+        for key in ("solve_seconds", "total_seconds"):
+            values[key] = float(values.get(key) or 0.0)
+        for key in ("n_variables", "n_constraints"):
+            values[key] = int(values.get(key) or 0)
+        return cls(**values, extra=stats)
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,8 +165,8 @@ class Result:
     dofs: list[str]
     muscles: list[str]
     excitations: np.ndarray | None
-    activations: np.ndarray
-    tendon_forces: np.ndarray
+    activations: np.ndarray | None
+    tendon_forces: np.ndarray | None
     fiber_lengths: np.ndarray | None
     fiber_velocities: np.ndarray | None
     reserve_torques: np.ndarray | None
@@ -113,43 +176,63 @@ class Result:
     objective_unit: str = ""
     #: One sentence on how the solve ended (the reason when it did not converge).
     message: str = ""
-    #: Per frame and muscle, the passive fiber force along the tendon (N), where the method models it.
+    #: Per point and muscle, the passive fiber force along the tendon (N), where the method models it.
     passive_forces: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
-    #: Dynamic methods: the static-optimization solution they started from, at the same points, in
-    #: the JSON shape of a static result (time, muscles, tendon_forces, converged). The trust report
-    #: compares with it, so that it needs no second static solve; not part of ``to_dict()``.
-    static_reference: dict[str, Any] | None = None
+    #: Dynamic methods: the static-optimization solution they started from, at the same points. The
+    #: trust report compares with it, so that it needs no second static solve; not part of ``to_dict()``.
+    static_reference: "Result | None" = None
 
     @property
     def converged(self) -> bool:
         return self.status is SolveStatus.CONVERGED
 
+    @property
+    def rigid_tendon(self) -> bool:
+        """Whether the tendons were rigid (``static``, or ``tendon: rigid``)."""
+        return self.settings.get("tendon") == "rigid"
+
+    def names(self, column: Column) -> list[str]:
+        """The muscles or dofs a column's second axis runs over."""
+        return self.muscles if column.over == "muscles" else self.dofs
+
+    def column(self, key: str) -> np.ndarray | None:
+        """The [points, muscles or dofs] array of a column (None where the method has none)."""
+        return getattr(self, key)
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON form served by the API and written by the CLI."""
-        out = {
-            "method": self.method,
-            "status": self.status.value,
-            "converged": self.converged,
-            "message": self.message,
-            "solver_status": self.solver_status,
-            "objective": self.objective,
-            "objective_unit": self.objective_unit,
-            "time": self.time,
-            "dofs": list(self.dofs),
-            "muscles": list(self.muscles),
-            "excitations": self.excitations,
-            "activations": self.activations,
-            "tendon_forces": self.tendon_forces,
-            "fiber_lengths": self.fiber_lengths,
-            "fiber_velocities": self.fiber_velocities,
-            "reserve_torques": self.reserve_torques,
-            "muscle_torques": self.muscle_torques,
-            "passive_forces": self.passive_forces,
-            "stats": self.stats.to_dict(),
-            "settings": self.settings,
-            "warnings": list(self.warnings),
-        }
+        out: dict[str, Any] = {"method": self.method, "status": self.status.value, "converged": self.converged,
+                               "message": self.message, "solver_status": self.solver_status,
+                               "objective": self.objective, "objective_unit": self.objective_unit, "time": self.time,
+                               "dofs": list(self.dofs), "muscles": list(self.muscles)}
+        out.update({key: self.column(key) for key in COLUMN_KEYS})
+        out.update({"stats": self.stats.to_dict(), "settings": self.settings, "warnings": list(self.warnings)})
         out.update(self.extra)
-        return _jsonable(out)
+        return jsonable(out)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Result":
+        """A result from its JSON form (``to_dict``), keeping unknown top-level keys in ``extra``."""
+        time = as_array(data.get("time") or [])
+        time = np.zeros(0) if time is None else time.reshape(-1)
+        dofs, muscles = [str(d) for d in data.get("dofs") or []], [str(m) for m in data.get("muscles") or []]
+        widths = {"muscles": len(muscles), "dofs": len(dofs)}
+        columns = {c.key: as_array(data.get(c.key), (time.size, widths[c.over])) for c in COLUMNS}
+        status = data.get("status")
+        objective = data.get("objective")
+        return cls(
+            method=str(data.get("method", "")),
+            status=SolveStatus(status) if status in SolveStatus._value2member_map_ else SolveStatus.ERROR,
+            solver_status=str(data.get("solver_status") or ""),
+            objective=float("nan") if objective is None else float(objective),
+            time=time, dofs=dofs, muscles=muscles,
+            stats=SolveStats.from_dict(data.get("stats")),
+            settings=dict(data.get("settings") or {}),
+            objective_unit=str(data.get("objective_unit") or ""),
+            message=str(data.get("message") or ""),
+            warnings=tuple(data.get("warnings") or ()),
+            extra={k: v for k, v in data.items() if k not in FIELD_KEYS and k not in COLUMN_KEYS},
+            **columns,
+        )

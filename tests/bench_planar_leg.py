@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from shared_data import shared_path  # noqa: E402
 from solver.methods import planar_leg  # noqa: E402
-from solver.model.options import check_options  # noqa: E402
+from solver.model.settings import settings_for  # noqa: E402
 from solver.methods.planar_leg.optimize import build_problem  # noqa: E402
 from solver.model.problem import GaitData  # noqa: E402
 
@@ -60,7 +60,7 @@ def simplex_vertex(data: GaitData, coordinates: str, nodes: int) -> tuple[float,
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
-    settings = check_options("parameter-optimization", {"nodes": nodes, "coordinates": coordinates})
+    settings = settings_for("parameter-optimization", {"nodes": nodes, "coordinates": coordinates})
     problem, node, _ = build_problem(data, settings)
     nlp, bounds = problem.build()
     x = nlp["x"]
@@ -87,7 +87,7 @@ def optima(data: GaitData, nodes: int) -> None:
     import solver.methods.planar_leg.nlp as nlp_module
     from solver.methods.planar_leg.optima import energy_optimal_ranges
 
-    settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10})
+    settings = settings_for("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10})
     result = planar_leg.solve(data, settings)
     problem, node, _ = build_problem(data, settings)
     exact = energy_optimal_ranges(problem, result.extra["joint_torques"])
@@ -132,7 +132,7 @@ def measured_points(data: GaitData, raw: dict, nodes: int) -> None:
 
     from solver.methods.planar_leg.nlp import ParameterNLP
 
-    settings = check_options("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
+    settings = settings_for("parameter-optimization", {"nodes": nodes, "tolerance": 1e-10, "coordinates": "natural"})
     derived, node, geometry = build_problem(data, settings)
     centres = raw["planar_leg"]["joint_positions"]
     points = np.hstack([np.asarray(centres[k]) for k in ("hip_center", "knee_center", "ankle_center", "mtp")])

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver.numerics.collocation import HermiteSimpson, Radau, Trapezoidal, lagrange_derivative_matrix, make_transcription
+from solver.numerics.collocation import HermiteSimpson, Radau, Trapezoidal, SCHEMES, lagrange_derivative_matrix
 
 
 def exact(t: np.ndarray) -> np.ndarray:
@@ -16,7 +16,7 @@ def exact(t: np.ndarray) -> np.ndarray:
 
 def collocate(name: str, intervals: int) -> tuple[np.ndarray, np.ndarray]:
     """Solve the linear ODE through the transcription's defects (one Newton step is exact)."""
-    scheme = make_transcription(name, np.linspace(0.0, 1.0, intervals + 1))
+    scheme = SCHEMES[name](np.linspace(0.0, 1.0, intervals + 1))
     points = scheme.points()
     x = ca.SX.sym("x", 1, len(points))
     xdot = -2 * x + ca.DM(np.cos(3 * points)).T

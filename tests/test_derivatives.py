@@ -8,7 +8,7 @@ import pytest
 
 from solver import methods
 from solver.methods import dynamic
-from solver.model.options import DYNAMIC_FORMULATIONS
+from solver.model.settings import DYNAMIC_FORMULATIONS
 from solver.methods.static import static_optimization
 from solver.examples.two_dof import make_problem
 
@@ -25,13 +25,13 @@ def _generic(problem: dynamic.DynamicProblem):
 @pytest.mark.parametrize("method,tendon", [(m, "compliant") for m in DYNAMIC_FORMULATIONS]
                          + [("fiber-length-implicit", "rigid")])
 def test_per_point_derivatives_equal_generic_ad(transcription, method, tendon):
-    data, settings = methods.prepare(make_problem(n_frames=21, duration=0.4, muscles=4), method,
+    data, settings = methods.validate(make_problem(n_frames=21, duration=0.4, muscles=4), method,
                                      {"mesh_intervals": 6, "transcription": transcription, "tendon": tendon,
                                       "fiber_velocity_weight": 1e-2})
-    problem = dynamic.build_problem(data, method, {**settings, "method": method})
+    problem = dynamic.build_problem(data, settings)
     rng = np.random.default_rng(3)
     n, m = problem.z.numel(), problem.constraints.numel()
-    static = static_optimization(data, problem.inputs.time, {**settings, "tolerance": 1e-8})
+    static = static_optimization(data, problem.inputs.time, settings, min_activation=settings.min_activation)
     # near the initial guess, perturbed: inside every formulation's domain (the explicit ones invert fv)
     x = dynamic.initial_guess(problem, static).ravel(order="F") * (1 + 0.02 * rng.standard_normal(n)) + 1e-3
     lam_f, lam_g = 0.7, rng.standard_normal(m)

@@ -14,7 +14,7 @@ from solver import api
 from solver.model import muscle as mm
 from solver.model.formulations import FiberLengthExplicit, TendonForceExplicit, TiledMuscles
 from solver.model.muscle_set import MuscleSet
-from solver.model.options import DYNAMIC_FORMULATIONS
+from solver.model.settings import DYNAMIC_FORMULATIONS
 from solver.model.problem import GaitData
 from solver.examples.two_dof import make_problem
 
@@ -104,7 +104,7 @@ def test_explicit_dynamics_reproduce_the_implicit_controls(solutions, problem, i
     from scipy.interpolate import CubicSpline
 
     data = GaitData.from_dict(problem)
-    tiled = TiledMuscles.tile(MuscleSet.from_data(data, {"tendon_stiffness": None}), N_FRAMES)
+    tiled = TiledMuscles.tile(MuscleSet.from_data(data), N_FRAMES)
     lmt = np.array(problem["muscle_tendon_lengths"]).T
     vmt = CubicSpline(problem["time"], lmt, axis=1)(problem["time"], 1)
     result = solutions[implicit]
@@ -176,7 +176,7 @@ def test_state_bounds_of_both_states_describe_one_feasible_set(problem):
     from solver.model.formulations import TENDON_FORCE_BOUNDS, contraction_state_bounds, tendon_force_at_length
 
     data = GaitData.from_dict(problem)
-    muscles = MuscleSet.from_data(data, {})
+    muscles = MuscleSet.from_data(data)
     lmt = data.muscle_tendon_lengths.T
     bounds = contraction_state_bounds(muscles, lmt)
     (l_lo, l_hi), (f_lo, f_hi) = bounds["fiber_length"], bounds["tendon_force"]
@@ -205,12 +205,12 @@ def test_ignoring_passive_fiber_forces_zeroes_them_in_every_method(problem):
 @pytest.mark.parametrize("transcription", ["hermite-simpson", "radau", "trapezoidal"])
 def test_objective_is_the_documented_cost_recomputed_from_the_result(problem, transcription):
     """objective = quadrature of sum e^2 + w_R sum R^2 + w_v sum vM~^2 over the result's points."""
-    from solver.numerics.collocation import make_transcription
+    from solver.numerics.collocation import SCHEMES
 
     result = api.solve(problem, "tendon-force-implicit", {"mesh_intervals": 20, "transcription": transcription})
     assert result.converged
     mesh = np.linspace(problem["time"][0], problem["time"][-1], 21)
-    scheme = make_transcription(transcription, mesh)
+    scheme = SCHEMES[transcription](mesh)
     np.testing.assert_allclose(scheme.points(), result.time, atol=1e-12)
     vmax, lopt = params(problem, "max_contraction_velocity"), params(problem, "optimal_fiber_length")
     norm_velocity = result.fiber_velocities / (vmax * lopt)

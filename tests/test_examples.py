@@ -63,18 +63,19 @@ def test_mrs_example_lists_and_writes_the_examples(tmp_path: Path):
 
 
 def test_at_frames_resamples_the_collocation_grid_at_the_frames():
-    result = api.solve(LEG, "tendon-force-implicit", {"mesh_intervals": 40}).to_dict()
-    frames = api.at_frames(result, LEG)
-    assert len(result["time"]) == 81 and frames["time"] == LEG["time"]
-    grid, forces = np.array(result["time"]), np.array(result["tendon_forces"])
+    result = api.solve(LEG, "tendon-force-implicit", {"mesh_intervals": 40})
+    frames = api.at_frames(result, np.array(LEG["time"]))
+    assert len(result.time) == 81 and frames.time.tolist() == LEG["time"] and frames.to_dict()["sampled_at"] == "frames"
+    grid, forces = result.time, result.tendon_forces
     linear = np.column_stack([np.interp(LEG["time"], grid, forces[:, m]) for m in range(forces.shape[1])])
-    assert np.max(np.abs(np.array(frames["tendon_forces"]) - linear)) < 0.02 * np.max(forces)
-    # every other point of a 100-interval Hermite-Simpson grid is a frame: the spline passes through them
-    fine = api.solve(LEG, "tendon-force-implicit", {"mesh_intervals": 100}).to_dict()
-    assert np.allclose(api.at_frames(fine, LEG)["tendon_forces"], np.array(fine["tendon_forces"])[::2],
+    assert np.max(np.abs(frames.tendon_forces - linear)) < 0.02 * np.max(forces)
+    # every other point of a 100-interval Radau grid is a mesh node, and the nodes are the frames here:
+    # the spline passes through them
+    fine = api.solve(LEG, "tendon-force-implicit", {"mesh_intervals": 100})
+    assert np.allclose(api.at_frames(fine, np.array(LEG["time"])).tendon_forces, fine.tendon_forces[::2],
                        rtol=1e-9, atol=1e-6)
     with pytest.raises(api.ProblemError, match="outside"):
-        api.at_frames(result, {**LEG, "time": [t + 1.0 for t in LEG["time"]]})
+        api.at_frames(result, np.array(LEG["time"]) + 1.0)
 
 
 def _emg(**changes) -> dict:

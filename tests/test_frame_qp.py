@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from solver import methods
+from solver.model.settings import settings_for
 from solver.numerics.frame_qp import solve_frame_qps
 from solver.numerics.splines import uniform_mesh
 from solver.methods.static import static_optimization
@@ -65,11 +66,12 @@ def test_nan_input_is_reported_not_converged():
 @pytest.mark.parametrize("passive", [True, False])
 def test_frame_backend_agrees_with_ipopt_static_optimization(passive):
     """The dynamic methods' guess (dual Newton) and the static method (IPOPT on the stacked NLP) are one solution."""
-    data, settings = methods.prepare(make_problem(n_frames=41, muscles=6), "tendon-force-implicit",
+    data, settings = methods.validate(make_problem(n_frames=41, muscles=6), "tendon-force-implicit",
                                      {"passive_fiber_forces": passive})
     times = uniform_mesh(data, 60)
-    ipopt = static_optimization(data, times, {**settings, "tolerance": 1e-10})
-    frames = static_optimization(data, times, settings, backend="frames")
+    stacked = settings_for("static", {"passive_fiber_forces": passive, "tolerance": 1e-10})
+    ipopt = static_optimization(data, times, stacked, min_activation=settings.min_activation)
+    frames = static_optimization(data, times, settings, min_activation=settings.min_activation)
     assert ipopt.status.value == frames.status.value == "converged"
     assert frames.objective == pytest.approx(ipopt.objective, rel=1e-8)
     np.testing.assert_allclose(frames.activations, ipopt.activations, atol=1e-6)

@@ -99,8 +99,7 @@ def test_merged_result_holds_the_torque_balance_of_the_whole_problem(split, prob
     share = split.stats.extra["passive_share"]
     assert len(share) == len(split.muscles) and all(0.0 <= s <= 1.0 for s in share)
     reference = split.static_reference
-    assert reference["muscles"] == split.muscles and np.asarray(reference["tendon_forces"]).shape == (
-        len(split.time), len(split.muscles))
+    assert reference.muscles == split.muscles and reference.tendon_forces.shape == (len(split.time), len(split.muscles))
 
 
 def test_progress_runs_on_across_the_groups_and_a_stop_in_the_first_ends_the_run(problem):

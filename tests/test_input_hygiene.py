@@ -106,9 +106,11 @@ def test_a_job_too_large_to_set_up_is_refused_with_its_size(client: TestClient) 
 def test_default_size_limit_admits_the_86_muscle_file_and_refuses_300_muscles_at_5000_intervals() -> None:
     limit = Settings().max_job_variables
     from solver.methods.nlp_size import estimate_size
+    from solver.model.settings import settings_for
 
-    assert estimate_size(101, 6, 86, "fiber-length-implicit", {"mesh_intervals": 800, "transcription": "hermite-simpson"}) < limit
-    assert estimate_size(74, 6, 300, "fiber-length-implicit", {"mesh_intervals": 5000, "transcription": "hermite-simpson"}) > limit
+    hermite = {"transcription": "hermite-simpson"}
+    assert estimate_size(101, 6, 86, settings_for("fiber-length-implicit", {"mesh_intervals": 800, **hermite})) < limit
+    assert estimate_size(74, 6, 300, settings_for("fiber-length-implicit", {"mesh_intervals": 5000, **hermite})) > limit
 
 
 def test_active_job_quota_per_key_answers_429(client: TestClient, db_url: str) -> None:

@@ -13,7 +13,7 @@ from shared_data import load_shared, needs_shared_data
 from solver.model import muscle as mm
 from solver.methods import planar_leg
 from solver.model.muscle_set import MuscleSet
-from solver.model.options import check_options
+from solver.model.settings import settings_for
 from solver.methods.planar_leg.data import node_data
 from solver.methods.planar_leg.nlp import ParameterNLP, derivative_matrix
 from solver.model.problem import GaitData, ProblemError
@@ -37,7 +37,7 @@ def data(raw):
 
 
 def settings(**options):
-    return check_options("parameter-optimization", options)
+    return settings_for("parameter-optimization", options)
 
 
 # --- problem checks -------------------------------------------------------------------------------
@@ -79,7 +79,7 @@ def test_missing_joint_angles_are_rejected(raw):
 @pytest.mark.parametrize("coordinates, n_variables, n_equations", [("generalized", 671, 305), ("natural", 854, 488)])
 def test_variable_and_constraint_counts_at_61_nodes(data, coordinates, n_variables, n_equations):
     nodes, geometry = node_data(data, 61)
-    problem = ParameterNLP(nodes, geometry, MuscleSet.from_data(data, settings()), coordinates, "mechanical-energy")
+    problem = ParameterNLP(nodes, geometry, MuscleSet.from_data(data), coordinates, "mechanical-energy")
     nlp, bounds = problem.build()
     assert nlp["x"].numel() == problem.n_variables == n_variables
     assert nlp["g"].numel() == problem.n_equations == n_equations
@@ -105,7 +105,7 @@ def test_nodes_coincide_with_frames_at_61_and_are_interpolated_otherwise(data):
 
 def test_activation_inversion_round_trips_with_the_forward_muscle_model(data):
     nodes, geometry = node_data(data, 61)
-    problem = ParameterNLP(nodes, geometry, MuscleSet.from_data(data, settings()), "generalized", "mechanical-energy")
+    problem = ParameterNLP(nodes, geometry, MuscleSet.from_data(data), "generalized", "mechanical-energy")
     state = problem.state
     sin_alpha0 = np.sin(data.muscle_array("pennation_angle_at_optimal"))
     activation = np.random.default_rng(5).uniform(0, 1, size=state.slope.shape)

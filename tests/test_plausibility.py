@@ -86,7 +86,7 @@ def test_every_ipopt_outcome_maps_to_a_status():
 def test_a_model_that_evaluates_to_nan_ends_with_status_error_and_a_reason():
     x = ca.SX.sym("x")
     outcome = solve_nlp(x, ca.log(x) ** 2, ca.SX(0, 1), np.array([-1.0]), np.array([-2.0]), np.array([2.0]),
-                        np.zeros(0), np.zeros(0), {"tolerance": 1e-8})
+                        np.zeros(0), np.zeros(0), api.settings_for("static", {"tolerance": 1e-8}))
     assert outcome.status is api.SolveStatus.ERROR
     assert "NaN" in outcome.message or "failed" in outcome.message
 

@@ -73,9 +73,9 @@ def test_bad_options_name_the_option(good, method, options, field, reason):
 
 def test_defaults_are_reported_in_full(good):
     _, settings = api.validate(good, "tendon-force-implicit", {"mesh_intervals": 40})
-    assert settings["mesh_intervals"] == 40
-    assert settings["transcription"] == "radau" and settings["tendon"] == "compliant"
-    assert settings["activation_time_constant"] == 0.01 and settings["deactivation_time_constant"] == 0.04
+    assert settings.mesh_intervals == 40
+    assert settings.transcription == "radau" and settings.tendon == "compliant"
+    assert settings.activation_time_constant == 0.01 and settings.deactivation_time_constant == 0.04
 
 
 def test_cli_solve_reports_a_malformed_problem_with_exit_code_2(tmp_path, good):

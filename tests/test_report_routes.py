@@ -65,10 +65,10 @@ def test_plot_data_overlays_emg_from_the_problems_emg_block() -> None:
     from solver import api
 
     problem = api.example()
-    result = api.solve(problem, "static").to_dict()
-    names = result["muscles"]
+    result = api.solve(problem, "static")
+    names = result.muscles
     problem["emg"] = {"time": problem["time"], "channels": ["CH1"],
                       "values": [[0.5 * i / len(problem["time"])] for i in range(len(problem["time"]))],
                       "muscles": {"CH1": names[1]}}
-    emg = plot_data(result, problem, None)["emg"]
-    assert emg[0] is None and emg[1] is not None and len(emg[1]) == len(result["time"])
+    emg = plot_data(result, api.validate(problem, "static")[0], None)["emg"]
+    assert emg[0] is None and emg[1] is not None and len(emg[1]) == len(result.time)

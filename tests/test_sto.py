@@ -35,15 +35,15 @@ STATE_CASES = {"fiber-length-implicit": "Millard2012EquilibriumMuscle",
 
 
 @pytest.fixture(scope="module")
-def results() -> dict[str, dict]:
+def results() -> dict[str, Any]:
     """Three real solutions of a small synthetic problem: rigid static, fiber-length and tendon-force states."""
     from solver import api
     from solver.examples.two_dof import make_problem
 
     problem = make_problem(n_frames=11, muscles=3)
-    solved = {m: api.solve(problem, m, {} if m == "static" else {"mesh_intervals": 10}).to_dict()
+    solved = {m: api.solve(problem, m, {} if m == "static" else {"mesh_intervals": 10})
               for m in ("static", "fiber-length-implicit", "tendon-force-explicit")}
-    return {"problem": problem, **solved}
+    return {"problem": problem, "data": api.validate(problem, "static")[0], **solved}
 
 
 def test_round_trip_keeps_labels_and_every_bit(tmp_path: Path):
@@ -96,8 +96,8 @@ def read_by_opensim(results: dict[str, dict], tmp_path_factory: pytest.TempPathF
     write_sto(folder / "finite.sto", TIME, FINITE, name="no gaps")  # Storage mangles rows holding nan
     cases = {}
     for method, kind in STATE_CASES.items():
-        paths = write_result_sto(results[method], folder / method, results["problem"], prefix="walk_")
-        cases[method] = {"states": str(paths["states"]), "muscles": results[method]["muscles"], "kind": kind,
+        paths = write_result_sto(results[method], folder / method, results["data"], prefix="walk_")
+        cases[method] = {"states": str(paths["states"]), "muscles": results[method].muscles, "kind": kind,
                          "files": sorted(p.name for p in paths.values())}
     (folder / "cases.json").write_text(json.dumps(cases))
     done = run_fresh_python([__file__, str(folder)], timeout=120)
@@ -126,16 +126,17 @@ def test_reads_what_opensim_writes(read_by_opensim):
 
 def test_result_tables_name_columns_by_muscle_dof_and_state(results):
     problem, result = results["problem"], results["tendon-force-explicit"]
-    tables = result_tables(result, problem)
-    assert list(tables) == ["activations", "excitations", "tendon_forces", "fiber_lengths", "reserves", "states"]
-    muscles = result["muscles"]
-    assert tables["reserves"][0] == result["dofs"] and tables["tendon_forces"][0] == muscles
-    np.testing.assert_array_equal(tables["tendon_forces"][1], result["tendon_forces"])
+    tables = result_tables(result, results["data"])
+    assert list(tables) == ["excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
+                            "passive_forces", "reserves", "states"]
+    muscles = result.muscles
+    assert tables["reserves"][0] == result.dofs and tables["tendon_forces"][0] == muscles
+    np.testing.assert_array_equal(tables["tendon_forces"][1], result.tendon_forces)
     labels, states = tables["states"]
     assert labels == [f"/forceset/{m}/{s}" for m in muscles for s in ("activation", "normalized_tendon_force")]
     fmax = np.array([m["max_isometric_force"] for m in problem["muscles"]])
-    np.testing.assert_allclose(states[:, 1::2], np.array(result["tendon_forces"]) / fmax, rtol=1e-15)
-    np.testing.assert_array_equal(states[:, 0::2], result["activations"])
+    np.testing.assert_allclose(states[:, 1::2], result.tendon_forces / fmax, rtol=1e-15)
+    np.testing.assert_array_equal(states[:, 0::2], result.activations)
     with pytest.raises(ProblemError, match="max_isometric_force"):
         result_tables(result)
 
@@ -144,11 +145,14 @@ def test_states_follow_the_formulation(results):
     labels, states = result_tables(results["fiber-length-implicit"])["states"]
     assert labels[:2] == [f"/forceset/{results['problem']['muscles'][0]['name']}/{s}"
                           for s in ("activation", "fiber_length")]
-    np.testing.assert_array_equal(states[:, 1::2], results["fiber-length-implicit"]["fiber_lengths"])
+    np.testing.assert_array_equal(states[:, 1::2], results["fiber-length-implicit"].fiber_lengths)
     labels, _ = result_tables(results["static"])["states"]  # rigid tendon: no contraction state
     assert all(label.endswith("/activation") for label in labels)
-    gapped = {**results["static"], "reserve_torques": None,
-              "activations": [[None, *row[1:]] for row in results["static"]["activations"]]}
+    from solver import api
+
+    stored = results["static"].to_dict()
+    gapped = api.Result.from_dict({**stored, "reserve_torques": None,
+                                   "activations": [[None, *row[1:]] for row in stored["activations"]]})
     tables = result_tables(gapped)
     assert "reserves" not in tables and np.isnan(tables["activations"][1][:, 0]).all()
 
@@ -157,10 +161,10 @@ def test_states_follow_the_formulation(results):
 @pytest.mark.parametrize("method", list(STATE_CASES))
 def test_opensim_accepts_the_states_file(results, read_by_opensim, method: str):
     case, read = read_by_opensim["cases"][method], read_by_opensim["states"][method]
-    assert case["files"] == sorted(f"walk_{t}.sto" for t in result_tables(results[method], results["problem"]))
-    labels, states = result_tables(results[method], results["problem"])["states"]
+    assert case["files"] == sorted(f"walk_{t}.sto" for t in result_tables(results[method], results["data"]))
+    labels, states = result_tables(results[method], results["data"])["states"]
     assert set(labels) <= set(read["state_names"])  # every label is a state of the model
-    assert read["frames"] == len(results[method]["time"])
+    assert read["frames"] == len(results[method].time)
     assert read["last_state"] == states[-1].tolist()  # StatesTrajectory put each value in its state
 
 

@@ -10,7 +10,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from solver import api
-from solver.model.options import DYNAMIC_FORMULATIONS
+from solver.model.settings import DYNAMIC_FORMULATIONS
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 RIGHT_LEG = DATA / "gait10dof18musc_walk_r.json"

@@ -142,19 +142,19 @@ def _summary_stream(output: str | None) -> TextIO:
     return sys.stderr if output == "-" else sys.stdout
 
 
-def _checked_input(args: argparse.Namespace, method: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """The problem and options, validated for ``method``; None after printing why they are bad."""
+def _checked_input(args: argparse.Namespace, method: str) -> tuple[api.GaitData, api.MethodSettings] | None:
+    """The problem and settings, validated for ``method``; None after printing why they are bad."""
     try:
         problem = read_problem(args.problem)
         options = collect_options(args)
-        api.validate(problem, method, options)
+        checked = api.validate(problem, method, options)
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return None
     except api.ProblemError as exc:
         print(f"error: {args.problem}: {exc.field}: {exc.reason}", file=sys.stderr)
         return None
-    return problem, options
+    return checked
 
 
 def run_solve(args: argparse.Namespace) -> int:
@@ -162,16 +162,15 @@ def run_solve(args: argparse.Namespace) -> int:
     checked = _checked_input(args, args.method)
     if checked is None:
         return EXIT_BAD_INPUT
-    problem, options = checked
-    result = api.solve(problem, args.method, options)
+    data, settings = checked
+    result = api.solve_checked(data, settings)
     print(summarize(result), file=_summary_stream(args.output))
     if args.output is not None or args.sto_dir is not None:
-        payload = result.to_dict()
         if args.at_frames:
-            payload = api.at_frames(payload, problem)
-        _write_json(payload, args.output, sys.stdout)
+            result = api.at_frames(result, data.time)
+        _write_json(result.to_dict(), args.output, sys.stdout)
         if args.sto_dir is not None:
-            paths = api.write_result_sto(payload, args.sto_dir, problem)
+            paths = api.write_result_sto(result, args.sto_dir, data)
             print(f"wrote {', '.join(p.name for p in paths.values())} in {args.sto_dir}",
                   file=_summary_stream(args.output))
     return 0 if result.converged else 1
@@ -186,9 +185,9 @@ def run_study(args: argparse.Namespace) -> int:
     checked = _checked_input(args, method or "fiber-length-implicit")
     if checked is None:
         return EXIT_BAD_INPUT
-    problem, options = checked
+    data, _settings = checked
     stream = _summary_stream(args.output)
-    study = api.study(problem, method, options, report=lambda line: print(line, file=stream, flush=True))
+    study = api.study(data, method, collect_options(args), report=lambda line: print(line, file=stream, flush=True))
     print(api.format_study(study), file=stream)
     _write_json(study, args.output, sys.stdout)
     return 0

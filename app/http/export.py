@@ -1,55 +1,40 @@
-"""Views of a result: tidy CSV (one row per (frame, muscle), or per (frame, dof)) and OpenSim ``.sto`` tables."""
+"""Views of a result: tidy CSV (one row per (point, muscle), or per (point, dof)) and OpenSim ``.sto`` tables."""
 
 from __future__ import annotations
 
 import csv
 import io
-from typing import Any
 
 from solver import api
 
-MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities")
-MUSCLE_HEADERS = ("excitation", "activation", "tendon_force", "fiber_length", "fiber_velocity")
-DOF_COLUMNS = ("reserve_torques", "muscle_torques")
-DOF_HEADERS = ("reserve_torque", "muscle_torque")
+#: The tables of ``?format=csv``: one row per point and muscle, or per point and dof.
+CSV_TABLES = ("muscles", "dofs")
+#: The tables of ``?format=sto`` (OpenSim Storage files; ``states`` has OpenSim's state paths).
+STO_TABLES = api.RESULT_TABLES
 
 
-def _table(result: dict[str, Any], names: list[str], keys: tuple[str, ...], headers: tuple[str, ...],
-           label: str) -> str:
-    time = result.get("time") or []
-    arrays = []
-    for key in keys:
-        value = result.get(key)
-        ok = isinstance(value, list) and len(value) == len(time) and all(
-            isinstance(row, list) and len(row) == len(names) for row in value)
-        arrays.append(value if ok else None)
+def result_csv(result: api.Result, table: str = "muscles") -> str:
+    """CSV text of the muscle columns (``muscles``) or of the dof columns (``dofs``) of the result registry."""
+    over = "dofs" if table == "dofs" else "muscles"
+    columns = [c for c in api.RESULT_COLUMNS if c.over == over]
+    arrays = [result.column(c.key) for c in columns]
+    names = result.dofs if over == "dofs" else result.muscles
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(("time", label, *headers))
-    for t, when in enumerate(time):
+    writer.writerow(("time", over[:-1], *(c.header for c in columns)))
+    for t, when in enumerate(result.time.tolist()):
         for j, name in enumerate(names):
-            writer.writerow((when, name, *("" if a is None or a[t][j] is None else a[t][j] for a in arrays)))
+            writer.writerow((when, name, *("" if a is None or a[t, j] != a[t, j] else float(a[t, j])
+                                           for a in arrays)))
     return out.getvalue()
 
 
-def result_csv(result: dict[str, Any], table: str = "muscles") -> str:
-    """CSV text of the muscle quantities (``muscles``) or of the reserve and muscle torques (``dofs``)."""
-    if table == "dofs":
-        return _table(result, list(result.get("dofs") or []), DOF_COLUMNS, DOF_HEADERS, "dof")
-    return _table(result, list(result.get("muscles") or []), MUSCLE_COLUMNS, MUSCLE_HEADERS, "muscle")
-
-
-#: The tables of ``?format=sto`` (OpenSim Storage files; ``states`` has OpenSim's state paths).
-STO_TABLES = ("activations", "excitations", "tendon_forces", "fiber_lengths", "reserves", "states")
-CSV_TABLES = ("muscles", "dofs")
-
-
-def result_sto(result: dict[str, Any], table: str, problem: dict[str, Any] | None) -> str:
+def result_sto(result: api.Result, table: str, data: api.GaitData | None) -> str:
     """One table of the result as the text of an OpenSim ``.sto`` file (raises api.ProblemError when absent)."""
-    tables = api.result_tables(result, problem)
+    tables = api.result_tables(result, data)
     if table not in tables:
-        raise api.ProblemError("table", f"the {result.get('method')} result has no {table} "
+        raise api.ProblemError("table", f"the {result.method} result has no {table} "
                                         f"(it has {', '.join(tables)})")
     out = io.StringIO()
-    api.write_sto(out, result["time"], tables[table], name=f"{result.get('method', 'result')} {table}")
+    api.write_sto(out, result.time, tables[table], name=f"{result.method or 'result'} {table}")
     return out.getvalue()

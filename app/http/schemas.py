@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, create_model, field_validator, model_validator
 
 from solver import api
 
@@ -249,15 +249,16 @@ class Methods(BaseModel):
 Matrix = list[list[float | None]]
 
 
-class ResultOut(BaseModel):
-    """The solver's result (``Result.to_dict()``): per point of ``time`` and per muscle or dof; nulls are gaps."""
+class _ResultFields(BaseModel):
+    """The result's fields other than its per-point columns."""
 
     model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
         "method": "static", "status": "converged", "converged": True, "message": "converged in 12 iterations",
         "solver_status": "Solve_Succeeded", "objective": 1.23, "objective_unit": "", "time": [0.0, 0.01],
-        "dofs": ["knee_angle_r"], "muscles": ["vasti_r"], "excitations": None, "activations": [[0.1], [0.12]],
-        "tendon_forces": [[500.0], [600.0]], "fiber_lengths": [[0.09], [0.091]], "fiber_velocities": None,
-        "reserve_torques": [[0.0], [0.0]], "muscle_torques": [[20.0], [24.0]], "passive_forces": [[1.0], [1.1]],
+        "dofs": ["knee_angle_r"], "muscles": ["vasti_r"], "excitations": [[0.1], [0.12]],
+        "activations": [[0.1], [0.12]], "tendon_forces": [[500.0], [600.0]], "fiber_lengths": [[0.09], [0.091]],
+        "fiber_velocities": [[0.0], [0.01]], "passive_forces": [[1.0], [1.1]], "reserve_torques": [[0.0], [0.0]],
+        "muscle_torques": [[20.0], [24.0]],
         "stats": {"iterations": 12, "solve_seconds": 0.02, "total_seconds": 0.05, "n_variables": 4,
                   "n_constraints": 2}, "settings": {}, "warnings": []}]})
 
@@ -268,19 +269,11 @@ class ResultOut(BaseModel):
     solver_status: str
     objective: float | None
     objective_unit: str = ""
-    time: list[float]
+    time: list[float] = Field(..., description="[points] s: the data frames (static) or the collocation points")
     dofs: list[str]
     muscles: list[str]
-    excitations: Matrix | None = None
-    activations: Matrix
-    tendon_forces: Matrix
-    fiber_lengths: Matrix | None = None
-    fiber_velocities: Matrix | None = None
-    reserve_torques: Matrix | None = None
-    muscle_torques: Matrix | None = None
-    passive_forces: Matrix | None = None
     stats: dict[str, Any]
-    settings: dict[str, Any]
+    settings: dict[str, Any] = Field(..., description="every option of the solve, defaults included")
     warnings: list[str] = []
     sampled_at: Literal["frames"] | None = Field(None, description="present when resampled at the problem's frames")
     emg: dict[str, Any] | None = Field(None, description="the problem's emg block, carried along")
@@ -288,12 +281,23 @@ class ResultOut(BaseModel):
                                                             "stored by the worker with the result")
 
 
+def _column_field(column: api.Column) -> tuple[Any, Any]:
+    unit = f" {column.unit}" if column.unit else ""
+    return Matrix | None, Field(None, description=f"[points][{column.over}]{unit}: {column.description}")
+
+
+#: The solver's result (``Result.to_dict()``): its fields plus one per column of the solver's column registry.
+ResultOut = create_model("ResultOut", __base__=_ResultFields, __doc__=(
+    "The solver's result (``Result.to_dict()``): per point of ``time`` and per muscle or dof; nulls are gaps."),
+    **{c.key: _column_field(c) for c in api.RESULT_COLUMNS})
+
+
 #: The documented answers of GET /jobs/{id}/result.
 RESULT_RESPONSE: dict[int | str, dict[str, Any]] = {200: {
     "model": ResultOut, "description": "the solver's result object (or CSV, or an OpenSim .sto table)", "content": {
         "application/json": {"example": ResultOut.model_config["json_schema_extra"]["examples"][0]},
-        "text/csv": {"example": "time,muscle,excitation,activation,tendon_force,fiber_length,fiber_velocity\n"
-                                "0.0,vasti,,0.1,500.0,,\n"},
+        "text/csv": {"example": "time,muscle," + ",".join(c.header for c in api.RESULT_COLUMNS if c.over == "muscles")
+                                + "\n0.0,vasti,0.1,0.1,500.0,0.09,0.0,1.0\n"},
         "text/plain": {"example": "static activations\nversion=1\nnRows=2\nnColumns=2\ninDegrees=no\nendheader\n"
                                   "time\tvasti_r\n0.0\t0.1\n0.01\t0.12\n"}}}}
 

@@ -10,6 +10,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 
 from solver import api
 
+from ..reports import problem_data
 from ..store.queue import Queue
 from .export import CSV_TABLES, STO_TABLES, result_csv, result_sto
 
@@ -36,18 +37,19 @@ def _view(job_id: str, result: dict[str, Any], queue: Queue, format: str, table:
     if table not in (None, *allowed):
         raise api.ProblemError("table", f"{table!r} is not a {format} table; choose one of "
                                         f"{', '.join(t for t in allowed if t)}")
-    problem = None
-    if at == "frames" or format == "sto":
-        _row, problem = queue.problem(job_id)
+    solution = api.Result.from_dict(result)
+    data = problem_data(queue, job_id) if at == "frames" or format == "sto" else None
     if at == "frames":
-        result = api.at_frames(result, problem or {})
+        if data is None:
+            raise api.ProblemError("problem.time", "is needed to resample a result at the problem's frames")
+        solution = api.at_frames(solution, data.time)
     suffix = "" if at == "grid" else "-frames"
     if format == "csv":
         table = table or "muscles"
-        return PlainTextResponse(result_csv(result, table), media_type="text/csv",
+        return PlainTextResponse(result_csv(solution, table), media_type="text/csv",
                                  headers=_attachment(f"{job_id}-{table}{suffix}.csv"))
     if format == "sto":
         table = table or "states"
-        return PlainTextResponse(result_sto(result, table, problem or None), media_type="text/plain",
+        return PlainTextResponse(result_sto(solution, table, data), media_type="text/plain",
                                  headers=_attachment(f"{job_id}-{table}{suffix}.sto"))
-    return Response(content=json.dumps(result, separators=(",", ":")), media_type="application/json")
+    return Response(content=json.dumps(solution.to_dict(), separators=(",", ":")), media_type="application/json")

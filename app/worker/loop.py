@@ -302,19 +302,20 @@ class Worker:
         claim = running.claim
         result = None if solution is None else solution.to_dict()  # the JSON form, at the storage edge
         if result is not None and problem:
-            result["report"] = self._report(result, problem, solution.static_reference)
+            result["report"] = self._report(solution, problem, claim)
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):
             log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
                         self.id, claim.id, status)
 
-    def _report(self, result: dict, problem: dict, static_reference: dict | None) -> dict | None:
+    def _report(self, solution: api.Result, problem: dict, claim: Claim) -> dict | None:
         """The trust report, made here so that it never runs in the API process.
 
         A dynamic result brings the static solution it started from, so the report solves nothing.
         """
         try:
-            return api.trust_report(result, problem, static_reference=static_reference)
+            data, _settings = api.validate(problem, claim.method, claim.options)
+            return api.trust_report(solution, data)
         except Exception:  # noqa: BLE001 - a report failure must not lose the result; the API makes one later
             log.error("worker %s: trust report failed\n%s", self.id, traceback.format_exc())
             return None

@@ -1,49 +1,41 @@
-"""What the trust report compares a result with: ID torques on the solver's splines and a static solution at its times."""
+"""What the trust report compares a result with: the ID torques on the solver's splines at the result's
+times, and for a dynamic result the static-optimization solution at its points."""
 
 from __future__ import annotations
-
-from typing import Any, Mapping
 
 import numpy as np
 
 from .. import methods
+from ..model.problem import GaitData, ProblemError
+from ..model.settings import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, STATIC, settings_for
 from ..numerics.splines import sample_inputs
-from ..model.options import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS
-from ..model.problem import ProblemError
+from ..result import Result
 
 #: Settings a static comparison inherits from the result (the rest: static's defaults).
 SHARED_SETTINGS = ("passive_fiber_forces", "reserve_weight", "reserve_scale", "tendon_stiffness")
 
 
-def report_inputs(result: Mapping[str, Any], problem: Mapping[str, Any], compare_static: bool = True,
-                  static_reference: Mapping[str, Any] | None = None
-                  ) -> tuple[np.ndarray | None, dict[str, Any] | None]:
-    """ID torques at the result's times (None when they cannot be sampled) and, for dynamic methods, a static result.
+def id_torques_at(result: Result, data: GaitData) -> np.ndarray | None:
+    """The ID torques [points, result dofs] at the result's times (None when they lie outside the data)."""
+    times = result.time
+    if not times.size or not set(result.dofs) <= set(data.dofs):
+        return None
+    if times.min() < data.time[0] - 1e-9 or times.max() > data.time[-1] + 1e-9:
+        return None
+    sampled = sample_inputs(data, np.clip(times, data.time[0], data.time[-1])).joint_torques
+    return sampled[:, [list(data.dofs).index(d) for d in result.dofs]]
 
-    ``static_reference`` (a dynamic solve's own static solution at its points) replaces the static solve.
-    """
+
+def static_reference(result: Result, data: GaitData) -> Result | None:
+    """Static optimization at a dynamic result's points (uniform over the window, as the result's), with its
+    passive-force, reserve and tendon-stiffness settings; its own reference when it carries one."""
+    if result.static_reference is not None:
+        return result.static_reference
+    if result.method not in DYNAMIC_FORMULATIONS or result.time.size < 2:
+        return None
+    options = {k: result.settings[k] for k in SHARED_SETTINGS if k in result.settings}
+    options["mesh_intervals"] = int(min(result.time.size - 1, MAX_MESH_INTERVALS))
     try:
-        data, _ = methods.prepare(problem, "static", {})
+        return methods.solve(data, settings_for(STATIC, options))
     except ProblemError:
-        return None, None
-    times = np.asarray(result.get("time") or [], dtype=float)
-    dofs = list(result.get("dofs") or [])
-    torques = None
-    if times.size and set(dofs) <= set(data.dofs) and times.min() >= data.time[0] - 1e-9 \
-            and times.max() <= data.time[-1] + 1e-9:
-        sampled = sample_inputs(data, np.clip(times, data.time[0], data.time[-1])).joint_torques
-        torques = sampled[:, [list(data.dofs).index(d) for d in dofs]]
-    static = None
-    if compare_static and static_reference is not None:
-        static = dict(static_reference)
-    elif compare_static and result.get("method") in DYNAMIC_FORMULATIONS and times.size > 1:
-        settings = result.get("settings") or {}
-        options = {k: settings[k] for k in SHARED_SETTINGS if k in settings}
-        # Uniform points over the data window, like the result's; the report interpolates where they differ.
-        options["mesh_intervals"] = int(min(times.size - 1, MAX_MESH_INTERVALS))
-        try:
-            data_s, full = methods.prepare(problem, "static", options)
-            static = methods.run(data_s, "static", full, None).to_dict()
-        except ProblemError as exc:
-            static = {"converged": False, "message": str(exc)}
-    return torques, static
+        return None

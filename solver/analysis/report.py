@@ -1,16 +1,20 @@
 """Trust report of one solution: plain checks (value, threshold, verdict, one sentence) a person can act on.
 
-Pure numpy: the caller passes the result dict, the problem dict and, optionally, the inverse-dynamics
-torques sampled at the result's times (the solver's own splines; linear interpolation otherwise) and a
-static-optimization result at those times (for the agreement check of dynamic methods). Thresholds
-and their sources are in :data:`THRESHOLDS` and the README's "Trust report" section.
+Reads a :class:`Result` and the typed problem, plus what :mod:`solver.analysis.references` gives to
+compare with: the inverse-dynamics torques at the result's times and, for dynamic methods, the
+static-optimization solution at its points. Thresholds and their sources are in :data:`THRESHOLDS`
+and the README's "Trust report" section.
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import numpy as np
+
+from ..model.problem import GaitData
+from ..model.settings import DYNAMIC_FORMULATIONS
+from ..result import Result
 
 VERDICTS = ("ok", "warn", "fail")
 
@@ -52,18 +56,6 @@ def worst(verdicts: Sequence[str]) -> str:
     return max(verdicts, key=VERDICTS.index, default="ok")
 
 
-def _array(result: Mapping[str, Any], key: str, shape: tuple[int, int]) -> np.ndarray | None:
-    """``result[key]`` as a float array of ``shape`` (None entries as NaN), or None when absent or malformed."""
-    value = result.get(key)
-    if not isinstance(value, list) or not value:
-        return None
-    try:
-        arr = np.array([[np.nan if x is None else x for x in row] for row in value], dtype=float)
-    except (TypeError, ValueError):
-        return None
-    return arr if arr.shape == shape else None
-
-
 def _fmt_time(t: float) -> str:
     return f"{t:.2f} s"
 
@@ -84,55 +76,38 @@ def _rms(x: np.ndarray, axis: int = 0) -> np.ndarray:
 
 
 class _Data:
-    """The arrays the checks read, shaped and normalized once."""
+    """The arrays the checks read, normalized once."""
 
-    def __init__(self, result: Mapping[str, Any], problem: Mapping[str, Any],
-                 joint_torques: np.ndarray | None) -> None:
-        self.time = np.asarray(result.get("time") or [], dtype=float)
-        self.muscles = list(result.get("muscles") or [])
-        self.dofs = list(result.get("dofs") or [])
-        k, m, d = self.time.size, len(self.muscles), len(self.dofs)
-        self.k = k
-        params = {p.get("name"): p for p in problem.get("muscles") or []}
-        lopt = np.array([float(params.get(n, {}).get("optimal_fiber_length", np.nan)) for n in self.muscles])
-        vmax = np.array([float(params.get(n, {}).get("max_contraction_velocity", 10.0)) for n in self.muscles])
-        self.fmax = np.array([float(params.get(n, {}).get("max_isometric_force", np.nan)) for n in self.muscles])
-        self.activations = _array(result, "activations", (k, m))
-        self.tendon_forces = _array(result, "tendon_forces", (k, m))
-        lm = _array(result, "fiber_lengths", (k, m))
-        vm = _array(result, "fiber_velocities", (k, m))
+    def __init__(self, result: Result, data: GaitData | None, id_torques: np.ndarray | None) -> None:
+        self.time, self.muscles, self.dofs = result.time, list(result.muscles), list(result.dofs)
+        self.k = self.time.size
+        params = {m.name: m for m in data.muscles} if data is not None else {}
+
+        def parameter(name: str) -> np.ndarray:
+            return np.array([getattr(params[m], name) if m in params else np.nan for m in self.muscles])
+
+        lopt, vmax = parameter("optimal_fiber_length"), parameter("max_contraction_velocity")
+        self.fmax = parameter("max_isometric_force")
+        self.activations, self.tendon_forces = result.activations, result.tendon_forces
+        lm, vm = result.fiber_lengths, result.fiber_velocities
         self.norm_lengths = None if lm is None else lm / lopt
         self.norm_velocities = None if vm is None else vm / (vmax * lopt)
-        self.reserves = _array(result, "reserve_torques", (k, d))
-        self.muscle_torques = _array(result, "muscle_torques", (k, d))
-        self.id_torques = joint_torques if joint_torques is not None else self._interp_id(problem)
+        self.reserves, self.muscle_torques = result.reserve_torques, result.muscle_torques
+        self.id_torques = id_torques
         edge = THRESHOLDS["edge_seconds"]
         self.interior = ((self.time >= self.time[0] + edge) & (self.time <= self.time[-1] - edge)
-                         if k else np.zeros(0, bool))
-
-    def _interp_id(self, problem: Mapping[str, Any]) -> np.ndarray | None:
-        """ID torques at the result's times by linear interpolation of the problem's frames (fallback)."""
-        try:
-            t = np.asarray(problem["time"], dtype=float)
-            tau = np.asarray(problem["joint_torques"], dtype=float)
-            names = list(problem["dofs"])
-            cols = [names.index(dof) for dof in self.dofs]
-        except (KeyError, ValueError, TypeError):
-            return None
-        if tau.ndim != 2 or tau.shape[0] != t.size or not self.k:
-            return None
-        return np.column_stack([np.interp(self.time, t, tau[:, c]) for c in cols])
+                         if self.k else np.zeros(0, bool))
 
 
-def _convergence(result: Mapping[str, Any]) -> dict[str, Any]:
-    status = result.get("status")
-    iterations = (result.get("stats") or {}).get("iterations")
-    message = result.get("message") or result.get("solver_status") or ""
-    ok = bool(result.get("converged")) and status == "converged"
+def _convergence(result: Result) -> dict[str, Any]:
+    status = result.status.value
+    iterations = result.stats.iterations
+    message = result.message or result.solver_status
+    ok = result.converged
     sentence = (f"The solver converged ({message})." if ok else
                 f"The solver did not converge ({status}: {message}); this is its last iterate, not a solution.")
     return _check("convergence", status, "converged", "ok" if ok else "fail", sentence,
-                  message=message, iterations=iterations, solver_status=result.get("solver_status"))
+                  message=message, iterations=iterations, solver_status=result.solver_status)
 
 
 def _torque_balance(d: _Data) -> list[dict[str, Any]]:
@@ -220,8 +195,8 @@ def _fibers(d: _Data) -> list[dict[str, Any]]:
     return out
 
 
-def _passive(result: Mapping[str, Any], d: _Data) -> list[dict[str, Any]]:
-    shares = (result.get("stats") or {}).get("passive_share")
+def _passive(result: Result, d: _Data) -> list[dict[str, Any]]:
+    shares = result.stats.extra.get("passive_share")
     if not isinstance(shares, list) or len(shares) != len(d.muscles):
         return []
     limit = THRESHOLDS["passive_share"]
@@ -264,16 +239,15 @@ def _edges(d: _Data) -> list[dict[str, Any]]:
                    muscles=peaks)]
 
 
-def _static_agreement(d: _Data, static: Mapping[str, Any] | None) -> list[dict[str, Any]]:
-    if static is None or d.tendon_forces is None:
+def _static_agreement(d: _Data, static: Result | None) -> list[dict[str, Any]]:
+    if d.tendon_forces is None:
         return []
     warn, fail = THRESHOLDS["static_agreement"]
-    st = np.asarray(static.get("time") or [], dtype=float)
-    names = list(static.get("muscles") or [])
-    forces = _array(static, "tendon_forces", (st.size, len(names)))
-    if forces is None or not static.get("converged") or any(n not in names for n in d.muscles):
+    if (static is None or static.tendon_forces is None or not static.converged
+            or any(n not in static.muscles for n in d.muscles)):
         return [_check("static_agreement", None, [warn, fail], "warn",
                        "Static optimization did not give a solution to compare these forces with.")]
+    st, names, forces = static.time, list(static.muscles), static.tendon_forces
     ref = np.column_stack([np.interp(d.time, st, forces[:, names.index(n)]) for n in d.muscles])
     mask = d.interior if d.interior.any() else np.ones(d.k, bool)
     diff = d.tendon_forces[mask] - ref[mask]
@@ -290,17 +264,23 @@ def _static_agreement(d: _Data, static: Mapping[str, Any] | None) -> list[dict[s
                    per_muscle={d.muscles[i]: round(float(per_muscle[i]), 4) for i in order})]
 
 
-def build_report(result: Mapping[str, Any], problem: Mapping[str, Any], joint_torques: np.ndarray | None = None,
-                 static: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The checks of one result and the overall verdict (the worst), as plain data."""
-    d = _Data(result, problem, None if joint_torques is None else np.asarray(joint_torques, dtype=float))
+def build_report(result: Result, data: GaitData | None, id_torques: np.ndarray | None = None,
+                 static: Result | None = None, compare_static: bool = False) -> dict[str, Any]:
+    """The checks of one result and the overall verdict (the worst), as plain data.
+
+    ``id_torques`` are the ID torques at the result's times (see :func:`references.id_torques_at`);
+    with ``compare_static``, a dynamic result is compared with ``static`` (a warning when there is none).
+    """
+    d = _Data(result, data, id_torques)
     checks = [_convergence(result)]
     if d.k:
         checks += (_torque_balance(d) + _reserve_share(d) + _saturation(d) + _fibers(d) + _passive(result, d)
-                   + _negative_force(d) + _edges(d) + _static_agreement(d, static))
+                   + _negative_force(d) + _edges(d))
+        if compare_static and result.method in DYNAMIC_FORMULATIONS:
+            checks += _static_agreement(d, static)
     verdict = worst([c["verdict"] for c in checks])
     counts = {v: sum(c["verdict"] == v for c in checks) for v in VERDICTS}
-    return {"verdict": verdict, "counts": counts, "method": result.get("method"), "checks": checks,
-            "thresholds": THRESHOLDS, "static_compared": static is not None,
+    return {"verdict": verdict, "counts": counts, "method": result.method, "checks": checks,
+            "thresholds": THRESHOLDS, "static_compared": compare_static and static is not None,
             # what the torque checks compared with: ID torques at the result's times, [K][D]
             "id_torques": None if d.id_torques is None else d.id_torques.tolist()}

@@ -12,18 +12,21 @@ CPU time and initial-guess robustness.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from .. import methods
-from ..model.options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_options
+from ..model.settings import (DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, DynamicSettings, MethodSettings,
+                              settings_for)
 from ..model.problem import GaitData
 from ..result import Result
 
 EDGE_SECONDS = 0.05
-#: The study solves tightly so that differences measure the discretization, not the tolerance.
-STUDY_TOLERANCE = 1e-10
+#: The study solves tightly so that differences measure the discretization, not the tolerance; at 1e-10 the
+#: explicit formulations' scaled dual infeasibility sits at its rounding floor and IPOPT stops at an acceptable point.
+STUDY_TOLERANCE = 1e-9
 
 
 def rms_difference(time_a: np.ndarray, values_a: np.ndarray, time_b: np.ndarray, values_b: np.ndarray,
@@ -41,10 +44,9 @@ def rms_difference(time_a: np.ndarray, values_a: np.ndarray, time_b: np.ndarray,
     return float(np.sqrt(np.mean(diff ** 2)))
 
 
-def _timed_solve(data: GaitData, method: str, options: dict[str, Any]) -> tuple[Result, float]:
+def _timed_solve(data: GaitData, settings: MethodSettings) -> tuple[Result, float]:
     cpu = time.process_time()
-    data, settings = methods.prepare(data, method, options)
-    result = methods.run(data, method, settings)
+    result = methods.solve(data, settings)
     return result, time.process_time() - cpu
 
 
@@ -52,15 +54,13 @@ def _compare(a: Result, b: Result, window: tuple[float, float] | None) -> float:
     return rms_difference(a.time, a.excitations, b.time, b.excitations, window)
 
 
-def formulation_row(data: GaitData, formulation: str, options: dict[str, Any], window: tuple[float, float]
-                    ) -> dict[str, Any]:
+def formulation_row(data: GaitData, settings: DynamicSettings, window: tuple[float, float]) -> dict[str, Any]:
     """One table row: solves at N and 2N intervals from the static guess, and at N from the constant guess."""
-    base, cpu = _timed_solve(data, formulation, {**options, "initial_guess": "static"})
-    fine, _ = _timed_solve(data, formulation, {**options, "initial_guess": "static",
-                                               "mesh_intervals": 2 * options["mesh_intervals"]})
-    constant, _ = _timed_solve(data, formulation, {**options, "initial_guess": "constant"})
+    base, cpu = _timed_solve(data, replace(settings, initial_guess="static"))
+    fine, _ = _timed_solve(data, replace(settings, initial_guess="static", mesh_intervals=2 * settings.mesh_intervals))
+    constant, _ = _timed_solve(data, replace(settings, initial_guess="constant"))
     return {
-        "method": formulation,
+        "method": settings.method,
         "converged": base.converged and fine.converged and constant.converged,
         "objective": base.objective,
         "mesh_accuracy": _compare(base, fine, window),
@@ -74,12 +74,13 @@ def formulation_row(data: GaitData, formulation: str, options: dict[str, Any], w
     }
 
 
-def static_row(data: GaitData, options: dict[str, Any], window: tuple[float, float]) -> dict[str, Any]:
+def static_row(data: GaitData, settings: DynamicSettings, window: tuple[float, float]) -> dict[str, Any]:
     """The static-optimization reference row (at the N and 2N mesh points; no initial-guess dependence)."""
-    static_options = {k: options[k] for k in ("reserve_weight", "reserve_scale", "tendon_stiffness") if k in options}
-    n = options["mesh_intervals"]
-    base, cpu = _timed_solve(data, STATIC, {**static_options, "mesh_intervals": n})
-    fine, _ = _timed_solve(data, STATIC, {**static_options, "mesh_intervals": 2 * n})
+    shared = {k: getattr(settings, k) for k in ("reserve_weight", "reserve_scale", "tendon_stiffness",
+                                               "passive_fiber_forces")}
+    n = settings.mesh_intervals
+    base, cpu = _timed_solve(data, settings_for(STATIC, {**shared, "mesh_intervals": n}))
+    fine, _ = _timed_solve(data, settings_for(STATIC, {**shared, "mesh_intervals": 2 * n}))
     return {
         "method": STATIC,
         "converged": base.converged and fine.converged,
@@ -110,22 +111,22 @@ def run_study(problem: Mapping[str, Any] | GaitData, method: str | None = None,
               options: Mapping[str, Any] | None = None, report: Callable[[str], None] | None = None
               ) -> dict[str, Any]:
     """Table 1 of De Groote et al. (2016) for this data, or the planar-leg table for parameter optimization."""
-    data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
     if method == PARAMETER_OPTIMIZATION:
         from ..methods import planar_leg
 
-        planar_leg.check(data)
-        return planar_leg.study(data, check_options(PARAMETER_OPTIMIZATION, options), report)
+        data, _ = methods.validate(problem, PARAMETER_OPTIMIZATION, options)
+        return planar_leg.study(data, options, report)
     formulations = [method] if method else list(DYNAMIC_FORMULATIONS)
     given = {"tolerance": STUDY_TOLERANCE, **dict(options or {})}
     rows = []
+    data, settings = methods.validate(problem, formulations[0], given)
     window = (data.time[0] + EDGE_SECONDS, data.time[-1] - EDGE_SECONDS)
-    settings: dict[str, Any] = {}
     for name in formulations:
-        settings = check_options(name, given)
+        settings = settings_for(name, given)
+        assert isinstance(settings, DynamicSettings)
         if report:
-            report(f"solving {name} (N = {settings['mesh_intervals']}, 2N, constant guess) ...")
-        rows.append(formulation_row(data, name, settings, window))
+            report(f"solving {name} (N = {settings.mesh_intervals}, 2N, constant guess) ...")
+        rows.append(formulation_row(data, settings, window))
     rows.append(static_row(data, settings, window))
-    return {"rows": rows, "settings": {**settings, "edge_seconds": EDGE_SECONDS,
+    return {"rows": rows, "settings": {**settings.to_dict(), "edge_seconds": EDGE_SECONDS,
                                        "compared_window": list(window)}}

@@ -4,7 +4,7 @@
 ``nRows``, ``nColumns`` counting the time column, ``inDegrees``, ``endheader``) and a tab-separated
 ``time`` table; ``read_sto`` parses that layout and OpenSim's own files, including the old
 SIMM-style headers and the header-only files OpenSim's ``STOFileAdapter`` writes. ``result_tables``
-turns a solver result (its JSON form) into named tables, ``states`` labelled with OpenSim state paths,
+turns a :class:`Result` into named tables, ``states`` labelled with OpenSim state paths,
 so that OpenSim can load a solution. No OpenSim here.
 
 Gaps (JSON nulls) are written as ``nan``: ``TimeSeriesTable`` reads them, but OpenSim's older
@@ -19,7 +19,8 @@ from typing import IO, Any, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
-from ..model.problem import ProblemError
+from ..model.problem import GaitData, ProblemError
+from ..result import COLUMNS, Result
 
 PathOrStream = Union[str, Path, IO[str]]
 #: A table as written: column labels (without ``time``) and a [frames, columns] matrix.
@@ -30,14 +31,8 @@ Columns = Union[Mapping[str, Any], tuple[Sequence[str], Any]]
 FIBER_LENGTH_METHODS = ("fiber-length-explicit", "fiber-length-implicit")
 #: Methods whose contraction state is the normalized tendon force (DeGrooteFregly2016Muscle's state).
 TENDON_FORCE_METHODS = ("tendon-force-explicit", "tendon-force-implicit")
-#: Result keys written as plain tables: table name -> (result key, what names the columns).
-PLAIN_TABLES = {
-    "activations": ("activations", "muscles"),
-    "excitations": ("excitations", "muscles"),
-    "tendon_forces": ("tendon_forces", "muscles"),
-    "fiber_lengths": ("fiber_lengths", "muscles"),
-    "reserves": ("reserve_torques", "dofs"),
-}
+#: The tables of a result: one per column that has a Storage table of its own, then ``states``.
+RESULT_TABLES = tuple(c.sto_table for c in COLUMNS if c.sto_table) + ("states",)
 
 
 def _as_table(columns: Columns, n_rows: int) -> Table:
@@ -136,75 +131,65 @@ def _row(line: str, width: int, source: str, line_number: int) -> list[float]:
         raise ProblemError(source, f"line {line_number} holds a value that is not a number") from None
 
 
-def _result_array(result: Mapping[str, Any], key: str, n_columns: int) -> np.ndarray | None:
-    """A result array [frames, columns] as floats (JSON nulls become NaN), or None when absent."""
-    value = result.get(key)
-    if value is None:
-        return None
-    array = np.array([[np.nan if v is None else v for v in row] for row in value], dtype=float) \
-        if isinstance(value, list) else np.asarray(value, dtype=float)
-    return array.reshape(len(result["time"]), n_columns)
-
-
-def _max_isometric_forces(problem: Mapping[str, Any] | None, muscles: list[str], method: str) -> np.ndarray:
+def _max_isometric_forces(data: GaitData | None, muscles: list[str], method: str) -> np.ndarray:
     """The muscles' Fmax from the problem, needed to normalize the tendon force states."""
-    if problem is None:
+    if data is None:
         raise ProblemError("problem", f"a {method!r} result's normalized tendon forces need the problem "
                                       "(the muscles' max_isometric_force)")
-    by_name = {m["name"]: float(m["max_isometric_force"]) for m in problem["muscles"]}
+    by_name = {m.name: m.max_isometric_force for m in data.muscles}
     missing = [m for m in muscles if m not in by_name]
     if missing:
         raise ProblemError("problem.muscles", f"has no muscle named {missing[0]!r} of the result")
     return np.array([by_name[m] for m in muscles])
 
 
-def _state_columns(result: Mapping[str, Any], problem: Mapping[str, Any] | None,
-                   tables: dict[str, Table]) -> dict[str, np.ndarray]:
+def _state_columns(result: Result, data: GaitData | None) -> dict[str, np.ndarray]:
     """Contraction-state columns per suffix: fiber_length (m) or normalized_tendon_force, or none."""
-    method = str(result.get("method", ""))
-    rigid = (result.get("settings") or {}).get("tendon") == "rigid"
-    muscles = tables["activations"][0]
-    if method in FIBER_LENGTH_METHODS and not rigid and "fiber_lengths" in tables:
-        return {"fiber_length": tables["fiber_lengths"][1]}
-    if method in TENDON_FORCE_METHODS and not rigid:
-        return {"normalized_tendon_force": tables["tendon_forces"][1]
-                / _max_isometric_forces(problem, muscles, method)}
+    if result.rigid_tendon:
+        return {}
+    if result.method in FIBER_LENGTH_METHODS and result.fiber_lengths is not None:
+        return {"fiber_length": result.fiber_lengths}
+    if result.method in TENDON_FORCE_METHODS and result.tendon_forces is not None:
+        return {"normalized_tendon_force": result.tendon_forces
+                / _max_isometric_forces(data, result.muscles, result.method)}
     return {}
 
 
-def _states_table(result: Mapping[str, Any], problem: Mapping[str, Any] | None, tables: dict[str, Table]) -> Table:
+def _states_table(result: Result, data: GaitData | None) -> Table | None:
     """Activations and contraction states labelled ``/forceset/<muscle>/<state>``, grouped per muscle."""
-    muscles, activations = tables["activations"]
-    states = {"activation": activations, **_state_columns(result, problem, tables)}
-    labels = [f"/forceset/{m}/{s}" for m in muscles for s in states]
-    matrix = np.stack([states[s] for s in states], axis=2).reshape(activations.shape[0], -1)
+    if result.activations is None:
+        return None
+    states = {"activation": result.activations, **_state_columns(result, data)}
+    labels = [f"/forceset/{m}/{s}" for m in result.muscles for s in states]
+    matrix = np.stack([states[s] for s in states], axis=2).reshape(result.time.size, -1)
     return labels, matrix
 
 
-def result_tables(result: Mapping[str, Any], problem: Mapping[str, Any] | None = None) -> dict[str, Table]:
-    """A solver result as tables: activations, excitations, tendon_forces, fiber_lengths, reserves, states.
+def result_tables(result: Result, data: GaitData | None = None) -> dict[str, Table]:
+    """A solver result as Storage tables: one per column (activations, ..., reserves), then ``states``.
 
-    Tables whose arrays the result lacks are left out. ``states`` has ``/forceset/<m>/activation`` and,
+    Tables whose columns the result lacks are left out. ``states`` has ``/forceset/<m>/activation`` and,
     for compliant fiber-length methods, ``/forceset/<m>/fiber_length`` (m), or for compliant tendon-force
-    methods ``/forceset/<m>/normalized_tendon_force``, which needs ``problem`` for Fmax.
+    methods ``/forceset/<m>/normalized_tendon_force``, which needs the problem ``data`` for Fmax.
     """
     tables: dict[str, Table] = {}
-    for table, (key, names_key) in PLAIN_TABLES.items():
-        names = [str(n) for n in result[names_key]]
-        array = _result_array(result, key, len(names))
-        if array is not None:
-            tables[table] = (names, array)
-    tables["states"] = _states_table(result, problem, tables)
+    for column in COLUMNS:
+        values = result.column(column.key)
+        if column.sto_table and values is not None:
+            tables[column.sto_table] = (list(result.names(column)), values)
+    states = _states_table(result, data)
+    if states is not None:
+        tables["states"] = states
     return tables
 
 
-def write_result_sto(result: Mapping[str, Any], directory: str | Path, problem: Mapping[str, Any] | None = None,
+def write_result_sto(result: Result, directory: str | Path, data: GaitData | None = None,
                      prefix: str = "") -> dict[str, Path]:
     """Write every table of :func:`result_tables` as ``<prefix><table>.sto`` in a directory."""
     folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)
     paths = {}
-    for table, columns in result_tables(result, problem).items():
+    for table, columns in result_tables(result, data).items():
         paths[table] = folder / f"{prefix}{table}.sto"
-        write_sto(paths[table], result["time"], columns, name=f"{result.get('method', 'result')} {table}")
+        write_sto(paths[table], result.time, columns, name=f"{result.method or 'result'} {table}")
     return paths

@@ -1,55 +1,60 @@
-"""Method dispatch: which solver module runs a method. Both ``api.solve`` and the study call it."""
+"""The methods: a request checked into typed data and settings, and the module that solves each settings class.
+
+``api.validate`` and ``api.solve`` come through here, and so does the study. A problem's plausibility
+is checked once (its warnings then travel with the :class:`GaitData`), however often it is solved.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Mapping
 
-import dataclasses
-
-from ..numerics.groups import solve_by_groups  # at import time: a solve under a memory limit cannot map new libraries
-from ..model.options import DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, check_method, check_options
 from ..model.plausibility import check_plausibility
 from ..model.problem import GaitData
+from ..model.settings import DynamicSettings, MethodSettings, PlanarLegSettings, StaticSettings, settings_for
+from ..numerics.groups import solve_by_groups  # at import time: a solve under a memory limit cannot map new libraries
 from ..numerics.progress import ProgressCallback
 from ..result import Result
 
 
-def prepare(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None
-            ) -> tuple[GaitData, dict[str, Any]]:
-    """Check a problem (shape and plausibility), a method and its options; returns the data and full settings."""
-    check_method(method)
-    settings = check_options(method, options)
-    data = problem if isinstance(problem, GaitData) else GaitData.from_dict(problem)
-    check_plausibility(data)
-    if method == PARAMETER_OPTIMIZATION:
+def checked(data: GaitData) -> GaitData:
+    """The data with its plausibility checked (ProblemError for impossible values) and its warnings attached."""
+    if data.warnings is not None:
+        return data
+    return dataclasses.replace(data, warnings=tuple(check_plausibility(data)))
+
+
+def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None
+             ) -> tuple[GaitData, MethodSettings]:
+    """A problem (shape and plausibility), a method and its options checked into typed data and settings."""
+    settings = settings_for(method, options)
+    data = checked(problem if isinstance(problem, GaitData) else GaitData.from_dict(problem))
+    if isinstance(settings, PlanarLegSettings):
         from .planar_leg import check
 
         check(data)
     return data, settings
 
 
-def run(data: GaitData, method: str, settings: dict[str, Any],
-        on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve checked data with one method and full settings (from :func:`prepare`); plausibility warnings attached,
-    and the problem's ``emg`` block carried along (it does not enter the solve yet)."""
-    result = _dispatch(data, method, settings, on_iteration)
-    warnings = tuple(check_plausibility(data)) + result.warnings
-    if "emg" in data.extra:
-        result = dataclasses.replace(result, extra={**result.extra, "emg": data.extra["emg"]})
-    return dataclasses.replace(result, warnings=warnings) if warnings else result
+def solve(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None) -> Result:
+    """Solve checked data with checked settings; the plausibility warnings and the ``emg`` block are attached."""
+    data = checked(data)
+    result = _dispatch(data, settings, on_iteration)
+    extra = {**result.extra, "emg": data.extra["emg"]} if "emg" in data.extra else result.extra
+    return dataclasses.replace(result, warnings=tuple(data.warnings or ()) + result.warnings, extra=extra)
 
 
-def _dispatch(data: GaitData, method: str, settings: dict[str, Any],
-              on_iteration: ProgressCallback | None) -> Result:
-    if method == STATIC:
+def _dispatch(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None) -> Result:
+    if isinstance(settings, StaticSettings):
         from .static import solve_static
 
         return solve_static(data, settings, on_iteration)
-    if method in DYNAMIC_FORMULATIONS:
+    if isinstance(settings, DynamicSettings):
         from .dynamic import solve_dynamic
 
-        return solve_by_groups(data, settings, lambda part, part_settings, callback:
-                               solve_dynamic(part, method, part_settings, callback), on_iteration)
-    from .planar_leg import solve
+        return solve_by_groups(data, settings, solve_dynamic, on_iteration)
+    if isinstance(settings, PlanarLegSettings):
+        from .planar_leg import solve as solve_planar_leg
 
-    return solve(data, settings, on_iteration)
+        return solve_planar_leg(data, settings, on_iteration)
+    raise TypeError(f"no method solves {type(settings).__name__}")

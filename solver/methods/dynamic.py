@@ -23,16 +23,17 @@ import casadi as ca
 import numpy as np
 
 from ..model import muscle as mm
-from ..numerics.collocation import Transcription, defect_rows, make_transcription
+from ..numerics.collocation import Transcription, defect_rows
 from ..numerics.derivatives import NlpDerivatives, nlp_derivatives
-from ..model.formulations import Formulation, TiledMuscles, make_formulation
+from ..model.formulations import Formulation, TiledMuscles
 from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from ..numerics.ipopt import IpoptOutcome, solve_nlp
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
+from ..model.settings import DynamicSettings
 from ..numerics.progress import ProgressCallback
-from ..result import Result, SolveStats, SolveStatus, static_reference
-from .static import StaticSolution, passive_share, static_optimization
+from ..result import Result, SolveStats
+from .static import StaticSolution, passive_share, static_optimization, static_result
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class DynamicProblem:
     inputs: SampledInputs
     muscles: MuscleSet
     layout: Layout
-    settings: dict[str, Any]
+    settings: DynamicSettings
     z: ca.MX
     objective: ca.MX  # the physical objective (integral)
     constraints: ca.MX
@@ -106,7 +107,7 @@ def _moment_arm_pattern(data: GaitData) -> tuple[np.ndarray, np.ndarray]:
     return dofs, muscles
 
 
-def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout, settings: dict[str, Any],
+def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout, settings: DynamicSettings,
                     pattern: tuple[np.ndarray, np.ndarray], scale: np.ndarray) -> ca.Function:
     """Everything evaluated at one collocation point, as one SX function (mapped over the mesh).
 
@@ -122,19 +123,19 @@ def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout
     lmt, vmt, arms, tau = p[:m], p[m:2 * m], p[2 * m:2 * m + n_pairs], p[2 * m + n_pairs:]
     tiled = TiledMuscles.tile(muscles, 1, ca.DM)
     contraction = formulation.contraction(v["a"], v.get("s"), v.get("v"), lmt, vmt, tiled)
-    adot = mm.activation_derivative(v["e"], v["a"], settings["activation_time_constant"],
-                                    settings["deactivation_time_constant"], settings["activation_smoothing"])
+    adot = mm.activation_derivative(v["e"], v["a"], settings.activation_time_constant,
+                                    settings.deactivation_time_constant, settings.activation_smoothing)
     rates = [adot] + ([contraction.sdot] if formulation.has_state else [])
     force = contraction.norm_tendon_force * ca.DM(muscles.max_isometric_force)
     torque = [0] * d
     for j, (dof, mus) in enumerate(zip(*pattern)):
         torque[dof] = torque[dof] + arms[j] * force[mus]
-    torque_balance = (ca.vertcat(*torque) + v["r"] * settings["reserve_scale"] - tau) / ca.DM(scale)
+    torque_balance = (ca.vertcat(*torque) + v["r"] * settings.reserve_scale - tau) / ca.DM(scale)
     path = [torque_balance] + ([contraction.residual] if contraction.residual is not None else [])
     inequalities = [contraction.norm_fiber_velocity] if formulation.velocity_path_constraint else []
-    integrand = ca.sumsqr(v["e"]) + settings["reserve_weight"] * ca.sumsqr(v["r"])
+    integrand = ca.sumsqr(v["e"]) + settings.reserve_weight * ca.sumsqr(v["r"])
     if formulation.has_state:  # with a rigid tendon vM~ follows the data: the penalty would be a constant
-        integrand = integrand + settings["fiber_velocity_weight"] * ca.sumsqr(contraction.norm_fiber_velocity)
+        integrand = integrand + settings.fiber_velocity_weight * ca.sumsqr(contraction.norm_fiber_velocity)
     return ca.Function("point", [w, p], [ca.vertcat(*rates), ca.vertcat(*path), ca.vertcat(*inequalities),
                                           integrand, contraction.norm_tendon_force, contraction.norm_fiber_length,
                                           contraction.norm_fiber_velocity],
@@ -155,14 +156,14 @@ def point_data(inputs: SampledInputs, pattern: tuple[np.ndarray, np.ndarray]) ->
                       inputs.joint_torques]).T
 
 
-def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any]) -> DynamicProblem:
-    """Transcribe the optimal control problem for one formulation."""
-    formulation = make_formulation(formulation_name, settings["tendon"])
-    transcription = make_transcription(settings["transcription"], uniform_mesh(data, settings["mesh_intervals"]))
+def build_problem(data: GaitData, settings: DynamicSettings) -> DynamicProblem:
+    """Transcribe the optimal control problem of the settings' formulation."""
+    formulation = settings.formulation
+    transcription = settings.scheme(uniform_mesh(data, settings.mesh_intervals))
     points = transcription.points()
     n_points = len(points)
     inputs = sample_inputs(data, points)
-    muscles = MuscleSet.from_data(data, settings)
+    muscles = MuscleSet.from_data(data, settings.tendon_stiffness, settings.passive_fiber_forces)
     layout = Layout(muscles.size, data.n_dofs, formulation.has_state,
                     formulation.has_state and formulation.implicit)
     pattern = _moment_arm_pattern(data)
@@ -197,7 +198,7 @@ def build_problem(data: GaitData, formulation_name: str, settings: dict[str, Any
 def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np.ndarray, np.ndarray]:
     """Bounds as [rows, K] matrices; a(t0) is pinned when ``initial_activation`` is ``static``."""
     layout, muscles, n = problem.layout, problem.muscles, problem.n_points
-    a_low = problem.settings["min_activation"]
+    a_low = problem.settings.min_activation
     lower = {"a": np.full((muscles.size, n), a_low), "e": np.zeros((muscles.size, n)),
              "r": np.full((layout.n_dofs, n), -np.inf)}
     upper = {"a": np.ones((muscles.size, n)), "e": np.ones((muscles.size, n)),
@@ -207,7 +208,7 @@ def variable_bounds(problem: DynamicProblem, static: StaticSolution) -> tuple[np
     if layout.has_extra_control:
         lo, hi = problem.formulation.control_bounds(muscles)
         lower["v"], upper["v"] = np.repeat(lo[:, None], n, 1), np.repeat(hi[:, None], n, 1)
-    if problem.settings["initial_activation"] == "static":
+    if problem.settings.initial_activation == "static":
         a0 = np.clip(static.activations[0], a_low, 1.0)
         lower["a"][:, 0] = upper["a"][:, 0] = a0
     return layout.assemble(lower, n), layout.assemble(upper, n)
@@ -218,10 +219,10 @@ def initial_guess(problem: DynamicProblem, static: StaticSolution) -> np.ndarray
     layout, muscles, n = problem.layout, problem.muscles, problem.n_points
     formulation = problem.formulation
     tiled = TiledMuscles.tile(muscles, n)
-    a_low = problem.settings["min_activation"]
-    if problem.settings["initial_guess"] == "static":
+    a_low = problem.settings.min_activation
+    if problem.settings.initial_guess == "static":
         activation = np.clip(static.activations.T, a_low, 1.0)
-        blocks = {"a": activation, "e": activation, "r": static.reserves.T / problem.settings["reserve_scale"]}
+        blocks = {"a": activation, "e": activation, "r": static.reserves.T / problem.settings.reserve_scale}
         norm_force = static.tendon_forces.T / muscles.max_isometric_force
         if layout.has_state:
             lmt = problem.inputs.muscle_tendon_lengths.T
@@ -256,21 +257,17 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
     return solve_nlp(problem.z, problem.objective / problem.objective_scale, problem.constraints,
                      guess.ravel(order="F"), lower.ravel(order="F"), upper.ravel(order="F"), problem.lbg, problem.ubg,
                      problem.settings, on_iteration, objective_scale=problem.objective_scale,
-                     ipopt_extra=start_options(problem.settings["initial_guess"]),
+                     ipopt_extra=start_options(problem.settings.initial_guess),
                      nlpsol_extra=problem.derivatives.options())
 
 
 def start_options(initial_guess: str) -> dict[str, Any]:
-    """IPOPT's barrier strategy and step refinement for a starting point.
+    """IPOPT's barrier strategy and step refinement for a starting point (the README's Speed section has figures).
 
-    From the static-optimization guess, which is close to the optimum, a small fixed barrier
-    (monotone, mu_init 1e-3) halves the iterations of most formulations on the walking data; from the
-    constant guess the adaptive strategy is far more robust (monotone needs 250-900 iterations there).
-    From the static guess the steps are also refined only when IPOPT's residual test asks for it
-    (``min_refinement_steps`` 0): one MUMPS back-solve less per iteration, 53 -> 32 solves and IPOPT
-    time -7% on 43 muscles, with the same iterations and objectives for all four formulations. From
-    the constant guess the default single refinement stays: without it fiber-length-explicit needs
-    113 instead of 92 iterations on gait2392.
+    The static-optimization guess is close to the optimum: a small fixed barrier (monotone, mu_init
+    1e-3) suits it, and the steps are refined only when IPOPT's residual test asks for it
+    (``min_refinement_steps`` 0). From the constant guess, far from the optimum, the adaptive
+    barrier and IPOPT's default single refinement are the robust choice.
     """
     if initial_guess == "static":
         return {"mu_strategy": "monotone", "mu_init": 1e-3, "min_refinement_steps": 0}
@@ -285,7 +282,7 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
     forces = (norm_force * muscles.max_isometric_force).T
     cos_alpha = mm.cos_pennation(norm_length, muscles.sin_alpha0)
     passive = (muscles.max_isometric_force * muscles.passive_scale * mm.passive_force_length(norm_length) * cos_alpha).T
-    reserves = (values["r"] * problem.settings["reserve_scale"]).T
+    reserves = (values["r"] * problem.settings.reserve_scale).T
     muscle_torques = np.einsum("kdm,km->kd", problem.inputs.moment_arms, forces)
     torque_error = muscle_torques + reserves - problem.inputs.joint_torques
     stats = SolveStats(iterations=outcome.iterations, solve_seconds=outcome.solve_seconds,
@@ -295,7 +292,7 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
                        extra={"static_guess_iterations": static.iterations,
                               "passive_share": passive_share(passive, forces)})
     return Result(
-        method=problem.settings["method"],
+        method=problem.settings.method,
         status=outcome.status,
         solver_status=outcome.ipopt_status,
         message=outcome.message,
@@ -313,18 +310,16 @@ def make_result(problem: DynamicProblem, outcome: IpoptOutcome, started: float, 
         reserve_torques=reserves,
         muscle_torques=muscle_torques,
         stats=stats,
-        settings={k: v for k, v in problem.settings.items() if k != "method"},
-        static_reference=static_reference(problem.inputs.time, muscles.names, static.tendon_forces,
-                                          static.status is SolveStatus.CONVERGED),
+        settings=problem.settings.to_dict(),
+        static_reference=static_result(problem.data, static, problem.settings, started),
     )
 
 
-def solve_dynamic(data: GaitData, formulation_name: str, settings: dict[str, Any],
+def solve_dynamic(data: GaitData, settings: DynamicSettings,
                   on_iteration: ProgressCallback | None = None) -> Result:
     """Solve one dynamic formulation: static optimization at the points (guess, a(t0)), then the NLP."""
     started = time.perf_counter()
-    settings = {**settings, "method": formulation_name}
-    problem = build_problem(data, formulation_name, settings)
-    static = static_optimization(data, problem.inputs.time, settings, backend="frames")
+    problem = build_problem(data, settings)
+    static = static_optimization(data, problem.inputs.time, settings, min_activation=settings.min_activation)
     outcome = solve_problem(problem, static, on_iteration)
     return make_result(problem, outcome, started, static)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -23,6 +22,7 @@ from ..numerics.frame_qp import solve_frame_qps
 from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
+from ..model.settings import RedundancyOptions, StaticSettings
 from ..numerics.progress import ProgressCallback
 from ..result import Result, SolveStats, SolveStatus
 
@@ -95,29 +95,32 @@ def torque_balance_matrix(inputs: SampledInputs, f_active: np.ndarray, f_passive
     return matrix, rhs.ravel()
 
 
-def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, Any],
-                        on_iteration: ProgressCallback | None = None, backend: str = "ipopt") -> StaticSolution:
-    """Solve static optimization at ``times`` (inside the data window).
+def static_optimization(data: GaitData, times: np.ndarray, settings: RedundancyOptions,
+                        on_iteration: ProgressCallback | None = None, min_activation: float = 0.0) -> StaticSolution:
+    """Solve static optimization at ``times`` (inside the data window), activations in [min_activation, 1].
 
-    Activations are bounded below by ``settings["min_activation"]`` when present (0 otherwise), so
-    that a dynamic formulation's guess and pinned a(t0) come from the same feasible set as its own.
-    ``backend`` "ipopt" solves all frames as one NLP (the ``static`` method: progress, time limit);
-    "frames" solves each frame's QP exactly by dual Newton (:mod:`solver.frame_qp`, the dynamic guess).
+    :class:`StaticSettings` (the ``static`` method) solve all frames as one NLP with IPOPT (progress,
+    time limit); any other settings (a dynamic method's guess, with its own ``min_activation`` so that
+    the guess and the pinned a(t0) lie in its feasible set) solve each frame's QP exactly by dual
+    Newton (:mod:`solver.numerics.frame_qp`).
     """
     started = time.perf_counter()
-    muscles = MuscleSet.from_data(data, settings)
+    muscles = MuscleSet.from_data(data, settings.tendon_stiffness, settings.passive_fiber_forces)
     inputs = sample_inputs(data, times)
     f_active, f_passive, lm, vm = rigid_force_components(muscles, inputs)
     scale = torque_scale(data)
-    solve = _solve_frames if backend == "frames" else _solve_stacked_nlp
-    act, reserves, outcome = solve(inputs, f_active, f_passive, scale, settings, on_iteration)
+    if isinstance(settings, StaticSettings):
+        act, reserves, outcome = _solve_stacked_nlp(inputs, f_active, f_passive, scale, settings, on_iteration,
+                                                    min_activation)
+    else:
+        act, reserves, outcome = _solve_frames(inputs, f_active, f_passive, scale, settings, min_activation)
     weights = trapezoid_weights(times)
     objective = float(np.dot(weights, np.sum(act ** 2, axis=1)
-                             + settings["reserve_weight"] * np.sum(reserves ** 2, axis=1)))
+                             + settings.reserve_weight * np.sum(reserves ** 2, axis=1)))
     return StaticSolution(
         inputs=inputs,
         activations=act,
-        reserves=reserves * settings["reserve_scale"],
+        reserves=reserves * settings.reserve_scale,
         tendon_forces=act * f_active + f_passive,
         passive_forces=f_passive,
         norm_fiber_lengths=lm,
@@ -135,22 +138,22 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: dict[str, A
 
 
 def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
-                       settings: dict[str, Any], on_iteration: ProgressCallback | None
+                       settings: StaticSettings, on_iteration: ProgressCallback | None, min_activation: float
                        ) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
     """All frames as one block-diagonal NLP for IPOPT: ([K, M] activations, [K, D] scaled reserves, outcome)."""
     times = inputs.time
     n_times, n_dofs, n_muscles = inputs.moment_arms.shape
     rows_per_point = n_muscles + n_dofs
     z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
-    matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings["reserve_scale"])
+    matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings.reserve_scale)
     g = ca.mtimes(ca.DM(matrix), z) - ca.DM(rhs)
     weights = trapezoid_weights(times)
     mean_h = float(np.mean(np.diff(times))) if n_times > 1 else 1.0
-    per_variable = np.vstack([np.ones((n_muscles, 1)), np.full((n_dofs, 1), settings["reserve_weight"])])
+    per_variable = np.vstack([np.ones((n_muscles, 1)), np.full((n_dofs, 1), settings.reserve_weight)])
     cost_weights = (per_variable * weights[None, :]).ravel(order="F") / mean_h
     f_scaled = ca.dot(ca.DM(cost_weights), z ** 2)
 
-    lbx = np.vstack([np.full((n_muscles, n_times), float(settings.get("min_activation", 0.0))),
+    lbx = np.vstack([np.full((n_muscles, n_times), float(min_activation)),
                      np.full((n_dofs, n_times), -np.inf)])
     ubx = np.vstack([np.ones((n_muscles, n_times)), np.full((n_dofs, n_times), np.inf)])
     x0 = np.vstack([np.full((n_muscles, n_times), 0.1), np.zeros((n_dofs, n_times))])
@@ -163,13 +166,11 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
 
 
 def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
-                  settings: dict[str, Any], on_iteration: ProgressCallback | None
-                  ) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
+                  settings: RedundancyOptions, min_activation: float) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
     """Each frame's QP exactly (dual Newton), with an outcome in the stacked NLP's terms."""
     started = time.perf_counter()
     arms, rhs = frame_torque_balance(inputs, f_active, f_passive, scale)
-    solution = solve_frame_qps(arms, settings["reserve_scale"] / scale, rhs, settings["reserve_weight"],
-                               float(settings.get("min_activation", 0.0)))
+    solution = solve_frame_qps(arms, settings.reserve_scale / scale, rhs, settings.reserve_weight, min_activation)
     if solution.converged:
         status, word, message = SolveStatus.CONVERGED, "Solve_Succeeded", f"converged in {solution.iterations} iterations"
     elif np.isfinite(solution.max_residual):
@@ -184,13 +185,18 @@ def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.nda
     return solution.activations, solution.reserves, outcome
 
 
-def solve_static(data: GaitData, settings: dict[str, Any], on_iteration: ProgressCallback | None = None) -> Result:
+def solve_static(data: GaitData, settings: StaticSettings, on_iteration: ProgressCallback | None = None) -> Result:
     """The ``static`` method: at the data frames, or at mesh points when ``mesh_intervals`` is set."""
     started = time.perf_counter()
-    intervals = settings.get("mesh_intervals")
+    intervals = settings.mesh_intervals
     times = data.time if intervals is None else uniform_mesh(data, intervals)
     sol = static_optimization(data, times, settings, on_iteration)
-    muscles = MuscleSet.from_data(data, settings)
+    return static_result(data, sol, settings, started)
+
+
+def static_result(data: GaitData, sol: StaticSolution, settings: RedundancyOptions, started: float) -> Result:
+    """A static solution as a result (the ``static`` method's, or a dynamic method's static reference)."""
+    muscles = MuscleSet.from_data(data, settings.tendon_stiffness, settings.passive_fiber_forces)
     muscle_torques = np.einsum("kdm,km->kd", sol.inputs.moment_arms, sol.tendon_forces)
     torque_error = muscle_torques + sol.reserves - sol.inputs.joint_torques
     stats = SolveStats(iterations=sol.iterations, solve_seconds=sol.solve_seconds,
@@ -205,7 +211,7 @@ def solve_static(data: GaitData, settings: dict[str, Any], on_iteration: Progres
         passive_forces=sol.passive_forces,
         objective=sol.objective,
         objective_unit="s",
-        time=times,
+        time=sol.inputs.time,
         dofs=list(data.dofs),
         muscles=list(data.muscle_names),
         excitations=sol.activations,
@@ -217,5 +223,5 @@ def solve_static(data: GaitData, settings: dict[str, Any], on_iteration: Progres
         reserve_torques=sol.reserves,
         muscle_torques=muscle_torques,
         stats=stats,
-        settings={**settings, "tendon": "rigid"},
+        settings={**settings.to_dict(), "tendon": "rigid"},
     )

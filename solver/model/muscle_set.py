@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 
 from .muscle import MIN_NORM_FIBER_LENGTH
@@ -35,13 +33,16 @@ class MuscleSet:
         return np.maximum(MIN_NORM_FIBER_LENGTH, self.sin_alpha0 / np.sin(np.deg2rad(72.0)))
 
     @classmethod
-    def from_data(cls, data: GaitData, settings: dict[str, Any]) -> "MuscleSet":
+    def from_data(cls, data: GaitData, tendon_stiffness: float | None = None,
+                  passive_fiber_forces: bool = True) -> "MuscleSet":
+        """The problem's muscles; ``tendon_stiffness`` replaces every muscle's kT when given."""
+
         def col(values: np.ndarray) -> np.ndarray:
             return np.asarray(values, dtype=float).reshape(-1, 1)
 
         stiffness = data.muscle_array("tendon_stiffness")
-        if settings.get("tendon_stiffness") is not None:
-            stiffness = np.full_like(stiffness, settings["tendon_stiffness"])
+        if tendon_stiffness is not None:
+            stiffness = np.full_like(stiffness, tendon_stiffness)
         return cls(
             names=tuple(data.muscle_names),
             max_isometric_force=col(data.muscle_array("max_isometric_force")),
@@ -50,5 +51,5 @@ class MuscleSet:
             sin_alpha0=col(np.sin(data.muscle_array("pennation_angle_at_optimal"))),
             max_contraction_velocity=col(data.muscle_array("max_contraction_velocity")),
             tendon_stiffness=col(stiffness),
-            passive_scale=np.full((data.n_muscles, 1), 1.0 if settings.get("passive_fiber_forces", True) else 0.0),
+            passive_scale=np.full((data.n_muscles, 1), 1.0 if passive_fiber_forces else 0.0),
         )

@@ -14,6 +14,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .errors import ProblemError
+
 SCHEMA = "muscle-redundancy/gait-data@1"
 
 #: Size limits on accepted problems (the service enforces them before queueing).
@@ -48,15 +50,6 @@ KNOWN_EXTRA_KEYS = (
 )
 
 
-class ProblemError(ValueError):
-    """A problem or option that cannot be solved, with the field it concerns and why."""
-
-    def __init__(self, field: str, reason: str) -> None:
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
-
-
 @dataclass(frozen=True)
 class MuscleParameters:
     """Hill-model parameters of one muscle-tendon unit (SI units, angles in rad)."""
@@ -86,6 +79,8 @@ class GaitData:
     moment_arms: np.ndarray
     name: str = ""
     extra: Mapping[str, Any] = field(default_factory=dict)
+    #: The plausibility warnings, once checked (None: not checked yet; see ``methods.checked``).
+    warnings: tuple[str, ...] | None = None
 
     @property
     def n_frames(self) -> int:
@@ -188,23 +183,26 @@ def _parse_muscle(raw: Any, index: int) -> MuscleParameters:
     return MuscleParameters(name=name, **values)
 
 
-def _parse(data: Any) -> GaitData:
+def _check_keys(data: Any) -> None:
+    """A JSON object of the schema with every required key; an unknown key is refused with a suggestion."""
     if not isinstance(data, dict):
         raise ProblemError("problem", "must be a JSON object with the gait data")
     schema = data.get("schema")
     if schema is not None and schema != SCHEMA:
         raise ProblemError("schema", f"unsupported schema {schema!r}; expected {SCHEMA!r}")
-    for key in data:  # an unknown key is usually a misspelling, so refuse it with a suggestion
+    for key in data:  # an unknown key is usually a misspelling
         if key not in REQUIRED_KEYS and key not in KNOWN_EXTRA_KEYS:
             known = REQUIRED_KEYS + KNOWN_EXTRA_KEYS
             close = difflib.get_close_matches(key, known, n=1)
             hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(known)}"
-            raise ProblemError(key, f"is not a key of gait data; {hint}")
+            raise ProblemError(key if key.strip() else "problem", f"{key!r} is not a key of gait data; {hint}")
     for key in REQUIRED_KEYS:
         if key not in data:
             raise ProblemError(key, "is required")
 
-    # time
+
+def _parse_time(data: Mapping[str, Any]) -> np.ndarray:
+    """Strictly increasing frame times (s), MIN_FRAMES to MAX_FRAMES of them."""
     time_raw = data["time"]
     if not isinstance(time_raw, list):
         raise ProblemError("time", "must be a list of numbers (s)")
@@ -216,23 +214,25 @@ def _parse(data: Any) -> GaitData:
     time = _array(data, "time", (n_frames,))
     steps = np.diff(time)
     if np.any(steps <= 0):
-        i = int(np.argmax(steps <= 0)) + 1
-        raise ProblemError(f"time[{i}]", "must be strictly increasing")
+        raise ProblemError(f"time[{int(np.argmax(steps <= 0)) + 1}]", "must be strictly increasing")
+    return time
 
-    # dofs
-    dofs = data["dofs"]
-    if not isinstance(dofs, list) or not dofs:
-        raise ProblemError("dofs", "must be a non-empty list of coordinate names")
-    if len(dofs) > MAX_DOFS:
-        raise ProblemError("dofs", f"has {len(dofs)} entries; the limit is {MAX_DOFS}")
-    for i, name in enumerate(dofs):
+
+def _parse_names(value: Any, key: str, what: str, limit: int) -> list[str]:
+    """A non-empty list of unique, non-empty names."""
+    if not isinstance(value, list) or not value:
+        raise ProblemError(key, f"must be a non-empty list of {what}")
+    if len(value) > limit:
+        raise ProblemError(key, f"has {len(value)} entries; the limit is {limit}")
+    for i, name in enumerate(value):
         if not isinstance(name, str) or not name:
-            raise ProblemError(f"dofs[{i}]", "must be a non-empty string")
-    if len(set(dofs)) != len(dofs):
-        raise ProblemError("dofs", "names must be unique")
-    n_dofs = len(dofs)
+            raise ProblemError(f"{key}[{i}]", "must be a non-empty string")
+    if len(set(value)) != len(value):
+        raise ProblemError(key, "names must be unique")
+    return list(value)
 
-    # muscles
+
+def _parse_muscles(data: Mapping[str, Any]) -> tuple[MuscleParameters, ...]:
     muscles_raw = data["muscles"]
     if not isinstance(muscles_raw, list) or not muscles_raw:
         raise ProblemError("muscles", "must be a non-empty list of muscle parameter objects")
@@ -242,8 +242,12 @@ def _parse(data: Any) -> GaitData:
     names = [m.name for m in muscles]
     if len(set(names)) != len(names):
         raise ProblemError("muscles", "muscle names must be unique")
-    n_muscles = len(muscles)
+    return muscles
 
+
+def _parse_geometry(data: Mapping[str, Any], n_frames: int, n_dofs: int, n_muscles: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint torques [N, D], muscle-tendon lengths [N, M] (positive) and moment arms [N, D, M] (under 1 m)."""
     torques = _array(data, "joint_torques", (n_frames, n_dofs))
     lengths = _array(data, "muscle_tendon_lengths", (n_frames, n_muscles))
     if np.any(lengths <= 0):
@@ -253,24 +257,24 @@ def _parse(data: Any) -> GaitData:
     if np.any(np.abs(moment_arms) > 1.0):
         t, d, m = np.argwhere(np.abs(moment_arms) > 1.0)[0]
         raise ProblemError(f"moment_arms[{t}][{d}][{m}]", "is larger than 1 m; moment arms are in metres")
-
-    if "emg" in data:
-        _parse_emg(data["emg"], set(names))
     for key in ("joint_angles", "joint_velocities", "joint_accelerations"):  # optional, but numeric when given
         if key in data:
             _array(data, key, (n_frames, n_dofs))
+    return torques, lengths, moment_arms
+
+
+def _parse(data: Any) -> GaitData:
+    _check_keys(data)
+    time = _parse_time(data)
+    dofs = _parse_names(data["dofs"], "dofs", "coordinate names", MAX_DOFS)
+    muscles = _parse_muscles(data)
+    torques, lengths, moment_arms = _parse_geometry(data, len(time), len(dofs), len(muscles))
+    if "emg" in data:
+        _parse_emg(data["emg"], {m.name for m in muscles})
     name = data.get("name", "")
-    extra = {k: v for k, v in data.items() if k not in REQUIRED_KEYS}
-    return GaitData(
-        time=time,
-        dofs=tuple(dofs),
-        joint_torques=torques,
-        muscles=muscles,
-        muscle_tendon_lengths=lengths,
-        moment_arms=moment_arms,
-        name=name if isinstance(name, str) else "",
-        extra=extra,
-    )
+    return GaitData(time=time, dofs=tuple(dofs), joint_torques=torques, muscles=muscles,
+                    muscle_tendon_lengths=lengths, moment_arms=moment_arms, name=name if isinstance(name, str) else "",
+                    extra={k: v for k, v in data.items() if k not in REQUIRED_KEYS})
 
 
 def _emg_array(emg: Mapping[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:

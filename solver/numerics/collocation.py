@@ -42,6 +42,13 @@ class Transcription:
     """Interface of a collocation scheme over a given mesh (node times)."""
 
     name: str = ""
+    #: Collocation points per mesh interval (the mesh's last node adds one more).
+    points_per_interval: int = 1
+
+    @classmethod
+    def n_points(cls, intervals: int) -> int:
+        """How many points ``intervals`` mesh intervals have."""
+        return cls.points_per_interval * intervals + 1
 
     def __init__(self, mesh: np.ndarray) -> None:
         self.mesh = np.asarray(mesh, dtype=float)
@@ -101,6 +108,7 @@ class Trapezoidal(Transcription):
 
 class HermiteSimpson(Transcription):
     name = "hermite-simpson"
+    points_per_interval = 2
 
     def points(self) -> np.ndarray:
         pts = np.empty(2 * self.n_intervals + 1)
@@ -154,6 +162,7 @@ class Radau(Transcription):
     """Two-stage Radau IIA collocation: nodes tau = 0, 1/3, 1 on each interval, collocation at 1/3 and 1."""
 
     name = "radau"
+    points_per_interval = 2
     TAU = np.array([0.0, 1.0 / 3.0, 1.0])
     WEIGHTS = np.array([0.0, 0.75, 0.25])  # Radau quadrature on [0, 1], exact for quadratics
 
@@ -195,8 +204,5 @@ class Radau(Transcription):
         return w
 
 
-TRANSCRIPTIONS: dict[str, type[Transcription]] = {cls.name: cls for cls in (Trapezoidal, HermiteSimpson, Radau)}
-
-
-def make_transcription(name: str, mesh: np.ndarray) -> Transcription:
-    return TRANSCRIPTIONS[name](mesh)
+#: The transcriptions by name, the default first.
+SCHEMES: dict[str, type[Transcription]] = {cls.name: cls for cls in (Radau, HermiteSimpson, Trapezoidal)}

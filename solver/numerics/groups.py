@@ -3,31 +3,29 @@
 Dofs and muscles form a bipartite graph (a muscle joins the dofs it crosses). When that graph has
 several connected components, as with both legs of a gait model, the dynamic NLP is separable:
 its cost is a sum over the groups and no constraint couples two of them. Solving the groups apart
-gives the same optimum (each group's NLP is exactly its block of the whole one), with fewer IPOPT
-iterations than the whole and sparse factorizations of half the size (gait2392 both legs,
-tendon-force-implicit: 31 iterations and 18.5 s for the whole, 26 + 31 iterations and 15.0-15.5 s apart).
+gives the same optimum (each group's NLP is exactly its block of the whole one) with sparse
+factorizations of half the size.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 
 from ..model.problem import GaitData
+from ..model.settings import DynamicSettings
 from .progress import IterationInfo, ProgressCallback
-from ..result import Result, SolveStats, SolveStatus, static_reference
+from ..result import COLUMNS, Result, SolveStats, SolveStatus
 
 #: Which outcome of a group decides the merged status: the most severe one.
 SEVERITY = (SolveStatus.CONVERGED, SolveStatus.NOT_CONVERGED, SolveStatus.TIME_LIMIT, SolveStatus.INFEASIBLE,
             SolveStatus.STOPPED, SolveStatus.ERROR)
 
-MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities", "passive_forces")
-DOF_COLUMNS = ("reserve_torques", "muscle_torques")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,11 +76,8 @@ def _scatter(parts: list[np.ndarray | None], indices: list[np.ndarray], width: i
 def merge(data: GaitData, groups: list[Group], results: list[Result], started: float) -> Result:
     """One result for the whole problem, in its dof and muscle order, from the groups' results."""
     muscle_index = [g.muscles for g in groups]
-    dof_index = [g.dofs for g in groups]
-    columns = {name: _scatter([getattr(r, name) for r in results], muscle_index, data.n_muscles)
-               for name in MUSCLE_COLUMNS}
-    columns.update({name: _scatter([getattr(r, name) for r in results], dof_index, data.n_dofs)
-                    for name in DOF_COLUMNS})
+    index = {"muscles": (muscle_index, data.n_muscles), "dofs": ([g.dofs for g in groups], data.n_dofs)}
+    columns = {c.key: _scatter([r.column(c.key) for r in results], *index[c.over]) for c in COLUMNS}
     worst = max(results, key=lambda r: SEVERITY.index(r.status))
     iterations = [r.stats.iterations for r in results]
     if worst.status is SolveStatus.CONVERGED:
@@ -102,12 +97,8 @@ def merge(data: GaitData, groups: list[Group], results: list[Result], started: f
         extra={**stats[0].extra, "static_guess_iterations": sum(s.extra.get("static_guess_iterations", 0) for s in stats),
                "passive_share": share[0].tolist(), "independent_groups": [list(r.dofs) for r in results],
                "group_iterations": iterations})
-    reference = None
-    if all(r.static_reference is not None for r in results):
-        forces = _scatter([np.asarray(r.static_reference["tendon_forces"]) for r in results], muscle_index,
-                          data.n_muscles)
-        reference = static_reference(results[0].static_reference["time"], data.muscle_names, forces,
-                                     all(r.static_reference["converged"] for r in results))
+    references = [r.static_reference for r in results]
+    reference = merge(data, groups, references, started) if all(r is not None for r in references) else None
     return dataclasses.replace(
         results[0], status=worst.status, solver_status=worst.solver_status, message=message,
         objective=float(sum(r.objective for r in results)), dofs=list(data.dofs), muscles=list(data.muscle_names),
@@ -125,23 +116,24 @@ def _offset_progress(on_iteration: ProgressCallback | None, iterations: int, obj
                                                    infeasibility=info.infeasibility))
 
 
-def solve_by_groups(data: GaitData, settings: dict[str, Any],
-                    solve: Callable[[GaitData, dict[str, Any], ProgressCallback | None], Result],
+def solve_by_groups(data: GaitData, settings: DynamicSettings,
+                    solve: Callable[[GaitData, DynamicSettings, ProgressCallback | None], Result],
                     on_iteration: ProgressCallback | None = None) -> Result:
     """``solve`` on each independent group in turn (or on the whole when there is one), merged.
 
     A group that is stopped (cancel) ends the run; the groups not solved stay NaN in the result.
     The wall-time limit covers all groups together.
     """
-    groups = independent_groups(data) if settings.get("split_independent_groups", True) else []
+    groups = independent_groups(data) if settings.split_independent_groups else []
     if len(groups) < 2:
         return solve(data, settings, on_iteration)
     started = time.perf_counter()
     results: list[Result] = []
     for group in groups:
-        part_settings = dict(settings)
-        if settings.get("max_wall_time") is not None:
-            part_settings["max_wall_time"] = max(0.01, settings["max_wall_time"] - (time.perf_counter() - started))
+        part_settings = settings
+        if settings.max_wall_time is not None:
+            left = max(0.01, settings.max_wall_time - (time.perf_counter() - started))
+            part_settings = dataclasses.replace(settings, max_wall_time=left)
         done_iterations = sum(r.stats.iterations for r in results)
         done_objective = sum(r.objective for r in results)
         results.append(solve(restrict(data, group), part_settings,
@@ -150,5 +142,4 @@ def solve_by_groups(data: GaitData, settings: dict[str, Any],
             break
     merged = merge(data, groups[:len(results)], results, started)
     message = merged.message if len(results) == len(groups) else f"{merged.message} (the groups after it were not solved)"
-    return dataclasses.replace(merged, message=message, settings={**merged.settings,
-                                                                  "max_wall_time": settings.get("max_wall_time")})
+    return dataclasses.replace(merged, message=message, settings=settings.to_dict())

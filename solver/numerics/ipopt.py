@@ -13,6 +13,7 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
+from ..model.settings import SolverOptions
 from .progress import IterationCallback, ProgressCallback
 from ..result import SolveStatus
 
@@ -76,34 +77,33 @@ class IpoptOutcome:
         return self.status is SolveStatus.CONVERGED
 
 
-def ipopt_options(settings: Mapping[str, Any], extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def ipopt_options(settings: SolverOptions, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """IPOPT options from the method settings (tolerance, iterations, wall time, linear solver)."""
-    tol = float(settings.get("tolerance", 1e-6))
+    tol = float(settings.tolerance)
     opts: dict[str, Any] = {
         "tol": tol,
         "dual_inf_tol": max(tol, 1e-12) * 1e2,
         "constr_viol_tol": max(tol, 1e-12) * 1e-2,
         "compl_inf_tol": max(tol, 1e-12) * 1e2,
         "acceptable_iter": 0,  # never stop at "acceptable": report what was asked for
-        "max_iter": int(settings.get("max_iterations", 3000)),
-        "linear_solver": settings.get("linear_solver", "mumps"),
+        "max_iter": int(settings.max_iterations),
+        "linear_solver": settings.linear_solver,
         "print_level": 0,
         "sb": "yes",
         "mu_strategy": "adaptive",
         "nlp_scaling_method": "gradient-based",
         "mumps_mem_percent": 5,  # MUMPS' default 1000% over-allocates (and zeroes) memory every factorization
-        # no maximum-weight matching before the ordering: on the dynamic NLPs' KKT systems it only
-        # costs time (IPOPT time -8 to -10% on 43 muscles, iterations and objectives unchanged)
+        # no maximum-weight matching before the ordering: the dynamic NLPs' KKT systems do not need it
         "mumps_permuting_scaling": 0,
     }
-    if settings.get("max_wall_time") is not None:
-        opts["max_wall_time"] = float(settings["max_wall_time"])
+    if settings.max_wall_time is not None:
+        opts["max_wall_time"] = float(settings.max_wall_time)
     opts.update(extra or {})
     return opts
 
 
 def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
-              lbg: np.ndarray, ubg: np.ndarray, settings: Mapping[str, Any],
+              lbg: np.ndarray, ubg: np.ndarray, settings: SolverOptions,
               on_iteration: ProgressCallback | None = None, objective_scale: float = 1.0,
               ipopt_extra: Mapping[str, Any] | None = None, name: str = "nlp",
               nlpsol_extra: Mapping[str, Any] | None = None) -> IpoptOutcome:

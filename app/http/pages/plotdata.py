@@ -6,15 +6,9 @@ from typing import Any
 
 import numpy as np
 
+from solver import api
+
 DIGITS = 5  # significant digits sent to the browser (plots, not analysis: the JSON route has full precision)
-
-
-def _rows(value: Any, k: int, n: int) -> np.ndarray | None:
-    try:
-        arr = np.array([[np.nan if x is None else x for x in row] for row in value], dtype=float)
-    except (TypeError, ValueError):
-        return None
-    return arr if arr.shape == (k, n) else None
 
 
 def _series(arr: np.ndarray | None) -> list[list[float | None]] | None:
@@ -33,15 +27,11 @@ def _series(arr: np.ndarray | None) -> list[list[float | None]] | None:
     return cols
 
 
-def _groups(problem: dict[str, Any], dofs: list[str], muscles: list[str]) -> list[dict[str, Any]]:
+def _groups(data: api.GaitData | None, dofs: list[str], muscles: list[str]) -> list[dict[str, Any]]:
     """One group per dof with the muscles whose moment arm about it is ever nonzero; the rest in 'other'."""
-    names = list(problem.get("dofs") or [])
-    pnames = [m.get("name") for m in problem.get("muscles") or []]
-    try:
-        arms = np.abs(np.asarray(problem["moment_arms"], dtype=float))  # [frames][dofs][muscles]
-        crossing = arms.max(axis=0) > 0
-    except (KeyError, TypeError, ValueError):
-        crossing = None
+    names = list(data.dofs) if data is not None else []
+    pnames = data.muscle_names if data is not None else []
+    crossing = data.crossing_pattern() if data is not None else None
     groups, placed = [], set()
     for dof in dofs:
         members = []
@@ -55,10 +45,10 @@ def _groups(problem: dict[str, Any], dofs: list[str], muscles: list[str]) -> lis
     return [g for g in groups if g["muscles"]]
 
 
-def _emg(problem: dict[str, Any], time: np.ndarray, muscles: list[str]) -> list[list[float | None] | None] | None:
+def _emg(data: api.GaitData | None, time: np.ndarray, muscles: list[str]) -> list[list[float | None] | None] | None:
     """EMG per muscle at the result's times, from the problem's ``emg`` block (see the README):
     {time, channels, values[sample][channel], muscles: {channel: muscle}}."""
-    block = problem.get("emg")
+    block = data.extra.get("emg") if data is not None else None
     if not isinstance(block, dict):
         return None
     try:
@@ -79,29 +69,26 @@ def _emg(problem: dict[str, Any], time: np.ndarray, muscles: list[str]) -> list[
     return out if any(v is not None for v in out) else None
 
 
-def plot_data(result: dict[str, Any], problem: dict[str, Any], id_torques: list[list[float]] | None) -> dict[str, Any]:
+def plot_data(result: api.Result, data: api.GaitData | None, id_torques: list[list[float]] | None) -> dict[str, Any]:
     """Everything the job page draws, as plain lists; missing quantities are None."""
-    time = np.asarray(result.get("time") or [], dtype=float)
-    dofs, muscles = list(result.get("dofs") or []), list(result.get("muscles") or [])
-    k, m, d = time.size, len(muscles), len(dofs)
-    params = {p.get("name"): p for p in problem.get("muscles") or []}
-    lopt = np.array([float(params.get(n, {}).get("optimal_fiber_length", np.nan)) for n in muscles])
-    vmax = np.array([float(params.get(n, {}).get("max_contraction_velocity", 10.0)) for n in muscles])
-    lengths = _rows(result.get("fiber_lengths"), k, m)
-    velocities = _rows(result.get("fiber_velocities"), k, m)
-    reserves = _rows(result.get("reserve_torques"), k, d)
-    muscle_torques = _rows(result.get("muscle_torques"), k, d)
-    tau = None if id_torques is None else _rows(id_torques, k, d)
+    time, dofs, muscles = result.time, list(result.dofs), list(result.muscles)
+    params = {m.name: m for m in data.muscles} if data is not None else {}
+    lopt = np.array([params[n].optimal_fiber_length if n in params else np.nan for n in muscles])
+    vmax = np.array([params[n].max_contraction_velocity if n in params else np.nan for n in muscles])
+    lengths, velocities = result.fiber_lengths, result.fiber_velocities
+    reserves, muscle_torques = result.reserve_torques, result.muscle_torques
+    tau = None if id_torques is None else api.as_array(id_torques, (time.size, len(dofs)))
     error = None if tau is None or reserves is None or muscle_torques is None else muscle_torques + reserves - tau
     return {
-        "time": _series(time[:, None])[0] if k else [],
+        "time": _series(time[:, None])[0] if time.size else [],
         "dofs": dofs,
         "muscles": muscles,
-        "groups": _groups(problem, dofs, muscles),
-        "excitations": _series(_rows(result.get("excitations"), k, m)),
-        "activations": _series(_rows(result.get("activations"), k, m)),
-        "emg": _emg(problem, time, muscles),
-        "tendon_forces": _series(_rows(result.get("tendon_forces"), k, m)),
+        "groups": _groups(data, dofs, muscles),
+        "excitations": _series(result.excitations),
+        "activations": _series(result.activations),
+        "emg": _emg(data, time, muscles),
+        "tendon_forces": _series(result.tendon_forces),
+        "passive_forces": _series(result.passive_forces),
         "norm_fiber_lengths": _series(None if lengths is None else lengths / lopt),
         "norm_fiber_velocities": _series(None if velocities is None else velocities / (vmax * lopt)),
         "reserve_torques": _series(reserves),

@@ -14,7 +14,7 @@ from fastapi.templating import Jinja2Templates
 
 from solver import api
 
-from ...reports import cached_verdict, job_report
+from ...reports import cached_verdict, job_report, problem_data
 from ..auth import COOKIE_NAME, CallerDep
 from ...store.models import UNFINISHED, JobStatus
 from ..deps import QueueDep
@@ -97,8 +97,8 @@ def job_plots(job_id: str, queue: QueueDep, caller: CallerDep) -> JSONResponse:
     if text is None:
         raise HTTPException(status_code=409, detail=f"job {job_id} has no result")
     _, report = job_report(queue, job_id, caller.scope)
-    problem = queue.problem(job_id, caller.scope)[1] or {}
-    return JSONResponse(plot_data(json.loads(text), problem, (report or {}).get("id_torques")))
+    result = api.Result.from_dict(json.loads(text))
+    return JSONResponse(plot_data(result, problem_data(queue, job_id), (report or {}).get("id_torques")))
 
 
 @router.post("/jobs/{job_id}/cancel", response_class=RedirectResponse)

@@ -6,12 +6,14 @@ inverse-dynamics torques, no reserves) through the shared IPOPT door with the pl
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from typing import Any, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from ...model.settings import PlanarLegSettings
 from ...numerics.ipopt import IpoptOutcome, solve_nlp
 from .nlp import IPOPT_EXTRA, ParameterNLP
 
@@ -19,7 +21,7 @@ from .nlp import IPOPT_EXTRA, ParameterNLP
 STATIC_COST_FACTOR = 100.0
 
 
-def static_forces(problem: ParameterNLP, torques: np.ndarray, settings: Mapping[str, Any]
+def static_forces(problem: ParameterNLP, torques: np.ndarray, settings: PlanarLegSettings
                   ) -> tuple[np.ndarray, IpoptOutcome]:
     """Static optimization at every node: min sum a^2 s.t. sum r F = tau, 0 <= a <= 1; forces [K, M] (N)."""
     k_nodes, n_m = problem.n_nodes, problem.n_muscles
@@ -31,12 +33,12 @@ def static_forces(problem: ParameterNLP, torques: np.ndarray, settings: Mapping[
     rhs = (torques / problem.weight).ravel()
     start = np.clip(0.0, low, high).ravel()
     outcome = solve_nlp(ca.vec(x), STATIC_COST_FACTOR * ca.sumsqr(act), ca.vertcat(*rows), start,
-                        low.ravel(), high.ravel(), rhs, rhs, {**settings, "max_wall_time": None},
+                        low.ravel(), high.ravel(), rhs, rhs, dataclasses.replace(settings, max_wall_time=None),
                         objective_scale=1.0 / STATIC_COST_FACTOR, ipopt_extra=IPOPT_EXTRA, name="planar_leg_static")
     return outcome.x.reshape(k_nodes, n_m) * problem.max_force, outcome
 
 
-def initial_guess(problem: ParameterNLP, kind: str, settings: Mapping[str, Any]) -> tuple[np.ndarray, dict]:
+def initial_guess(problem: ParameterNLP, kind: str, settings: PlanarLegSettings) -> tuple[np.ndarray, dict]:
     """x0 for 'zero' (every variable 0) or 'static' (static-optimization forces with the matching
     reaction forces or multipliers from this coordinate system's inverse dynamics), and its figures."""
     if kind == "zero":

@@ -42,7 +42,7 @@ the tight (1e-10) solution although the cost agrees to 1e-6; see :mod:`solver.pl
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -50,6 +50,7 @@ import numpy as np
 from ...model import muscle as mm
 from ...numerics.ipopt import IpoptOutcome, solve_nlp
 from ...model.muscle_set import MuscleSet
+from ...model.settings import PlanarLegSettings
 from ...numerics.progress import ProgressCallback
 from .data import NodeData
 from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry
@@ -216,7 +217,7 @@ class ParameterNLP:
         nlp = {"x": x, "f": objective / self.objective_scale, "g": ca.vertcat(*rows)}
         return nlp, {"lbx": lbx, "ubx": ubx, "lbg": np.hstack(lbg), "ubg": np.hstack(ubg)}
 
-    def solve(self, x0: np.ndarray, settings: Mapping[str, Any], on_iteration: ProgressCallback | None = None
+    def solve(self, x0: np.ndarray, settings: PlanarLegSettings, on_iteration: ProgressCallback | None = None
               ) -> IpoptOutcome:
         """Build and run IPOPT from x0 through the shared door; the cost (J or s) is ``f * objective_scale``."""
         nlp, bounds = self.build()

@@ -4,13 +4,14 @@ the seed paper's table over both coordinate systems (see the package docstring f
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from ...model.muscle_set import MuscleSet
-from ...model.options import PARAMETER_OPTIMIZATION, check_options
+from ...model.settings import PARAMETER_OPTIMIZATION, PlanarLegSettings, settings_for
 from ...model.problem import GaitData
 from ...numerics.progress import ProgressCallback
 from ...result import Result, SolveStats
@@ -37,22 +38,21 @@ PAPER_REFERENCE = {
 }
 
 
-def build_problem(data: GaitData, settings: Mapping[str, Any]) -> tuple[ParameterNLP, NodeData, LegGeometry]:
+def build_problem(data: GaitData, settings: PlanarLegSettings) -> tuple[ParameterNLP, NodeData, LegGeometry]:
     """The NLP of the settings' coordinates, cost and activation-dynamics choice."""
-    nodes, geometry = node_data(data, settings["nodes"])
-    muscles = MuscleSet.from_data(data, dict(settings))
-    problem = ParameterNLP(nodes, geometry, muscles, settings["coordinates"], settings["cost"],
-                           settings["activation_dynamics"], settings["activation_time_constant"],
-                           settings["deactivation_time_constant"], settings["activation_smoothing"])
+    nodes, geometry = node_data(data, settings.nodes)
+    muscles = MuscleSet.from_data(data)
+    problem = ParameterNLP(nodes, geometry, muscles, settings.coordinates, settings.cost,
+                           settings.activation_dynamics, settings.activation_time_constant,
+                           settings.deactivation_time_constant, settings.activation_smoothing)
     return problem, nodes, geometry
 
 
-def solve(data: GaitData, settings: Mapping[str, Any], on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve with checked settings (``check_options('parameter-optimization', ...)``); never raises for numerics."""
+def solve(data: GaitData, settings: PlanarLegSettings, on_iteration: ProgressCallback | None = None) -> Result:
+    """Solve with checked settings; never raises for numerics."""
     start = time.perf_counter()
-    settings = dict(settings)
     problem, nodes, _ = build_problem(data, settings)
-    x0, guess_stats = initial_guess(problem, settings["initial_guess"], settings)
+    x0, guess_stats = initial_guess(problem, settings.initial_guess, settings)
     outcome = problem.solve(x0, settings, on_iteration)
     extra_forces, forces = problem.decode(outcome.x)
     _, id_torques = problem.inverse_dynamics()
@@ -70,32 +70,32 @@ def solve(data: GaitData, settings: Mapping[str, Any], on_iteration: ProgressCal
         extra={"initial_guess_seconds": guess_stats["seconds"], "n_equality_constraints": problem.n_equations,
                "n_inequality_constraints": n_inequalities,
                **{k: v for k, v in guess_stats.items() if k != "seconds"}})
-    natural = settings["coordinates"] == "natural"
+    natural = settings.coordinates == "natural"
     extra = {
-        "coordinates": settings["coordinates"],
-        "cost": settings["cost"],
+        "coordinates": settings.coordinates,
+        "cost": settings.cost,
         "muscle_forces": forces,
         "joint_torques": id_torques,
         "constraint_forces": extra_forces,
         "constraint_forces_note": MULTIPLIER_NOTE if natural else REACTION_NOTE,
         "mechanical_energy_J": problem.exact_energy(forces),
-        "objective_note": _objective_note(settings["cost"]),
+        "objective_note": _objective_note(settings.cost),
         "model_note": MODEL_NOTE,
         "opensim_torque_difference": {dof: float(np.max(np.abs(id_torques[:, j] - nodes.opensim_torques[:, j])))
                                       for j, dof in enumerate(nodes.dofs)},
     }
-    if settings["cost"] == "mechanical-energy":
+    if settings.cost == "mechanical-energy":
         extra["power_smoothing_W"] = POWER_SMOOTHING
     return Result(
         method=PARAMETER_OPTIMIZATION,
         status=outcome.status,
         solver_status=outcome.ipopt_status,
         objective=outcome.f * problem.objective_scale,
-        objective_unit=COST_UNITS[settings["cost"]],
+        objective_unit=COST_UNITS[settings.cost],
         time=nodes.time,
         dofs=list(nodes.dofs),
         muscles=data.muscle_names,
-        excitations=problem.excitations(activations) if settings["activation_dynamics"] else None,
+        excitations=problem.excitations(activations) if settings.activation_dynamics else None,
         activations=activations,
         tendon_forces=forces,
         fiber_lengths=state.norm_fiber_length * lopt,
@@ -103,7 +103,7 @@ def solve(data: GaitData, settings: Mapping[str, Any], on_iteration: ProgressCal
         reserve_torques=None,
         muscle_torques=muscle_torques,
         stats=result_stats,
-        settings=settings,
+        settings=settings.to_dict(),
         extra=extra,
     )
 
@@ -134,40 +134,21 @@ def study(data: GaitData, options: Mapping[str, Any] | None = None,
     say = report or (lambda message: None)
     given = {k: v for k, v in dict(options or {}).items()
              if k not in ("coordinates", "initial_guess", "activation_dynamics")}
-    base = check_options(PARAMETER_OPTIMIZATION, {"tolerance": STUDY_TOLERANCE, **given})
+    base = settings_for(PARAMETER_OPTIMIZATION, {"tolerance": STUDY_TOLERANCE, **given})
     check(data)
     runs: dict[tuple[str, str, bool], Result] = {}
+    used: dict[tuple[str, str, bool], PlanarLegSettings] = {}
     for coordinates in ("generalized", "natural"):
         for guess, dynamics in (("zero", False), ("static", False), ("static", True)):
-            settings = {**base, "coordinates": coordinates, "initial_guess": guess, "activation_dynamics": dynamics}
+            settings = dataclasses.replace(base, coordinates=coordinates, initial_guess=guess,
+                                           activation_dynamics=dynamics)
             result = solve(data, settings)
-            runs[coordinates, guess, dynamics] = result
+            runs[coordinates, guess, dynamics], used[coordinates, guess, dynamics] = result, settings
             say(f"{coordinates:11s} guess={guess:6s} activation_dynamics={str(dynamics):5s} "
                 f"{result.solver_status}: {result.objective:.6g} {result.objective_unit} in "
                 f"{result.stats.solve_seconds:.3f} s ({result.stats.iterations} iterations)")
-    rows = []
-    for coordinates in ("generalized", "natural"):
-        zero, static, dyn = (runs[coordinates, "zero", False], runs[coordinates, "static", False],
-                             runs[coordinates, "static", True])
-        rows.append({
-            "coordinates": coordinates,
-            "n_variables": static.stats.n_variables,
-            "n_constraints": static.stats.n_constraints,
-            "n_constraints_activation_dynamics": dyn.stats.n_constraints,
-            "cost": static.objective,
-            "cost_from_zero": zero.objective,
-            "cost_activation_dynamics": dyn.objective,
-            "cost_unit": static.objective_unit,
-            "seconds_from_zero": zero.stats.solve_seconds,
-            "seconds_from_static": static.stats.solve_seconds,
-            "seconds_activation_dynamics_from_static": dyn.stats.solve_seconds,
-            "iterations_from_zero": zero.stats.iterations,
-            "iterations_from_static": static.stats.iterations,
-            "iterations_activation_dynamics": dyn.stats.iterations,
-            "static_guess_seconds": static.stats.extra["initial_guess_seconds"],
-            "converged": bool(zero.converged and static.converged and dyn.converged),
-        })
-    fmax = MuscleSet.from_data(data, base).max_isometric_force.ravel()
+    rows = [_study_row(runs, coordinates) for coordinates in ("generalized", "natural")]
+    fmax = MuscleSet.from_data(data).max_isometric_force.ravel()
 
     def difference(key: tuple[str, bool]) -> float:
         a = runs["generalized", key[0], key[1]].tendon_forces
@@ -183,22 +164,23 @@ def study(data: GaitData, options: Mapping[str, Any] | None = None,
             "activation_dynamics_from_static": ("static", True)}
     out = {
         "rows": rows,
-        "settings": {k: v for k, v in base.items() if k not in ("coordinates", "initial_guess", "activation_dynamics")},
+        "settings": {k: v for k, v in base.to_dict().items()
+                     if k not in ("coordinates", "initial_guess", "activation_dynamics")},
         "max_force_difference_N": max(difference(k) for k in keys.values()),
         "max_force_difference_N_by_run": {name: difference(k) for name, k in keys.items()},
         "max_force_difference_over_fmax": max(relative(k) for k in keys.values()),
         "max_cost_difference": max(abs(runs["generalized", g, d].objective - runs["natural", g, d].objective)
                                    for g, d in keys.values()),
-        "cost": base["cost"],
-        "cost_unit": COST_UNITS[base["cost"]],
+        "cost": base.cost,
+        "cost_unit": COST_UNITS[base.cost],
         "opensim_torque_difference": runs["generalized", "static", False].extra["opensim_torque_difference"],
         "paper_reference": PAPER_REFERENCE,
     }
     say(f"max |F_generalized - F_natural| = {out['max_force_difference_N']:.3g} N "
         f"({out['max_force_difference_over_fmax']:.3g} Fmax)")
-    if base["cost"] == "mechanical-energy":
+    if base.cost == "mechanical-energy":
         reference = runs["generalized", "static", False]
-        problem, _, _ = build_problem(data, reference.settings)
+        problem, _, _ = build_problem(data, used["generalized", "static", False])
         out["energy_minimizer"] = energy_optimum_summary(problem, reference.extra["joint_torques"],
                                                          reference.tendon_forces, reference.muscles)
         summary = out["energy_minimizer"]
@@ -207,3 +189,26 @@ def study(data: GaitData, options: Mapping[str, Any] | None = None,
             f"{summary['max_range_over_fmax']:.2f} Fmax)")
     return out
 
+
+def _study_row(runs: dict[tuple[str, str, bool], Result], coordinates: str) -> dict[str, Any]:
+    """One coordinate system's row of the study: sizes, costs, times and iterations of its three runs."""
+    zero, static, dyn = (runs[coordinates, "zero", False], runs[coordinates, "static", False],
+                         runs[coordinates, "static", True])
+    return {
+        "coordinates": coordinates,
+        "n_variables": static.stats.n_variables,
+        "n_constraints": static.stats.n_constraints,
+        "n_constraints_activation_dynamics": dyn.stats.n_constraints,
+        "cost": static.objective,
+        "cost_from_zero": zero.objective,
+        "cost_activation_dynamics": dyn.objective,
+        "cost_unit": static.objective_unit,
+        "seconds_from_zero": zero.stats.solve_seconds,
+        "seconds_from_static": static.stats.solve_seconds,
+        "seconds_activation_dynamics_from_static": dyn.stats.solve_seconds,
+        "iterations_from_zero": zero.stats.iterations,
+        "iterations_from_static": static.stats.iterations,
+        "iterations_activation_dynamics": dyn.stats.iterations,
+        "static_guess_seconds": static.stats.extra["initial_guess_seconds"],
+        "converged": bool(zero.converged and static.converged and dyn.converged),
+    }
