@@ -1,4 +1,4 @@
-"""Checks on the raw JSON of a request before the solver sees it: everything a 500 once came from.
+"""Checks on the raw JSON of a request before the solver sees it: what JSON, the database or a float cannot hold.
 
 Strings must be valid Unicode (no lone surrogates) and of bounded length, numbers finite and of a
 size a float can hold, keys short, nesting shallow, free-form parts (``metadata``, ``source``, ...)
@@ -30,9 +30,10 @@ def shorten(text: str, limit: int = 80) -> str:
 
 
 def _join(path: str, key: str | int) -> str:
+    """The field path of ``key`` under ``path`` (an empty top-level key is the problem itself)."""
     if isinstance(key, int):
         return f"{path}[{key}]"
-    return f"{path}.{key}" if path else key
+    return f"{path}.{key}" if path else (key or "problem")
 
 
 def check_value(value: Any, path: str, depth: int = 0) -> None:
