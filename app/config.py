@@ -22,6 +22,8 @@ class Settings(BaseSettings):
     workers: int = Field(1, ge=0, description="worker processes started by `mrs serve`")
     allow_open: bool = Field(False, description="let `mrs serve` listen on a non-loopback address with no API key")
     max_body_bytes: int = Field(20 * 1024 * 1024, ge=1024, description="largest accepted request body")
+    max_header_bytes: int = Field(64 * 1024, ge=1024, description="largest accepted request line plus header fields")
+    max_headers: int = Field(100, ge=10, description="most header fields a request may have")
     max_attempts: int = Field(3, ge=1, le=100, description="claims of a job before a lost worker fails it")
     lease_seconds: float = Field(30.0, gt=0, description="a running job's lease; renewed by heartbeat")
     heartbeat_seconds: float = Field(5.0, gt=0, description="interval of the worker's lease renewal")

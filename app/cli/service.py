@@ -65,6 +65,7 @@ def open_access_refusal(settings: Settings, allow_open: bool | None) -> str | No
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from ..http.headerlimit import limited_protocol
     from ..http.main import create_app
     from ..store.migrate import upgrade
     from ..worker.processes import WorkerPool
@@ -88,7 +89,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         if pool is not None:
             pool.start()
+        # httptools with a bound on the request head (it would buffer a header of any size)
         config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
+                                http=limited_protocol(settings.max_header_bytes),
                                 log_level=args.log_level.lower(), access_log=args.access_log)
         uvicorn.Server(config).run()
     except KeyboardInterrupt:

@@ -17,6 +17,7 @@ from ..store.keys import KeyStore
 from ..store.queue import Queue
 from . import docs, errors
 from .bodylimit import BodySizeLimit
+from .headerlimit import HeaderLimit
 from .pages import routes as pages
 from .routes import jobs, opensim, report, service
 
@@ -63,4 +64,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(HeaderLimit, max_bytes=settings.max_header_bytes, max_count=settings.max_headers)
     return app
