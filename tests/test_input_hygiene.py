@@ -75,6 +75,20 @@ def test_list_offset_and_malformed_ids(client: TestClient) -> None:
     assert client.post("/jobs/%00/cancel").status_code == 404
 
 
+def test_a_jobs_page_out_of_range_redirects_to_the_nearest_page(client: TestClient) -> None:
+    for _ in range(26):  # two pages of 25
+        assert client.post("/jobs", json={"problem": PROBLEM, "method": "static"}).status_code == 202
+    for page, nearest in ((922337203685477580, 2), (2**80, 2), (3, 2), (0, 1), (-5, 1)):
+        response = client.get("/ui/jobs", params={"page": page}, follow_redirects=False)
+        assert response.status_code == 303 and response.headers["location"] == f"/ui/jobs?page={nearest}", page
+    last = client.get("/ui/jobs", params={"page": 922337203685477580})
+    assert last.status_code == 200 and "page 2 of 2" in last.text and last.text.count("<tr data-job=") == 1
+    filtered = client.get("/ui/jobs", params=[("page", 9), ("status", "queued"), ("status", "failed")],
+                          follow_redirects=False)
+    assert filtered.headers["location"] == "/ui/jobs?page=2&status=queued&status=failed"
+    assert "page 1 of 1" in client.get("/ui/jobs", params={"page": 10**9, "status": "failed"}).text
+
+
 def test_a_huge_unknown_key_is_not_echoed_back(client: TestClient) -> None:
     response = client.post("/jobs", json={"problem": _with(**{"x" * 1_000_000: 1}), "method": "static"})
     assert response.status_code == 422 and len(response.content) < 2000

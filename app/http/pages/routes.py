@@ -7,6 +7,7 @@ import math
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated, Any
+from urllib.parse import urlencode
 
 from fastapi import APIRouter, Form, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
@@ -22,6 +23,8 @@ from .plotdata import plot_data
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).parent / "templates")
 PAGE_SIZE = 25
+#: The last page the jobs list asks the database for (offset 10**9, the bound of GET /jobs?offset=).
+MAX_PAGE = 10**9 // PAGE_SIZE
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
 
@@ -60,13 +63,18 @@ def ui_home() -> RedirectResponse:
     return RedirectResponse("/ui/jobs", status_code=307)
 
 
-@router.get("/jobs", response_class=HTMLResponse)
+@router.get("/jobs", response_class=HTMLResponse, response_model=None)
 def jobs_page(request: Request, queue: QueueDep, caller: CallerDep, status: Annotated[list[JobStatus] | None, Query()] = None,
-              page: Annotated[int, Query(ge=1)] = 1) -> HTMLResponse:
-    """Jobs newest first, filtered by status, paged; refreshes itself while jobs run."""
-    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE, scope=caller.scope)
-    jobs = [_view(r) for r in rows]
+              page: int = 1) -> HTMLResponse | RedirectResponse:
+    """Jobs newest first, filtered by status, paged; refreshes itself while jobs run. A page out of range
+    (a stale link, an edited URL) redirects to the nearest page that exists."""
+    shown = min(max(page, 1), MAX_PAGE)  # keeps the offset within what /jobs?offset= accepts
+    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(shown - 1) * PAGE_SIZE, scope=caller.scope)
     pages = max(1, math.ceil(total / PAGE_SIZE))
+    if page != min(shown, pages):
+        query = urlencode([("page", min(shown, pages)), *(("status", s.value) for s in status or ())])
+        return RedirectResponse(f"/ui/jobs?{query}", status_code=303)
+    jobs = [_view(r) for r in rows]
     return TEMPLATES.TemplateResponse(request, "jobs.html", {
         "jobs": jobs, "total": total, "page": page, "pages": pages, "statuses": [s.value for s in JobStatus],
         "selected": [s.value for s in status or ()], "refresh": any(j["unfinished"] for j in jobs)})
