@@ -25,7 +25,8 @@ def _operations(client: TestClient):
 
 
 def test_every_route_that_takes_a_key_documents_its_401_as_an_error_response(client: TestClient) -> None:
-    keyed = [(path, method, op) for path, method, op in _operations(client) if op.get("security")]
+    keyed = [(path, method, op) for path, method, op in _operations(client) if op.get("security")
+             and {} not in op["security"]]  # {}: the key is optional (GET /health), never a 401
     assert len(keyed) >= 8  # every /jobs route
     for path, method, operation in keyed:
         answer = operation["responses"].get("401")

@@ -14,6 +14,7 @@ from app.http.main import create_app
 from app.store.db import make_engine
 from app.store.keys import KeyStore, token_hash
 from app.store.models import ApiKey
+from app.store.queue import Queue
 from sqlalchemy import select
 from solver import api
 
@@ -143,3 +144,23 @@ def test_the_login_page_sets_the_cookie_for_a_valid_key_only(app_and_keys) -> No
     client.cookies.set("mrs_key", alice)
     assert client.get("/ui/jobs").status_code == 200
     client.cookies.clear()
+
+
+def test_health_shows_the_job_a_worker_runs_to_an_admin_key_only(app_and_keys) -> None:
+    client, store = app_and_keys
+    queue = Queue(store.engine)
+    job = client.post("/jobs", json=BODY).json()["id"]  # open: submitted by nobody's key
+    queue.worker_seen("host:1:w", "host", 1, job)
+    (open_worker,) = client.get("/health").json()["workers"]
+    assert open_worker["current_job_id"] == job  # no key exists: the one user is admin
+    _a, alice = store.create("alice")
+    _r, root = store.create("root", admin=True)
+    for headers in ({}, _auth(alice), _auth("mrs_wrong")):
+        health = client.get("/health", headers=headers)
+        assert health.status_code == 200, headers  # open to anyone, a wrong key included
+        (worker,) = health.json()["workers"]
+        assert worker["current_job_id"] is None and worker["pid"] == 1 and job not in health.text, headers
+    client.cookies.set("mrs_key", alice)
+    assert client.get("/health").json()["workers"][0]["current_job_id"] is None
+    client.cookies.clear()
+    assert client.get("/health", headers=_auth(root)).json()["workers"][0]["current_job_id"] == job

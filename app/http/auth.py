@@ -2,7 +2,8 @@
 
 With no active key the service is open (one person on loopback) and every caller acts as admin.
 Once a key exists every jobs route needs one; a key sees only its own jobs, an admin key all.
-Use :data:`CallerDep` in any route that reads or changes jobs (the browser pages use the cookie).
+Use :data:`CallerDep` in any route that reads or changes jobs (the browser pages use the cookie), and
+:data:`OptionalCallerDep` in open routes that show an admin more (``/health``'s job ids).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.exc import SQLAlchemyError
 
 from ..store.keys import KeyStore
 from .schemas import ErrorResponse
@@ -60,3 +62,17 @@ def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials 
 
 
 CallerDep = Annotated[Caller, Depends(get_caller)]
+
+
+def get_optional_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+                        cookie: Annotated[str | None, Depends(_cookie)]) -> Caller | None:
+    """The caller of an open route (``/health``): as :func:`get_caller`, but None (anonymous) instead of a 401,
+    and when the key store cannot be read (the route itself then says the database is down)."""
+    try:
+        return get_caller(request, bearer, cookie)
+    except (HTTPException, SQLAlchemyError):
+        return None
+
+
+#: For routes open to anyone that show an admin (or an open service's user) more: None when anonymous.
+OptionalCallerDep = Annotated[Caller | None, Depends(get_optional_caller)]

@@ -219,7 +219,8 @@ class WorkerOut(BaseModel):
     pid: int
     started_at: datetime
     heartbeat_at: datetime
-    current_job_id: str | None
+    current_job_id: str | None = Field(None, description="the job it runs; shown to an admin key only once API keys "
+                                                         "exist (null for other callers)")
 
     @field_validator("started_at", "heartbeat_at")
     @classmethod
