@@ -1,6 +1,8 @@
 """Checks on the raw JSON of a request before the solver sees it: everything a 500 once came from.
 
-Strings must be valid Unicode (no lone surrogates) and of bounded length, numbers finite and of a
+Strings must be valid Unicode (no lone surrogates), free of control characters (NUL, which PostgreSQL
+text cannot hold, and the other C0 controls but tab, newline and carriage return; names, which are
+one-line labels in tables and files, not even those) and of bounded length; numbers finite and of a
 size a float can hold, keys short, nesting shallow, free-form parts (``metadata``, ``source``, ...)
 small, and ``name`` a string. Each refusal is an ``api.ProblemError`` naming the field.
 """
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from typing import Any
 
 from solver import api
@@ -22,6 +25,10 @@ FREE_FORM_KEYS = ("metadata", "source", "gait_events", "description")
 MAX_FREE_FORM_BYTES = 64 * 1024
 #: Names whose length is limited to MAX_NAME_CHARS.
 NAME_KEYS = ("name",)
+#: Control characters refused in any text: C0 but tab, newline and carriage return (NUL included).
+CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
+#: Control characters refused in names: every C0 character.
+NAME_CONTROL = re.compile("[\x00-\x1f]")
 
 
 def shorten(text: str, limit: int = 80) -> str:
@@ -40,7 +47,7 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
     if depth > MAX_DEPTH:
         raise api.ProblemError(path, f"is nested more than {MAX_DEPTH} levels deep")
     if isinstance(value, str):
-        _check_string(value, path, MAX_NAME_CHARS if path.rsplit(".", 1)[-1] in NAME_KEYS else MAX_STRING_CHARS)
+        _check_string(value, path, name=path.rsplit(".", 1)[-1] in NAME_KEYS)
     elif isinstance(value, bool) or value is None:
         return
     elif isinstance(value, int):
@@ -53,20 +60,33 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
         for key, item in value.items():
             if not isinstance(key, str):
                 raise api.ProblemError(path, "keys must be strings")
-            _check_string(key, path, MAX_KEY_CHARS, what="a key")
+            _check_string(key, path, limit=MAX_KEY_CHARS, what="a key")
             check_value(item, _join(path, key), depth + 1)
     elif isinstance(value, list):
         for index, item in enumerate(value):
             check_value(item, _join(path, index), depth + 1)
 
 
-def _check_string(text: str, path: str, limit: int, what: str = "text") -> None:
+def check_text(text: str, field: str, name: bool = False) -> None:
+    """Raise ``api.ProblemError`` on ``field`` for text a request may not carry (a form field, a file name)."""
+    _check_string(text, field, name=name)
+
+
+def _check_string(text: str, path: str, name: bool = False, limit: int | None = None, what: str = "text") -> None:
     try:
         text.encode("utf-8")
     except UnicodeEncodeError:
         raise api.ProblemError(path, f"{what} is not valid Unicode (a lone surrogate such as \\ud800)") from None
+    limit = limit or (MAX_NAME_CHARS if name else MAX_STRING_CHARS)
     if len(text) > limit:
         raise api.ProblemError(path, f"{what} has {len(text)} characters; the limit is {limit}")
+    control = (NAME_CONTROL if name else CONTROL).search(text)
+    if control:
+        char = control.group()
+        why = "; PostgreSQL text cannot hold it" if char == "\x00" else "; a name is one line of text" \
+            if char in "\t\n\r" else ""
+        raise api.ProblemError(path, f"{what} holds the control character U+{ord(char):04X} at position "
+                                     f"{control.start()}{why}")
 
 
 def check_problem(problem: Any) -> None:

@@ -101,6 +101,57 @@ def test_names_must_be_short_strings(client: TestClient) -> None:
     assert _field(client.post("/jobs", json={"problem": _with(metadata=big), "method": "static"})) == "problem.metadata"
 
 
+def _with_muscle_name(name: str) -> dict:
+    problem = copy.deepcopy(PROBLEM)
+    problem["muscles"][1]["name"] = name
+    return problem
+
+
+@pytest.mark.parametrize("problem, options, field", [
+    (_with(name="gait\x00trial"), {}, "problem.name"),
+    (_with_muscle_name("soleus\x00"), {}, "problem.muscles[1].name"),
+    (_with(dofs=[PROBLEM["dofs"][0], "knee\x00"]), {}, "problem.dofs[1]"),
+    (_with(metadata={"lab": "A\x00B"}), {}, "problem.metadata.lab"),
+    (_with(metadata={"la\x00b": "A"}), {}, "problem.metadata"),
+    (_with(description="bell \x07"), {}, "problem.description"),
+    (_with(name="two\nlines"), {}, "problem.name"),
+    (PROBLEM, {"transcription": "radau\x00"}, "options.transcription"),
+])
+def test_control_characters_are_refused_naming_the_field_and_nothing_is_stored(
+        client: TestClient, problem: dict, options: dict, field: str) -> None:
+    response = client.post("/jobs", json={"problem": problem, "method": "fiber-length-implicit", "options": options})
+    assert _field(response) == field
+    assert "control character U+00" in response.json()["detail"][0]["msg"]
+    assert client.get("/jobs").json()["total"] == 0
+
+
+def test_a_nul_says_why_and_tabs_and_newlines_stay_allowed_outside_names(client: TestClient) -> None:
+    refused = client.post("/jobs", json={"problem": _with(name="a\x00"), "method": "static"})
+    assert refused.json()["detail"][0]["msg"] == ("text holds the control character U+0000 at position 1; "
+                                                  "PostgreSQL text cannot hold it")
+    accepted = client.post("/jobs", json={"problem": _with(description="line 1\n\tline 2\r\n",
+                                                           metadata={"note": "a\tb"}), "method": "static"})
+    assert accepted.status_code == 202, accepted.text
+    assert client.get(f"/jobs/{accepted.json()['id']}/problem").json()["description"] == "line 1\n\tline 2\r\n"
+
+
+def test_control_characters_in_import_form_fields_and_file_names_are_refused(client: TestClient) -> None:
+    if not api.opensim_available():
+        pytest.skip("the opensim extra is not installed: POST /jobs/import answers 501 before reading the form")
+    files = {role: (f"{role}.txt", b"text") for role in ("model", "ik", "id")}
+    for data, field in (({"name": "walk\x00"}, "name"), ({"dofs": "hip_flexion_r,knee\x00"}, "dofs"),
+                        ({"muscles": "soleus_r\x01"}, "muscles"), ({"emg_map": "A=\x00"}, "emg_map")):
+        response = client.post("/jobs/import", files=files, data={"method": "static", **data})
+        assert _field(response) == field, data
+    parts = [(role, f'filename="{role}.txt"'.encode(), b"text") for role in ("model", "id")]
+    parts += [("ik", b'filename="walk\x00.mot"', b"text"), ("method", b"", b"static")]
+    body = b"".join(b'--b0\r\nContent-Disposition: form-data; name="%s"; %s\r\n\r\n%s\r\n'
+                    % (name.encode(), filename, text) for name, filename, text in parts) + b"--b0--\r\n"
+    raw = client.post("/jobs/import", content=body, headers={"content-type": "multipart/form-data; boundary=b0"})
+    assert _field(raw) == "ik"  # a file name with a NUL (httpx would percent-encode it)
+    assert client.get("/jobs").json()["total"] == 0
+
+
 def test_an_unknown_muscle_key_gets_a_did_you_mean(client: TestClient) -> None:
     problem = copy.deepcopy(PROBLEM)
     problem["muscles"][2]["maxIsometricForce"] = 1000.0

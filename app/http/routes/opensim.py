@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 
 from solver import api
 
-from ... import jobs
+from ... import hygiene, jobs
 from ...store.models import UNFINISHED
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
@@ -28,6 +28,7 @@ Names = Annotated[str | None, Form(description="comma-separated names")]
 
 def _text(role: str, upload: UploadFile) -> tuple[str, str]:
     """An uploaded file's name and text; refused (ProblemError on the role) when it is not UTF-8 text."""
+    hygiene.check_text(upload.filename or role, role, name=True)
     try:
         return upload.filename or role, upload.file.read().decode("utf-8")
     except UnicodeDecodeError:
@@ -74,6 +75,9 @@ def create_import_job(
                                                     "is not installed (pip install '.[opensim]'); GET /methods "
                                                     "says opensim_import: false")
     try:
+        for field, text in (("name", name), ("dofs", dofs), ("muscles", muscles), ("emg_map", emg_map)):
+            if text is not None:
+                hygiene.check_text(text, field, name=field == "name")
         files = {role: _text(role, upload) for role, upload in
                  (("model", model), ("ik", ik), ("id", id), ("emg", emg)) if upload is not None}
         choices = {"side": side, "dofs": _names(dofs), "start": start, "end": end, "muscles": _names(muscles),
