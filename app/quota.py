@@ -6,8 +6,17 @@ from .config import Settings
 from .store.queue import Queue
 
 
+#: Seconds a client over its active-job quota is asked to wait (``Retry-After``): about what a small job takes,
+#: so a client retrying then finds a slot as soon as its jobs finish, without polling every few milliseconds.
+ACTIVE_RETRY_SECONDS = 30
+
+
 class QuotaExceeded(Exception):
-    """A submission over its key's quota (answered 429 with this message)."""
+    """A submission over its key's quota (answered 429 with this message, and ``Retry-After`` when waiting helps)."""
+
+    def __init__(self, message: str, retry_after: int | None = None) -> None:
+        super().__init__(message)
+        self.retry_after = retry_after
 
 
 def check(queue: Queue, settings: Settings, owner: str, new_bytes: int) -> None:
@@ -15,8 +24,9 @@ def check(queue: Queue, settings: Settings, owner: str, new_bytes: int) -> None:
     active, stored = queue.usage(owner)
     if active >= settings.max_active_jobs_per_key:
         raise QuotaExceeded(f"this key has {active} queued or running jobs; the limit is "
-                            f"{settings.max_active_jobs_per_key} (MRS_MAX_ACTIVE_JOBS_PER_KEY): wait for some to finish")
+                            f"{settings.max_active_jobs_per_key} (MRS_MAX_ACTIVE_JOBS_PER_KEY): wait for some to finish",
+                            retry_after=ACTIVE_RETRY_SECONDS)
     limit = int(settings.max_stored_bytes_per_key)
     if stored + new_bytes > limit:
         raise QuotaExceeded(f"this key stores {stored:,} bytes and the job adds {new_bytes:,}; the limit is {limit:,} "
-                            "(MRS_MAX_STORED_BYTES_PER_KEY): delete finished jobs first")
+                            "(MRS_MAX_STORED_BYTES_PER_KEY): delete finished jobs first")  # waiting does not help

@@ -185,6 +185,9 @@ def test_active_job_quota_per_key_answers_429(client: TestClient, db_url: str) -
         assert client.post("/jobs", json=body, headers={"Authorization": f"Bearer {alice}"}).status_code == 202
     refused = client.post("/jobs", json=body, headers={"Authorization": f"Bearer {alice}"})
     assert refused.status_code == 429 and "MRS_MAX_ACTIVE_JOBS_PER_KEY" in refused.json()["detail"][0]["msg"]
+    assert refused.headers["retry-after"] == "30"
+    documented = client.get("/openapi.json").json()["paths"]["/jobs"]["post"]["responses"]["429"]
+    assert "Retry-After" in documented["headers"]
     assert client.post("/jobs", json=body, headers={"Authorization": f"Bearer {bob}"}).status_code == 202
 
 
@@ -197,6 +200,7 @@ def test_stored_bytes_quota_per_key_answers_429(db_url: str) -> None:
         assert client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=headers).status_code == 202
         refused = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=headers)
         assert refused.status_code == 429 and "MRS_MAX_STORED_BYTES_PER_KEY" in refused.text
+        assert "retry-after" not in refused.headers  # waiting frees no storage; deleting jobs does
 
 
 def test_retention_deletes_only_jobs_finished_before_the_cutoff(db_url: str) -> None:

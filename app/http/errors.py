@@ -92,8 +92,9 @@ async def validation_error_handler(request: Request, exc: RequestValidationError
 
 
 async def quota_error_handler(_request: Request, exc: QuotaExceeded) -> JSONResponse:
-    return JSONResponse(status_code=429, content={"detail": [{"loc": ["body"], "msg": str(exc), "type": "quota_exceeded",
-                                                              "field": "body"}]})
+    headers = {"Retry-After": str(exc.retry_after)} if exc.retry_after is not None else None
+    return JSONResponse(status_code=429, headers=headers, content={"detail": [{
+        "loc": ["body"], "msg": str(exc), "type": "quota_exceeded", "field": "body"}]})
 
 
 def install(app: FastAPI) -> None:

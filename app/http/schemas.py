@@ -318,3 +318,12 @@ class ErrorResponse(BaseModel):
 
     detail: list[ErrorItem] | str
 
+
+
+#: The documented 429 of the submitting routes.
+QUOTA_RESPONSE: dict[int | str, dict[str, Any]] = {429: {
+    "model": ErrorResponse, "description": "over the key's quota (MRS_MAX_ACTIVE_JOBS_PER_KEY or "
+                                           "MRS_MAX_STORED_BYTES_PER_KEY)",
+    "headers": {"Retry-After": {"description": "seconds to wait before submitting again (30), when over the "
+                                               "active-job quota; absent for the storage quota, which only "
+                                               "deleting jobs frees", "schema": {"type": "integer"}}}}}

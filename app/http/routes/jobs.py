@@ -13,7 +13,8 @@ from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..export import CSV_TABLES, STO_TABLES
 from ..views import result_view
-from ..schemas import JOB_CREATE_EXAMPLES, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
+from ..schemas import (JOB_CREATE_EXAMPLES, QUOTA_RESPONSE, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList,
+                       JobOut)
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 
@@ -42,8 +43,8 @@ def _not_found(job_id: str) -> HTTPException:
     return HTTPException(status_code=404, detail=f"job {job_id} not found")
 
 
-@router.post("", status_code=202, response_model=JobOut, responses={**_422, 413: {"model": ErrorResponse}, 429: {"model": ErrorResponse, "description": "over the key's quota"}},
-             summary="Submit a solve")
+@router.post("", status_code=202, response_model=JobOut,
+             responses={**_422, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE}, summary="Submit a solve")
 def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
     row = jobs.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts, owner=caller.key_id)

@@ -15,7 +15,7 @@ from ...store.models import UNFINISHED
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
-from ..schemas import ErrorResponse, JobOut
+from ..schemas import QUOTA_RESPONSE, ErrorResponse, JobOut
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 
@@ -50,7 +50,7 @@ def _options(text: str) -> dict[str, Any]:
 
 
 @router.post("/import", status_code=202, response_model=JobOut,
-             responses={**_422, **_501, 413: {"model": ErrorResponse}}, summary="Submit OpenSim files")
+             responses={**_422, **_501, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE}, summary="Submit OpenSim files")
 def create_import_job(
     queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response,
     model: Annotated[UploadFile, File(description="OpenSim model (.osim)")],
