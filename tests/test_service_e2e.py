@@ -134,7 +134,7 @@ def test_serve_restarts_a_killed_worker_and_its_job_is_retried(service: ServiceP
 
 
 def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess) -> None:
-    done = subprocess.run([sys.executable, "-m", "app.cli", "demo", "--url", service.url, "--timeout", "120"],
+    done = subprocess.run([sys.executable, "-m", "app.cli", "demo", "--server", service.url, "--timeout", "120"],
                           capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "succeeded" in done.stdout and "peak activation" in done.stdout and "vasti_r" in done.stdout  # the leg

@@ -66,7 +66,7 @@ def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
 def test_cli_has_every_command_and_the_solver_flags() -> None:
     parser = build_parser()
     for argv in (["serve", "--workers", "2", "--no-worker"], ["worker", "--concurrency", "3"], ["migrate"],
-                 ["demo", "--url", "http://127.0.0.1:9"],
+                 ["demo", "--server", "http://127.0.0.1:9", "--key", "mrs_x"],
                  shlex.split("solve p.json --method static --mesh-intervals 10 --tendon rigid "
                              "--initial-guess static --transcription trapezoidal --coordinates natural "
                              "--cost forces-squared --activation-dynamics --nodes 5 --tolerance 1e-6 -o r.json"),

@@ -1,6 +1,6 @@
-"""The ``mrs`` command: ``serve``, ``worker``, ``migrate``, ``demo`` (the service, in service.py),
-``solve``, ``study`` (the solver on a file, in solve.py), ``example``, ``import`` (problem files, in
-data.py) and ``submit`` (a client of a running service, in client.py)."""
+"""The ``mrs`` command: ``serve``, ``worker``, ``migrate`` (the service, in service.py), ``solve``,
+``study`` (the solver on a file, in solve.py), ``example``, ``import`` (problem files, in data.py),
+``submit`` and ``demo`` (clients of a running service, in client.py) and ``keys`` (keys.py)."""
 
 from __future__ import annotations
 

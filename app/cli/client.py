@@ -1,8 +1,12 @@
-"""`mrs submit`: send a problem file (or OpenSim files) to a running service, follow the job, fetch the result."""
+"""The client commands of a running service: `mrs submit` (a problem file or OpenSim files; follow the job,
+fetch the result) and `mrs demo` (a shipped example, summarized). Both take the service and its key the same
+way (:func:`add_server_arguments`) and end with one line on stderr when the service refuses or cannot be reached.
+"""
 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -13,6 +17,8 @@ from typing import Any, TextIO
 
 import httpx
 
+from solver import api
+
 from . import add_method_argument
 from .data import EXIT_BAD_INPUT, import_arguments
 from .solve import CliInputError, collect_options, read_problem
@@ -21,6 +27,49 @@ from .solve import CliInputError, collect_options, read_problem
 UNFINISHED = ("queued", "running")
 #: Import fields sent as form fields with the files (the flags of the same names).
 IMPORT_FIELDS = ("side", "start", "end")
+#: The service when neither --server nor MRS_SERVER names one (what `mrs serve` listens on by default).
+DEFAULT_SERVER = "http://127.0.0.1:8000"
+#: Exit code when the service cannot be reached, failed (5xx) or the job did not succeed.
+EXIT_FAILED = 1
+
+
+def add_server_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--server`` and ``--key``, with MRS_SERVER and MRS_API_KEY as their defaults (every client command)."""
+    parser.add_argument("--server", default=None, metavar="URL",
+                        help=f"service URL (default: the MRS_SERVER variable, else {DEFAULT_SERVER})")
+    parser.add_argument("--key", default=None, metavar="TOKEN",
+                        help="API key, sent as Authorization: Bearer (default: the MRS_API_KEY variable)")
+
+
+def server_url(args: argparse.Namespace) -> str:
+    """The service the command talks to: --server, else MRS_SERVER, else :data:`DEFAULT_SERVER`."""
+    return (args.server or os.environ.get("MRS_SERVER") or DEFAULT_SERVER).rstrip("/")
+
+
+def open_client(args: argparse.Namespace, timeout: float = 60) -> httpx.Client:
+    """An HTTP client for the service, sending the key (--key, else MRS_API_KEY) when there is one."""
+    key = args.key or os.environ.get("MRS_API_KEY")
+    return httpx.Client(base_url=server_url(args), headers=_headers(key), timeout=timeout)
+
+
+def unreachable(exc: httpx.HTTPError) -> str:
+    """Why the service did not answer, in a few words (``connection refused``, ``no answer within 60 s``)."""
+    cause: BaseException | None = exc
+    while cause is not None:
+        if isinstance(cause, ConnectionRefusedError) or getattr(cause, "errno", None) == errno.ECONNREFUSED:
+            return "connection refused (is mrs serve running there?)"
+        cause = cause.__cause__ or cause.__context__
+    if isinstance(exc, httpx.TimeoutException):
+        return "no answer in time"
+    if isinstance(exc, httpx.HTTPStatusError):
+        return f"HTTP {exc.response.status_code}: {_refusal(exc.response)}"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def _refused(response: httpx.Response) -> int:
+    """Print the service's refusal of a submission in one line; the exit code (2 for 4xx, 1 for 5xx)."""
+    print(f"error: {_refusal(response)}", file=sys.stderr)
+    return EXIT_BAD_INPUT if response.status_code < 500 else EXIT_FAILED
 
 
 def _headers(key: str | None) -> dict[str, str]:
@@ -116,14 +165,12 @@ def cmd_submit(args: argparse.Namespace) -> int:
     if args.model and not (args.ik and args.id):
         print(f"error: {'ik' if not args.ik else 'id'}: is required with --model", file=sys.stderr)
         return EXIT_BAD_INPUT
-    key = args.key or os.environ.get("MRS_API_KEY")
     wait = args.wait or args.output is not None
     try:
-        with httpx.Client(base_url=args.server.rstrip("/"), headers=_headers(key), timeout=60) as client:
+        with open_client(args) as client:
             response = _post(client, args, collect_options(args))
             if response.status_code != 202:
-                print(f"error: {_refusal(response)}", file=sys.stderr)
-                return EXIT_BAD_INPUT if response.status_code < 500 else 1
+                return _refused(response)
             job = response.json()
             print(f"job {job['id']} {job['status']}: {args.method} on {job['problem'].get('name') or '?'}",
                   file=sys.stderr)
@@ -146,14 +193,81 @@ def cmd_submit(args: argparse.Namespace) -> int:
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (httpx.HTTPError, TimeoutError) as exc:
-        print(f"error: server: {args.server}: {exc}", file=sys.stderr)
-        return 1
-    return 0 if job["status"] == "succeeded" else 1
+    except TimeoutError as exc:
+        print(f"error: timeout: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except httpx.HTTPError as exc:
+        print(f"error: server: {server_url(args)}: {unreachable(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0 if job["status"] == "succeeded" else EXIT_FAILED
+
+
+def _demo_problem(args: argparse.Namespace) -> dict[str, Any]:
+    """The example the demo posts (raises CliInputError naming the flag)."""
+    parameters: dict[str, Any] = {"n_frames": args.frames} if args.frames else {}
+    if args.muscles:
+        parameters["muscles"] = args.muscles
+    try:
+        return api.example(args.example, **parameters)
+    except (api.ProblemError, TypeError, ValueError) as exc:
+        raise CliInputError(f"example: {exc}") from None
+
+
+def _demo_options(text: str | None) -> dict[str, Any]:
+    try:
+        options = json.loads(text) if text else {}
+    except json.JSONDecodeError as exc:
+        raise CliInputError(f"options: is not JSON: {exc.msg}") from None
+    if not isinstance(options, dict):
+        raise CliInputError("options: must be a JSON object, e.g. '{\"mesh_intervals\": 50}'")
+    return options
+
+
+def _summary(result: dict[str, Any]) -> None:
+    """The demo's printout of a result: convergence, objective, and each muscle's peaks."""
+    stats = result.get("stats", {})
+    print(f"converged {result['converged']} ({result['solver_status']}), objective {result['objective']:.6g} "
+          f"{result.get('objective_unit', '')}".rstrip())
+    print(f"iterations {stats.get('iterations')}, solve {stats.get('solve_seconds', 0):.3f} s, "
+          f"max torque error {stats.get('max_torque_error', float('nan')):.2e} N*m")
+    print(f"{'muscle':<22}{'peak activation':>16}{'peak force (N)':>16}")
+    for m, name in enumerate(result["muscles"]):
+        peak_a = max(row[m] for row in result["activations"])
+        peak_f = max(row[m] for row in result["tendon_forces"])
+        print(f"{name:<22}{peak_a:>16.3f}{peak_f:>16.1f}")
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """`mrs demo`: post a shipped example, wait, print a summary; exit codes as `mrs submit`'s."""
+    try:
+        problem, options = _demo_problem(args), _demo_options(args.options)
+        with open_client(args, timeout=30) as client:
+            response = client.post("/jobs", json={"problem": problem, "method": args.method, "options": options})
+            if response.status_code != 202:
+                return _refused(response)
+            job = response.json()
+            print(f"job {job['id']} queued: {args.method} on {problem['name']} "
+                  f"({len(problem['time'])} frames, {len(problem['dofs'])} dofs, {len(problem['muscles'])} muscles)")
+            job = _wait(client, job, args.timeout, 0.2)
+            print(f"job {job['id']} {job['status']}" + (f": {job['error']}" if job.get("error") else ""))
+            if job.get("has_result"):
+                result = client.get(f"/jobs/{job['id']}/result")
+                result.raise_for_status()
+                _summary(result.json())
+    except CliInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except TimeoutError as exc:
+        print(f"error: timeout: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except httpx.HTTPError as exc:
+        print(f"error: server: {server_url(args)}: {unreachable(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0 if job["status"] == "succeeded" else EXIT_FAILED
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``mrs submit`` to the ``mrs`` parser."""
+    """Add ``mrs submit`` and ``mrs demo`` to the ``mrs`` parser."""
     from .solve import add_option_flags
 
     submit = sub.add_parser("submit", help="submit a problem (or OpenSim files) to a running service")
@@ -161,12 +275,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     import_arguments(submit, required=False)
     add_method_argument(submit, required=True)
     add_option_flags(submit, ())
-    submit.add_argument("--server", default=os.environ.get("MRS_SERVER", "http://127.0.0.1:8000"),
-                        help="service URL (default MRS_SERVER or http://127.0.0.1:8000)")
-    submit.add_argument("--key", default=None, help="API key (default: the MRS_API_KEY variable)")
+    add_server_arguments(submit)
     submit.add_argument("--wait", action="store_true", help="follow the job until it ends (implied by -o)")
     submit.add_argument("-o", "--output", default=None, help="write the result JSON here ('-' for stdout)")
     submit.add_argument("--at-frames", action="store_true", help="the result on the problem's frames")
     submit.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait (default 3600)")
     submit.add_argument("--poll", type=float, default=0.5, help="seconds between status checks (default 0.5)")
     submit.set_defaults(func=cmd_submit)
+
+    demo = sub.add_parser("demo", help="post a shipped example to a running service and print the result")
+    add_server_arguments(demo)
+    add_method_argument(demo, default="static", help="method (default static)")
+    demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
+    demo.add_argument("--example", default="synthetic-leg", choices=list(api.EXAMPLES),
+                      help="the problem (default synthetic-leg; mrs example --list)")
+    demo.add_argument("--frames", type=int, default=None, help="frames of the synthesized gait data")
+    demo.add_argument("--muscles", type=int, default=None, help="muscles of synthetic-2dof (1..6)")
+    demo.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the job (default 600)")
+    demo.set_defaults(func=cmd_demo)

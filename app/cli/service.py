@@ -1,20 +1,14 @@
-"""`mrs serve`, `mrs worker`, `mrs migrate` and `mrs demo`: run the service, its workers, its migrations, a demo job."""
+"""`mrs serve`, `mrs worker` and `mrs migrate`: run the service, its workers, its migrations."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import signal
 import sys
-import time
 from typing import Any
 
-from solver import api
-
 from ..config import Settings
-from ..store.models import UNFINISHED, JobStatus
-from . import add_method_argument
 
 
 def _settings(args: argparse.Namespace) -> Settings:
@@ -128,57 +122,6 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    import httpx
-
-    parameters = {"n_frames": args.frames} if args.frames else {}
-    if args.muscles:
-        parameters["muscles"] = args.muscles
-    try:
-        problem = api.example(args.example, **parameters)
-    except (api.ProblemError, TypeError, ValueError) as exc:
-        print(f"error: example: {exc}", file=sys.stderr)
-        return 2
-    options = json.loads(args.options) if args.options else {}
-    base = args.url.rstrip("/")
-    with httpx.Client(base_url=base, timeout=30) as client:
-        response = client.post("/jobs", json={"problem": problem, "method": args.method, "options": options})
-        if response.status_code != 202:
-            print(f"POST /jobs -> {response.status_code}: {response.text}", file=sys.stderr)
-            return 1
-        job = response.json()
-        print(f"job {job['id']} queued: {args.method} on {problem['name']} "
-              f"({len(problem['time'])} frames, {len(problem['dofs'])} dofs, {len(problem['muscles'])} muscles)")
-        deadline = time.monotonic() + args.timeout
-        last = None
-        while job["status"] in UNFINISHED:
-            if time.monotonic() > deadline:
-                print(f"gave up waiting after {args.timeout:g} s (job is {job['status']})", file=sys.stderr)
-                return 1
-            time.sleep(0.2)
-            job = client.get(f"/jobs/{job['id']}").json()
-            progress = job.get("progress")
-            if progress and progress != last:
-                last = progress
-                print(f"  {job['status']}: iteration {progress['iteration']}, objective {progress['objective']:.6g}, "
-                      f"infeasibility {progress['infeasibility']:.2e}")
-        print(f"job {job['id']} {job['status']}" + (f": {job['error']}" if job.get("error") else ""))
-        if not job.get("has_result"):
-            return 0 if job["status"] == JobStatus.succeeded else 1
-        result = client.get(f"/jobs/{job['id']}/result").json()
-    stats = result.get("stats", {})
-    print(f"converged {result['converged']} ({result['solver_status']}), objective {result['objective']:.6g} "
-          f"{result.get('objective_unit', '')}".rstrip())
-    print(f"iterations {stats.get('iterations')}, solve {stats.get('solve_seconds', 0):.3f} s, "
-          f"max torque error {stats.get('max_torque_error', float('nan')):.2e} N*m")
-    print(f"{'muscle':<22}{'peak activation':>16}{'peak force (N)':>16}")
-    for m, name in enumerate(result["muscles"]):
-        peak_a = max(row[m] for row in result["activations"])
-        peak_f = max(row[m] for row in result["tendon_forces"])
-        print(f"{name:<22}{peak_a:>16.3f}{peak_f:>16.1f}")
-    return 0 if job["status"] == JobStatus.succeeded else 1
-
-
 def _database_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--database-url", default=None,
                         help="SQLAlchemy URL of the job store (default: MRS_DATABASE_URL or sqlite:///./mrs.db)")
@@ -209,15 +152,3 @@ def register(sub: argparse._SubParsersAction) -> None:
     migrate = sub.add_parser("migrate", help="apply the database migrations and exit")
     _database_arg(migrate)
     migrate.set_defaults(func=cmd_migrate)
-
-    demo = sub.add_parser("demo", help="post a synthesized problem to a running service and print the result")
-    demo.add_argument("--url", default="http://127.0.0.1:8000", help="service URL (default http://127.0.0.1:8000)")
-    add_method_argument(demo, default="static", help="method (default static)")
-    demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
-    demo.add_argument("--example", default="synthetic-leg", choices=list(api.EXAMPLES),
-                      help="the problem (default synthetic-leg; mrs example --list)")
-    demo.add_argument("--frames", type=int, default=None, help="frames of the synthesized gait data")
-    demo.add_argument("--muscles", type=int, default=None, help="muscles of synthetic-2dof (1..6)")
-    demo.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for the job")
-    demo.set_defaults(func=cmd_demo)
-
