@@ -46,12 +46,13 @@ def results() -> dict[str, dict]:
     return {"problem": problem, **solved}
 
 
-def test_round_trip_keeps_labels_and_every_bit(tmp_path: Path):
+def test_round_trip_keeps_labels_every_bit_of_the_values_and_times_to_12_digits(tmp_path: Path):
     path = tmp_path / "table.sto"
     write_sto(path, TIME, COLUMNS, name="round trip")
     labels, time, matrix, header = read_sto(path)
     assert labels == list(COLUMNS)
-    assert time.tolist() == TIME.tolist()
+    assert time.tolist() == [0.0, 0.01, 0.02, 0.333333333333]
+    np.testing.assert_allclose(time, TIME, rtol=5e-12, atol=0)
     np.testing.assert_array_equal(matrix, np.column_stack(list(COLUMNS.values())))
     assert header == {"name": "round trip", "version": "1", "nRows": "4", "nColumns": "3", "inDegrees": "no"}
     assert read_header(path) == header
@@ -63,7 +64,23 @@ def test_labels_and_matrix_to_a_stream_in_degrees():
     stream = io.StringIO()
     write_sto(stream, TIME, (["a", "b", "c"], np.arange(12.0).reshape(4, 3)), name="Coordinates", in_degrees=True)
     assert "inDegrees=yes\n" in stream.getvalue()
-    assert stream.getvalue().splitlines()[-1] == f"{1 / 3!r}\t9.0\t10.0\t11.0"
+    assert stream.getvalue().splitlines()[-1] == "0.333333333333\t9.0\t10.0\t11.0"
+
+
+def test_computed_times_are_written_cleanly_and_read_back(tmp_path: Path):
+    time = np.cumsum([0.0] + [0.001] * 19)  # a grid summed step by step: 0.011000000000000003, ...
+    assert repr(float(time[11])) == "0.011000000000000003"
+    time = np.concatenate([time, [0.1 + 0.2, 1234.5678901234567, 1e-5]])
+    time[11] = 0.1 * 0.11  # 0.011000000000000001, as a resampled frame time once was
+    path = tmp_path / "times.sto"
+    write_sto(path, time, {"a": np.arange(time.size) + 0.1}, name="times")
+    rows = [line.split("\t") for line in path.read_text().splitlines()[7:]]
+    assert [r[0] for r in rows][10:] == ["0.01", "0.011", "0.012", "0.013", "0.014", "0.015", "0.016", "0.017",
+                                         "0.018", "0.019", "0.3", "1234.56789012", "1e-05"]
+    _labels, read, values, _header = read_sto(path)
+    assert read[11] == 0.011 and read[-3] == 0.3
+    np.testing.assert_allclose(read, time, rtol=5e-12, atol=0)
+    assert values[:, 0].tolist() == (np.arange(time.size) + 0.1).tolist()  # values keep every bit
 
 
 def test_shapes_and_bad_files_are_refused(tmp_path: Path):
@@ -110,7 +127,7 @@ def read_by_opensim(results: dict[str, dict], tmp_path_factory: pytest.TempPathF
 def test_opensim_reads_the_written_file_back(read_by_opensim, reader: str, columns: dict):
     table = read_by_opensim["tables"][reader]
     assert table["labels"] == list(columns)
-    assert table["time"] == TIME.tolist()
+    np.testing.assert_allclose(table["time"], TIME, rtol=5e-12, atol=0)  # times to 12 significant digits
     np.testing.assert_array_equal(table["matrix"], np.column_stack(list(columns.values())))
     assert table["inDegrees"] == "no"
 

@@ -7,8 +7,10 @@ SIMM-style headers and the header-only files OpenSim's ``STOFileAdapter`` writes
 turns a solver result (its JSON form) into named tables, ``states`` labelled with OpenSim state paths,
 so that OpenSim can load a solution. No OpenSim here.
 
-Gaps (JSON nulls) are written as ``nan``: ``TimeSeriesTable`` reads them, but OpenSim's older
-``Storage`` reader (used by the GUI and the classic tools) drops or zeroes a row that holds one.
+Values are written as the shortest text that reads back to the same double, times with 12 significant
+digits (:data:`TIME_DIGITS`: ``0.011``, not ``0.011000000000000001``). Gaps (JSON nulls) are written as
+``nan``: ``TimeSeriesTable`` reads them, but OpenSim's older ``Storage`` reader (used by the GUI and the
+classic tools) drops or zeroes a row that holds one.
 """
 
 from __future__ import annotations
@@ -54,10 +56,20 @@ def _as_table(columns: Columns, n_rows: int) -> Table:
     return labels, matrix
 
 
+#: Significant digits of a written time: computed times such as 0.011000000000000001 are written 0.011, and a
+#: time stays within 5e-12 of its value (5 ns at 1000 s), far below any frame or collocation spacing.
+TIME_DIGITS = 12
+
+
 def _number(value: float) -> str:
     """The shortest text that reads back to the same double; gaps as ``nan`` (as OpenSim writes them)."""
     return repr(float(value)) if math.isfinite(value) else ("nan" if math.isnan(value) else
                                                             ("inf" if value > 0 else "-inf"))
+
+
+def _time(value: float) -> str:
+    """A time with :data:`TIME_DIGITS` significant digits, as the shortest text of that rounded value."""
+    return _number(float(f"{value:.{TIME_DIGITS}g}")) if math.isfinite(value) else _number(value)
 
 
 def _lines(time: np.ndarray, labels: list[str], matrix: np.ndarray, name: str, in_degrees: bool) -> Iterable[str]:
@@ -70,7 +82,7 @@ def _lines(time: np.ndarray, labels: list[str], matrix: np.ndarray, name: str, i
     yield "endheader"
     yield "\t".join(["time", *labels])
     for t, row in zip(time, matrix):
-        yield "\t".join([_number(t), *map(_number, row)])
+        yield "\t".join([_time(t), *map(_number, row)])
 
 
 def write_sto(path_or_stream: PathOrStream, time: Any, columns: Columns, name: str = "table",
