@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import csv
+import html
+import io
+import re
+from urllib.parse import parse_qs, urlsplit
+
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -9,6 +16,8 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.models import JobStatus
 from solver import api
+from solver.sto import result_tables
+from shared_data import load_shared
 
 
 @pytest.fixture
@@ -72,3 +81,58 @@ def test_plot_data_overlays_emg_from_the_problems_emg_block() -> None:
                       "muscles": {"CH1": names[1]}}
     emg = plot_data(result, problem, None)["emg"]
     assert emg[0] is None and emg[1] is not None and len(emg[1]) == len(result["time"])
+
+
+def _links(page: str, section: str) -> list[str]:
+    """The hrefs in the job page's download item ``section`` (its id)."""
+    item = re.search(rf'<li id="{section}">(.*?)</li>', page, re.S)
+    return [html.unescape(href) for href in re.findall(r'href="([^"]+)"', item.group(1))] if item else []
+
+
+def _solved(method: str) -> tuple[dict, dict]:
+    if method == "parameter-optimization":
+        problem = load_shared("gait10dof18musc_legraise_r.json")
+        return problem, api.solve(problem, method).to_dict()
+    problem = api.example(n_frames=31)
+    options = {} if method == "static" else {"mesh_intervals": 20}
+    return problem, api.solve(problem, method, options).to_dict()
+
+
+@pytest.mark.parametrize("method", ["static", "tendon-force-implicit",
+                                    pytest.param("parameter-optimization", marks=pytest.mark.shared_data)])
+def test_the_job_page_links_every_sto_table_of_its_result_and_each_answers(client: TestClient, method: str) -> None:
+    problem, result = _solved(method)
+    job = client.post("/jobs", json={"problem": problem, "method": method}).json()["id"]
+    _finish(client, job, result, JobStatus.succeeded)
+    page = client.get(f"/ui/jobs/{job}").text
+    grid = _links(page, "sto-downloads")
+    assert [parse_qs(urlsplit(h).query)["table"][0] for h in grid] == list(result_tables(result, problem))
+    frames = _links(page, "frames-downloads")
+    dynamic = method in api.DYNAMIC_FORMULATIONS
+    assert bool(frames) == dynamic
+    assert len([h for h in frames if "format=sto" in h]) == (len(grid) if dynamic else 0)
+    for href in grid + frames:
+        response = client.get(href)
+        assert response.status_code == 200, (href, response.text[:300])
+        if "format=sto" in href:
+            assert "endheader" in response.text and "attachment" in response.headers["content-disposition"]
+    if dynamic:
+        states = client.get(f"/jobs/{job}/result?format=sto&table=states&at=frames").text
+        assert int(re.search(r"nRows=(\d+)", states).group(1)) == len(problem["time"])
+
+
+def test_passive_forces_are_in_the_csv_and_the_plot_data(client: TestClient) -> None:
+    problem = api.example(n_frames=31)
+    result = api.solve(problem, "static").to_dict()
+    passive = np.asarray(result["passive_forces"])
+    assert passive.max() > 1.0  # the example's fibers are stretched enough to carry some passive force
+    job = client.post("/jobs", json={"problem": problem, "method": "static"}).json()["id"]
+    _finish(client, job, result, JobStatus.succeeded)
+    rows = list(csv.DictReader(io.StringIO(client.get(f"/jobs/{job}/result?format=csv").text)))
+    assert rows[0].keys() >= {"tendon_force", "passive_force"}
+    by_cell = {(float(r["time"]), r["muscle"]): float(r["passive_force"]) for r in rows}
+    for t, when in enumerate(result["time"]):
+        for m, name in enumerate(result["muscles"]):
+            assert by_cell[(when, name)] == passive[t, m]
+    plots = client.get(f"/ui/jobs/{job}/plots.json").json()
+    np.testing.assert_allclose(np.asarray(plots["passive_forces"]).T, passive, rtol=1e-4, atol=1e-4 * passive.max())

@@ -8,8 +8,8 @@ from typing import Any
 
 from solver import api
 
-MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities")
-MUSCLE_HEADERS = ("excitation", "activation", "tendon_force", "fiber_length", "fiber_velocity")
+MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities", "passive_forces")
+MUSCLE_HEADERS = ("excitation", "activation", "tendon_force", "fiber_length", "fiber_velocity", "passive_force")
 DOF_COLUMNS = ("reserve_torques", "muscle_torques")
 DOF_HEADERS = ("reserve_torque", "muscle_torque")
 
@@ -42,6 +42,13 @@ def result_csv(result: dict[str, Any], table: str = "muscles") -> str:
 #: The tables of ``?format=sto`` (OpenSim Storage files; ``states`` has OpenSim's state paths).
 STO_TABLES = ("activations", "excitations", "tendon_forces", "fiber_lengths", "reserves", "states")
 CSV_TABLES = ("muscles", "dofs")
+#: The tables a method's results lack (the planar leg has neither excitations nor reserve torques).
+STO_TABLES_MISSING = {"parameter-optimization": ("excitations", "reserves")}
+
+
+def sto_tables(method: str) -> list[str]:
+    """The ``?format=sto`` tables a result of ``method`` has (what the job page links to)."""
+    return [t for t in STO_TABLES if t not in STO_TABLES_MISSING.get(method, ())]
 
 
 def result_sto(result: dict[str, Any], table: str, problem: dict[str, Any] | None) -> str:

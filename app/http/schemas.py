@@ -293,8 +293,8 @@ class ResultOut(BaseModel):
 RESULT_RESPONSE: dict[int | str, dict[str, Any]] = {200: {
     "model": ResultOut, "description": "the solver's result object (or CSV, or an OpenSim .sto table)", "content": {
         "application/json": {"example": ResultOut.model_config["json_schema_extra"]["examples"][0]},
-        "text/csv": {"example": "time,muscle,excitation,activation,tendon_force,fiber_length,fiber_velocity\n"
-                                "0.0,vasti,,0.1,500.0,,\n"},
+        "text/csv": {"example": "time,muscle,excitation,activation,tendon_force,fiber_length,fiber_velocity,"
+                                "passive_force\n0.0,vasti,,0.1,500.0,,,1.0\n"},
         "text/plain": {"example": "static activations\nversion=1\nnRows=2\nnColumns=2\ninDegrees=no\nendheader\n"
                                   "time\tvasti_r\n0.0\t0.1\n0.01\t0.12\n"}}}}
 

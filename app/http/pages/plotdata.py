@@ -1,4 +1,4 @@
-"""The job page's plot series: muscles grouped by the dofs they cross, normalized fiber states, torques and EMG."""
+"""The job page's plot series: muscles grouped by the dofs they cross, forces, normalized fiber states, torques, EMG."""
 
 from __future__ import annotations
 
@@ -102,6 +102,7 @@ def plot_data(result: dict[str, Any], problem: dict[str, Any], id_torques: list[
         "activations": _series(_rows(result.get("activations"), k, m)),
         "emg": _emg(problem, time, muscles),
         "tendon_forces": _series(_rows(result.get("tendon_forces"), k, m)),
+        "passive_forces": _series(_rows(result.get("passive_forces"), k, m)),
         "norm_fiber_lengths": _series(None if lengths is None else lengths / lopt),
         "norm_fiber_velocities": _series(None if velocities is None else velocities / (vmax * lopt)),
         "reserve_torques": _series(reserves),

@@ -19,6 +19,7 @@ from ...reports import cached_verdict, job_report
 from ..auth import COOKIE_NAME, CallerDep
 from ...store.models import UNFINISHED, JobStatus
 from ..deps import QueueDep
+from ..export import sto_tables
 from .plotdata import plot_data
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).parent / "templates")
@@ -93,7 +94,9 @@ def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep) 
     report = None
     if row["status"] not in UNFINISHED:
         row, report = job_report(queue, job_id, caller.scope)
-    return TEMPLATES.TemplateResponse(request, "job.html", {"job": _view(row), "report": report})
+    return TEMPLATES.TemplateResponse(request, "job.html", {
+        "job": _view(row), "report": report, "sto_tables": sto_tables(row["method"]),
+        "dynamic": row["method"] in api.DYNAMIC_FORMULATIONS})
 
 
 @router.get("/jobs/{job_id}/plots.json")
