@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import Iterator
@@ -95,6 +96,14 @@ def test_submit_through_the_form_then_the_job_page_shows_the_report_and_every_pl
     assert len(small) == sum(len(g["muscles"]) for g in groups)  # one small multiple per muscle in each group
     assert all(p["drawn"] > 0 and p["ink"] > 0 for p in plots), [p for p in plots if not p["ink"]]
     assert "no EMG in the problem" in page.inner_text("#plots-status")
+    passive = [p for p in plots if p["title"] == "passive fiber force along the tendon (N)"]
+    assert {p["group"] for p in passive} == {g["dof"] or "other" for g in groups}
+
+    # every .sto table, on the collocation grid and at the problem's frames, downloads
+    links = page.eval_on_selector_all("#sto-downloads a.sto, #frames-downloads a", "as => as.map(a => a.href)")
+    assert len([h for h in links if "format=sto" in h]) == 12 and sum("at=frames" in h for h in links) == 9
+    statuses = page.evaluate("hrefs => Promise.all(hrefs.map(h => fetch(h).then(r => r.status)))", links)
+    assert statuses == [200] * len(links)
 
     verdict = page.inner_text("#report-verdict")
     assert verdict in ("ok", "warn", "fail")
@@ -110,6 +119,89 @@ def test_submit_through_the_form_then_the_job_page_shows_the_report_and_every_pl
     row = page.locator(f"tr[data-job='{job_id}']")
     assert row.locator(".status").inner_text() == "succeeded"
     assert row.locator(".verdict").inner_text() == verdict
+
+
+OPENSIM = Path(__file__).resolve().parents[2] / "shared" / "opensim"
+GAIT10 = {"model": OPENSIM / "Models/Gait10dof18musc/subject01.osim",
+          "ik": OPENSIM / "Pipelines/Gait10dof18musc/OutputReference/IK/subject01_walk_IK.mot",
+          "id": OPENSIM / "Pipelines/Gait10dof18musc/OutputReference/ID/Results/subject01_walk_ID.sto"}
+
+
+def _import_refusal(page: "sync_api.Page", field: str) -> str:
+    """Submit the form, check it posted multipart to /jobs/import, and return the refusal shown next to ``field``."""
+    with page.expect_request(lambda r: r.url.endswith("/jobs/import") and r.method == "POST") as sent:
+        page.click("#submit-button")
+    assert sent.value.headers["content-type"].startswith("multipart/form-data; boundary=")
+    slot = page.wait_for_selector(f'.field-error[data-field="{field}"]:not(:empty)', timeout=30_000)
+    return slot.inner_text()
+
+
+def test_the_submit_page_uploads_opensim_files_and_shows_refusals_next_to_their_field(
+        service: ServiceProcess, page: "sync_api.Page", tmp_path: Path) -> None:
+    if not api.opensim_available():
+        pytest.skip("the opensim extra is not installed: the page offers no OpenSim upload (tested below)")
+    page.goto(f"{service.url}/ui/submit")
+    assert page.is_hidden("#opensim-source")
+    page.check("#source-opensim")
+    assert page.is_visible("#import-model") and page.is_hidden("#json-source")
+    text = tmp_path / "walk.mot"
+    text.write_text("not a real motion\n")
+    page.set_input_files("#import-ik", str(text))
+    page.set_input_files("#import-id", str(text))
+    assert "model: Field required" in _import_refusal(page, "model")  # FastAPI's own 422, before any import
+
+    binary = tmp_path / "model.osim"
+    binary.write_bytes(b"\xff\xfe\x00 not UTF-8")
+    page.set_input_files("#import-model", str(binary))
+    assert "model.osim is not a text file (UTF-8)" in _import_refusal(page, "model")
+
+    page.set_input_files("#import-model", str(text))
+    page.select_option("#method", "fiber-length-implicit")
+    page.wait_for_selector("#opt-mesh_intervals")
+    page.fill("#opt-mesh_intervals", "0")
+    assert "options.mesh_intervals" in _import_refusal(page, "options.mesh_intervals")
+    page.fill("#opt-mesh_intervals", "")
+    page.fill("#import-emg_map", "EMG1=soleus_r")
+    assert "needs the emg file" in _import_refusal(page, "emg_map")
+
+    if not all(path.exists() for path in GAIT10.values()):
+        pytest.skip(f"the shared OpenSim files are not at {OPENSIM} (the refusals above were checked)")
+    page.fill("#import-emg_map", "")
+    page.select_option("#method", "static")
+    for role, path in GAIT10.items():
+        page.set_input_files(f"#import-{role}", str(path))
+    page.select_option("#import-side", "r")
+    page.fill("#import-start", "0.6")
+    page.fill("#import-end", "1.0")
+    page.fill("#import-name", "walk from the page")
+    page.click("#submit-button")
+    page.wait_for_url("**/ui/jobs/*", timeout=30_000)
+    job_id = page.url.rstrip("/").split("/")[-1]
+    page.wait_for_function("document.getElementById('job-status').textContent === 'succeeded'", timeout=300_000)
+    with service.client() as client:
+        job = client.get(f"/jobs/{job_id}").json()
+        problem = client.get(f"/jobs/{job_id}/problem").json()
+    assert job["problem"]["name"] == "walk from the page" and job["problem"]["dofs"] == 3
+    assert problem["dofs"] == ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    assert 0.6 - 1e-9 <= problem["time"][0] and problem["time"][-1] <= 1.0 + 1e-9
+
+
+def test_the_submit_page_says_when_the_service_cannot_import_opensim_files(
+        page: "sync_api.Page", tmp_path: Path) -> None:
+    hidden = tmp_path / "no-opensim"
+    hidden.mkdir()
+    # imported at start-up by every interpreter of this service: opensim cannot be found, as without the extra
+    (hidden / "sitecustomize.py").write_text("import sys\nsys.modules['opensim'] = None\n")
+    path = os.pathsep.join(p for p in (str(hidden), os.environ.get("PYTHONPATH")) if p)
+    with ServiceProcess(f"sqlite:///{tmp_path / 'mrs.db'}", tmp_path / "serve.log", workers=0,
+                        env={"PYTHONPATH": path}) as service:
+        with service.client() as client:
+            assert client.get("/methods").json()["opensim_import"] is False
+        page.goto(f"{service.url}/ui/submit")
+        message = page.inner_text("#opensim-unavailable")
+        assert "cannot be imported here" in message and "opensim_import: false" in message
+        assert page.locator("#import-model").count() == 0 and page.locator("#source-opensim").count() == 0
+        assert page.is_visible("#problem-file")
 
 
 def problem_names(problem: dict) -> set[str]:

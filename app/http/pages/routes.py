@@ -83,8 +83,10 @@ def jobs_page(request: Request, queue: QueueDep, caller: CallerDep, status: Anno
 
 @router.get("/submit", response_class=HTMLResponse)
 def submit_page(request: Request) -> HTMLResponse:
-    """Upload a problem, pick a method, fill its options (the form is built from GET /methods)."""
-    return TEMPLATES.TemplateResponse(request, "submit.html", {"methods": list(api.METHODS)})
+    """Upload a problem (or OpenSim files, when this service can import them), pick a method, fill its options
+    (the form is built from GET /methods)."""
+    return TEMPLATES.TemplateResponse(request, "submit.html", {"methods": list(api.METHODS),
+                                                               "opensim": api.opensim_available()})
 
 
 @router.get("/jobs/{job_id}", response_class=HTMLResponse)

@@ -1,10 +1,29 @@
-// Submit page: the options form is built from GET /methods; errors of POST /jobs land next to the field they name.
+// Submit page: a problem JSON (POST /jobs) or OpenSim files (POST /jobs/import, multipart); the options form is
+// built from GET /methods; a refusal lands next to the field it names; a queued job opens its page.
 (function () {
   "use strict";
   const form = document.getElementById("submit-form");
   const methodSelect = document.getElementById("method");
   const box = document.getElementById("options");
+  const jsonSource = document.getElementById("json-source");
+  const opensimSource = document.getElementById("opensim-source");  // absent when the service cannot import
+  const FILES = ["model", "ik", "id", "emg"];
+  const FIELDS = ["side", "dofs", "muscles", "emg_map", "start", "end", "name"];
   let described = {};
+
+  function source() {
+    const checked = form.querySelector('input[name="source"]:checked');
+    return checked ? checked.value : "json";
+  }
+
+  for (const radio of form.querySelectorAll('input[name="source"]')) {
+    radio.addEventListener("change", () => {
+      const opensim = source() === "opensim";
+      jsonSource.hidden = opensim;
+      if (opensimSource) opensimSource.hidden = !opensim;
+      clearErrors();
+    });
+  }
 
   function el(tag, attrs, text) {
     const e = document.createElement(tag);
@@ -68,22 +87,44 @@
     target.appendChild(line);
   }
 
+  // The request for the chosen source, or null (with the reason shown) when the JSON file is missing or unreadable.
+  async function request() {
+    if (source() === "opensim") {
+      const data = new FormData();  // the files the service names in its 422 when one is missing
+      for (const role of FILES) {
+        const file = document.getElementById(`import-${role}`).files[0];
+        if (file) data.append(role, file);
+      }
+      for (const field of FIELDS) {
+        const value = document.getElementById(`import-${field}`).value.trim();
+        if (value !== "") data.append(field, value);
+      }
+      data.append("method", methodSelect.value);
+      data.append("options", JSON.stringify(optionValues()));
+      return {url: "/jobs/import", init: {method: "POST", credentials: "same-origin", body: data}};
+    }
+    const file = document.getElementById("problem-file").files[0];
+    if (!file) { showError("problem", "choose a problem JSON file"); return null; }
+    let problem;
+    try { problem = JSON.parse(await file.text()); } catch (e) { showError("problem", `not valid JSON: ${e.message}`); return null; }
+    return {url: "/jobs", init: {method: "POST", credentials: "same-origin", headers: {"content-type": "application/json"},
+      body: JSON.stringify({problem, method: methodSelect.value, options: optionValues()})}};
+  }
+
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     clearErrors();
-    const file = document.getElementById("problem-file").files[0];
-    if (!file) { showError("problem", "choose a problem JSON file"); return; }
-    let problem;
-    try { problem = JSON.parse(await file.text()); } catch (e) { showError("problem", `not valid JSON: ${e.message}`); return; }
+    const req = await request();
+    if (!req) return;
     const button = document.getElementById("submit-button");
     button.disabled = true;
     try {
-      const r = await fetch("/jobs", {method: "POST", credentials: "same-origin", headers: {"content-type": "application/json"},
-        body: JSON.stringify({problem, method: methodSelect.value, options: optionValues()})});
+      const r = await fetch(req.url, req.init);
       const body = await r.json().catch(() => ({}));
       if (r.status === 202) { window.location.href = `/ui/jobs/${body.id}`; return; }
-      const detail = Array.isArray(body.detail) ? body.detail : [{field: r.status === 413 ? "problem" : "", msg: body.detail || r.statusText}];
-      for (const d of detail) showError(d.field || "", d.msg);
+      const whole = r.status === 413 && source() === "json" ? "problem" : "";
+      const detail = Array.isArray(body.detail) ? body.detail : [{field: whole, msg: body.detail || r.statusText}];
+      for (const d of detail) showError(d.field === "body" ? whole : d.field || "", d.msg);
     } catch (e) {
       showError("", `could not reach the service: ${e.message}`);
     } finally {
