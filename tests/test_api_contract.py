@@ -3,6 +3,8 @@ document did not declare. Every keyed route documents its 401, and a form the pa
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from fastapi.testclient import TestClient
 
@@ -10,6 +12,7 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.db import make_engine
 from app.store.keys import KeyStore
+from solver import api
 
 
 @pytest.fixture
@@ -55,3 +58,43 @@ def test_an_unreadable_multipart_form_is_a_422_naming_the_body(client: TestClien
     [error] = response.json()["detail"]
     assert error["field"] == "body" and error["type"] == "form_invalid"
     assert error["msg"].startswith("is not a form this service can read: ")
+
+
+def _undescribed(schema: dict, path: str) -> list[str]:
+    """Paths of the properties under ``schema`` (nested objects and array items too) without a description."""
+    missing = []
+    for key, sub in (schema.get("properties") or {}).items():
+        here = f"{path}.{key}"
+        if not sub.get("description"):
+            missing.append(here)
+        missing += _undescribed(sub, here)
+        if isinstance(sub.get("items"), dict):
+            missing += _undescribed(sub["items"], f"{here}[]")
+    return missing
+
+
+def test_the_openapi_problem_schema_describes_every_field_the_solver_accepts(client: TestClient) -> None:
+    problem = client.get("/openapi.json").json()["components"]["schemas"]["JobCreate"]["properties"]["problem"]
+    assert set(problem["properties"]) == set(api.PROBLEM_REQUIRED_KEYS) | set(api.PROBLEM_EXTRA_KEYS)
+    muscle = problem["properties"]["muscles"]["items"]["properties"]
+    assert set(muscle) == set(api.MUSCLE_REQUIRED_KEYS) | set(api.MUSCLE_OPTIONAL_KEYS)
+    assert _undescribed(problem, "problem") == []
+    described = problem["properties"]
+    for key, unit in (("time", "s"), ("joint_torques", "N*m"), ("moment_arms", "m"), ("joint_angles", "rad"),
+                      ("muscle_tendon_lengths", "m")):
+        assert described[key]["description"].split(":")[0].endswith(f" {unit}"), key
+    assert "r = -dL/dq" in described["moment_arms"]["description"]
+    assert "negative knee_angle" in problem["description"] and "sum_m moment_arms" in problem["description"]
+    for key, unit in (("max_isometric_force", "N"), ("optimal_fiber_length", "m"), ("tendon_slack_length", "m"),
+                      ("pennation_angle_at_optimal", "rad")):
+        assert muscle[key]["description"].startswith(f"{unit}:"), key
+
+
+def test_the_readme_documents_every_field_of_the_problem() -> None:
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Problem schema", 1)[1].split("\n## ", 1)[0]
+    keys = (*api.PROBLEM_REQUIRED_KEYS, *api.PROBLEM_EXTRA_KEYS, *api.MUSCLE_REQUIRED_KEYS, *api.MUSCLE_OPTIONAL_KEYS,
+            "channels", "values", "segments", "gravity", "knee_center_in_thigh_frame", "joint_positions")
+    assert [key for key in keys if f"`{key}`" not in section] == []
+    assert "r = -dL/dq" in section and "negative\n`knee_angle`" in section.replace("**", "")
+    assert "shared/data/README" not in readme  # a user has no shared folder to read the schema in

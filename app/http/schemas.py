@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from datetime import datetime, timezone
 from typing import Any, Literal
 
@@ -13,58 +14,116 @@ from ..store.models import JobStatus
 
 _NUMBER_LIST = {"type": "array", "items": {"type": "number"}}
 _MATRIX = {"type": "array", "items": _NUMBER_LIST}
+_POINT = {**_NUMBER_LIST, "minItems": 2, "maxItems": 2}
+_PATH = {"type": "array", "items": _POINT}
+_NAMES = {"type": "array", "items": {"type": "string"}}
+_FREE_FORM = "free form (at most 64 KiB as JSON), kept with the problem; the solver does not read it"
+_SEGMENT = {
+    "type": "object", "required": ["name", "mass", "com_in_segment_frame", "inertia_zz_about_com"],
+    "properties": {
+        "name": {"type": "string", "enum": ["thigh", "shank", "foot"], "description": "which segment"},
+        "mass": {"type": "number", "exclusiveMinimum": 0, "description": "kg"},
+        "com_in_segment_frame": {**_POINT, "description": "[x, y] m, the centre of mass in the segment's frame "
+                                                         "(origin at its proximal joint centre)"},
+        "inertia_zz_about_com": {"type": "number", "exclusiveMinimum": 0,
+                                 "description": "kg*m^2, about the z axis through the centre of mass"}}}
 #: The problem's JSON schema for the docs; keys, defaults and size limits come from the solver (``api``).
 PROBLEM_JSON_SCHEMA: dict[str, Any] = {
     "title": "GaitData",
-    "description": f"Gait data (schema {api.SCHEMA}, SI units, angles in rad). N frames, D dofs, "
-                   "M muscles; the redundancy equation is sum_m moment_arms[t][d][m] * F_m(t) = joint_torques[t][d]. "
-                   "Descriptive extra keys are carried along; other unknown keys are refused (they are usually typos).",
+    "description": f"Gait data (schema {api.SCHEMA}): one motion, frame by frame, in SI units (s, m, N, N*m, rad). "
+                   "N frames, D dofs, M muscles. Signs follow the model's coordinates (OpenSim's gait models: hip "
+                   "flexion, knee extension and ankle dorsiflexion positive, so a flexed knee has a negative "
+                   "knee_angle). Static optimization and the dynamic formulations hold the redundancy equation "
+                   "sum_m moment_arms[t][d][m] * F_m(t) + R_d(t) = joint_torques[t][d] (F: tendon forces, N, "
+                   "pulling; R: reserve torques, N*m). Keys not listed here are refused (they are usually typos).",
     "type": "object",
     "required": list(api.PROBLEM_REQUIRED_KEYS),
     "additionalProperties": False,
     "properties": {
-        "schema": {"type": "string", "const": api.SCHEMA},
-        "name": {"type": "string"},
-        "description": {"type": "string"},
-        "source": {"type": "object", "description": "provenance (free form)"},
-        "time": {**_NUMBER_LIST, "minItems": 4, "maxItems": api.LIMITS.max_frames, "description": "[N] s, strictly increasing"},
-        "dofs": {"type": "array", "items": {"type": "string"}, "minItems": 1, "maxItems": api.LIMITS.max_dofs},
-        "joint_torques": {**_MATRIX, "description": "[N][D] N*m, inverse-dynamics generalized forces"},
+        "schema": {"type": "string", "const": api.SCHEMA, "description": "the schema's name, when given"},
+        "name": {"type": "string", "maxLength": 200, "description": "the problem's name in job listings"},
+        "description": {"description": _FREE_FORM},
+        "source": {"description": f"provenance: files, repository, software versions; {_FREE_FORM}"},
+        "time": {**_NUMBER_LIST, "minItems": api.LIMITS.min_frames,
+                 "maxItems": api.LIMITS.max_frames, "description": "[N] s: the frame times, strictly increasing"},
+        "dofs": {**_NAMES, "minItems": 1, "maxItems": api.LIMITS.max_dofs, "uniqueItems": True,
+                 "description": "[D] the joint coordinates the torques act on, by name (OpenSim's, e.g. "
+                                "knee_angle_r)"},
+        "joint_torques": {**_MATRIX, "description": "[N][D] N*m: each dof's generalized force from inverse dynamics "
+                                                    "(OpenSim's <dof>_moment), positive in the direction the "
+                                                    "coordinate increases"},
         "muscles": {
             "type": "array", "minItems": 1, "maxItems": api.LIMITS.max_muscles,
+            "description": "[M] the muscles' parameters (unique names)",
             "items": {
                 "type": "object",
                 "required": list(api.MUSCLE_REQUIRED_KEYS),
+                "additionalProperties": False,
                 "properties": {
-                    "name": {"type": "string"},
-                    "max_isometric_force": {"type": "number", "exclusiveMinimum": 0, "description": "N"},
-                    "optimal_fiber_length": {"type": "number", "exclusiveMinimum": 0, "description": "m"},
-                    "tendon_slack_length": {"type": "number", "exclusiveMinimum": 0, "description": "m"},
-                    "pennation_angle_at_optimal": {"type": "number", "minimum": 0, "description": "rad"},
+                    "name": {"type": "string", "maxLength": 200, "description": "the muscle's name (one line)"},
+                    "max_isometric_force": {"type": "number", "exclusiveMinimum": 0,
+                                            "description": "N: the largest active force at optimal length, rest"},
+                    "optimal_fiber_length": {"type": "number", "exclusiveMinimum": 0,
+                                             "description": "m: the fiber length of the largest active force"},
+                    "tendon_slack_length": {"type": "number", "exclusiveMinimum": 0,
+                                            "description": "m: the tendon length above which the tendon pulls"},
+                    "pennation_angle_at_optimal": {"type": "number", "minimum": 0,
+                                                   "exclusiveMaximum": math.pi / 2 - 1e-3,
+                                                   "description": "rad: the pennation angle at the optimal fiber "
+                                                                  "length, in [0, pi/2)"},
                     "max_contraction_velocity": {"type": "number", "exclusiveMinimum": 0,
                                                  "default": api.MUSCLE_OPTIONAL_KEYS["max_contraction_velocity"],
                                                  "description": "optimal fiber lengths per second"},
                     "tendon_stiffness": {"type": "number", "exclusiveMinimum": 0,
-                                         "default": api.MUSCLE_OPTIONAL_KEYS["tendon_stiffness"]},
+                                         "default": api.MUSCLE_OPTIONAL_KEYS["tendon_stiffness"],
+                                         "description": "dimensionless kT of the tendon force-length curve"},
                 },
             },
         },
-        "muscle_tendon_lengths": {**_MATRIX, "description": "[N][M] m"},
-        "moment_arms": {"type": "array", "items": _MATRIX, "description": "[N][D][M] m, r = -dL/dq"},
-        "joint_angles": {**_MATRIX, "description": "[N][D] rad"},
-        "joint_velocities": {**_MATRIX, "description": "[N][D] rad/s"},
-        "joint_accelerations": {**_MATRIX, "description": "[N][D] rad/s^2"},
-        "gait_events": {"type": "object"},
-        "planar_leg": {"type": "object", "description": "planar thigh-shank-foot data (parameter optimization)"},
-        "metadata": {"type": "object", "description": "anything the client wants kept with the problem"},
-        "emg": {"type": "object", "required": ["time", "channels", "values", "muscles"],
-                "description": "EMG envelopes at their own sampling: time [K] s, channels [C] names, values [K][C], "
-                               "muscles {channel: muscle of the problem}; carried to the result (not used by "
-                               "the solve yet)",
-                "properties": {"time": _NUMBER_LIST, "channels": {"type": "array", "items": {"type": "string"}},
-                               "values": _MATRIX, "muscles": {"type": "object",
-                                                              "additionalProperties": {"type": "string"}},
-                               "source": {"type": "string"}}},
+        "muscle_tendon_lengths": {**_MATRIX, "description": "[N][M] m: each muscle-tendon path's length, positive"},
+        "moment_arms": {"type": "array", "items": _MATRIX,
+                        "description": "[N][D][M] m: r = -dL/dq (L the muscle-tendon length, q the coordinate): "
+                                       "positive when the muscle shortens as the coordinate increases, so its "
+                                       "tension drives the coordinate up; exactly 0 for a dof it does not cross; "
+                                       "at most 1 m"},
+        "joint_angles": {**_MATRIX, "description": "[N][D] rad: the coordinates from inverse kinematics (needed by "
+                                                   "parameter-optimization)"},
+        "joint_velocities": {**_MATRIX, "description": "[N][D] rad/s (parameter-optimization differentiates the "
+                                                       "angles when absent)"},
+        "joint_accelerations": {**_MATRIX, "description": "[N][D] rad/s^2 (likewise)"},
+        "gait_events": {"description": f"event times in s, e.g. heel strikes and toe-offs; {_FREE_FORM}"},
+        "metadata": {"description": f"anything the client wants kept with the problem; {_FREE_FORM} (the job page "
+                                    "overlays metadata.emg like emg)"},
+        "emg": {"type": "object", "required": ["time", "channels", "values", "muscles"], "additionalProperties": False,
+                "description": "EMG envelopes at their own sampling; checked and carried to the result (no method "
+                               "uses them yet)",
+                "properties": {
+                    "time": {**_NUMBER_LIST, "description": "[K] s, strictly increasing (usually faster than the "
+                                                            "frames)"},
+                    "channels": {**_NAMES, "minItems": 1, "uniqueItems": True, "description": "[C] channel names"},
+                    "values": {**_MATRIX, "description": "[K][C] the processed envelope of each channel at each "
+                                                         "sample, about 0 to 1"},
+                    "muscles": {"type": "object", "additionalProperties": {"type": "string"},
+                                "description": "{channel: muscle}: the problem's muscle each channel measures"},
+                    "source": {"type": "string", "description": "where the EMG came from"}}},
+        "planar_leg": {
+            "type": "object", "required": ["segments", "gravity", "knee_center_in_thigh_frame",
+                                           "ankle_center_in_shank_frame", "mtp_in_foot_frame", "joint_positions"],
+            "description": "the sagittal-plane thigh-shank-foot leg of the parameter-optimization method (its dofs: "
+                           "one hip_flexion*, knee_angle* and ankle_angle* each); ground frame x forward, y up, "
+                           "angles positive about +z; other keys are carried along",
+            "properties": {
+                "segments": {"type": "array", "items": _SEGMENT, "minItems": 3, "maxItems": 3,
+                             "description": "thigh, shank and foot; their frames at the hip, knee and ankle centres"},
+                "gravity": {**_POINT, "description": "[x, y] m/s^2, e.g. [0, -9.80665]"},
+                "knee_center_in_thigh_frame": {**_PATH, "description": "[N][2] m, per frame (the knee centre moves "
+                                                                       "with the knee angle)"},
+                "ankle_center_in_shank_frame": {**_POINT, "description": "[x, y] m"},
+                "mtp_in_foot_frame": {**_POINT, "description": "[x, y] m"},
+                "joint_positions": {"type": "object", "required": ["hip_center"],
+                                    "description": "joint centres in the ground frame",
+                                    "properties": {key: {**_PATH, "description": "[N][2] m"} for key in
+                                                   ("hip_center", "knee_center", "ankle_center", "mtp")}}}},
     },
 }
 
