@@ -16,7 +16,6 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.models import JobStatus
 from solver import api
-from solver.sto import result_tables
 from shared_data import load_shared
 
 
@@ -106,7 +105,7 @@ def test_the_job_page_links_every_sto_table_of_its_result_and_each_answers(clien
     _finish(client, job, result, JobStatus.succeeded)
     page = client.get(f"/ui/jobs/{job}").text
     grid = _links(page, "sto-downloads")
-    assert [parse_qs(urlsplit(h).query)["table"][0] for h in grid] == list(result_tables(result, problem))
+    assert [parse_qs(urlsplit(h).query)["table"][0] for h in grid] == list(api.result_tables(result, problem))
     frames = _links(page, "frames-downloads")
     dynamic = method in api.DYNAMIC_FORMULATIONS
     assert bool(frames) == dynamic
