@@ -92,7 +92,8 @@ def test_sto_export_is_a_storage_file_of_the_result(service, dynamic_job, table,
     path = tmp_path / f"{table}.sto"
     path.write_text(response.text)
     labels, time, matrix, _header = api.read_sto(path)
-    assert time.tolist() == LEG["time"]
+    np.testing.assert_allclose(time, LEG["time"], rtol=5e-12, atol=0)  # times to 12 significant digits
+    assert "\n0.011\t" in response.text and repr(LEG["time"][1]) == "0.011000000000000001"
     if table == "activations":
         assert labels == frames["muscles"] and np.array_equal(matrix, np.array(frames["activations"]))
     if table == "states":
