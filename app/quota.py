@@ -24,8 +24,8 @@ def check(queue: Queue, settings: Settings, owner: str, new_bytes: int) -> None:
     active, stored = queue.usage(owner)
     if active >= settings.max_active_jobs_per_key:
         raise QuotaExceeded(f"this key has {active} queued or running jobs; the limit is "
-                            f"{settings.max_active_jobs_per_key} (MRS_MAX_ACTIVE_JOBS_PER_KEY): wait for some to finish",
-                            retry_after=ACTIVE_RETRY_SECONDS)
+                            f"{settings.max_active_jobs_per_key} (MRS_MAX_ACTIVE_JOBS_PER_KEY): wait for some to "
+                            "finish", retry_after=ACTIVE_RETRY_SECONDS)
     limit = int(settings.max_stored_bytes_per_key)
     if stored + new_bytes > limit:
         raise QuotaExceeded(f"this key stores {stored:,} bytes and the job adds {new_bytes:,}; the limit is {limit:,} "

@@ -50,7 +50,8 @@ def _options(text: str) -> dict[str, Any]:
 
 
 @router.post("/import", status_code=202, response_model=JobOut,
-             responses={**_422, **_501, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE}, summary="Submit OpenSim files")
+             responses={**_422, **_501, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE},
+             summary="Submit OpenSim files")
 def create_import_job(
     queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response,
     model: Annotated[UploadFile, File(description="OpenSim model (.osim)")],

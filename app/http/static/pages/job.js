@@ -93,7 +93,9 @@
       sec.appendChild(row);
       const pick = (cols) => group.muscles.map((j) => cols[j]);
       if (d.tendon_forces) { chart(row, "tendon force (N)", wide, 220, lines(names), [t, ...pick(d.tendon_forces)]); count++; }
-      if (d.passive_forces) { chart(row, "passive fiber force along the tendon (N)", wide, 220, lines(names), [t, ...pick(d.passive_forces)]); count++; }
+      if (d.passive_forces) {
+        chart(row, "passive fiber force along the tendon (N)", wide, 220, lines(names), [t, ...pick(d.passive_forces)]); count++;
+      }
       if (d.norm_fiber_lengths) {
         const [lo, hi] = d.bounds.fiber_length;
         chart(row, "fiber length (lMopt)", wide, 220, [...lines(names), {label: "0.5 lMopt", stroke: "#000", dash: [6, 4]}, {label: "1.5 lMopt", stroke: "#000", dash: [6, 4]}],

@@ -106,9 +106,15 @@
     const file = document.getElementById("problem-file").files[0];
     if (!file) { showError("problem", "choose a problem JSON file"); return null; }
     let problem;
-    try { problem = JSON.parse(await file.text()); } catch (e) { showError("problem", `not valid JSON: ${e.message}`); return null; }
-    return {url: "/jobs", init: {method: "POST", credentials: "same-origin", headers: {"content-type": "application/json"},
-      body: JSON.stringify({problem, method: methodSelect.value, options: optionValues()})}};
+    try {
+      problem = JSON.parse(await file.text());
+    } catch (e) {
+      showError("problem", `not valid JSON: ${e.message}`);
+      return null;
+    }
+    const headers = {"content-type": "application/json"};
+    const body = JSON.stringify({problem, method: methodSelect.value, options: optionValues()});
+    return {url: "/jobs", init: {method: "POST", credentials: "same-origin", headers, body}};
   }
 
   form.addEventListener("submit", async (event) => {
