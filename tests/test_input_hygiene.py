@@ -75,6 +75,20 @@ def test_list_offset_and_malformed_ids(client: TestClient) -> None:
     assert client.post("/jobs/%00/cancel").status_code == 404
 
 
+def test_a_jobs_page_out_of_range_redirects_to_the_nearest_page(client: TestClient) -> None:
+    for _ in range(26):  # two pages of 25
+        assert client.post("/jobs", json={"problem": PROBLEM, "method": "static"}).status_code == 202
+    for page, nearest in ((922337203685477580, 2), (2**80, 2), (3, 2), (0, 1), (-5, 1)):
+        response = client.get("/ui/jobs", params={"page": page}, follow_redirects=False)
+        assert response.status_code == 303 and response.headers["location"] == f"/ui/jobs?page={nearest}", page
+    last = client.get("/ui/jobs", params={"page": 922337203685477580})
+    assert last.status_code == 200 and "page 2 of 2" in last.text and last.text.count("<tr data-job=") == 1
+    filtered = client.get("/ui/jobs", params=[("page", 9), ("status", "queued"), ("status", "failed")],
+                          follow_redirects=False)
+    assert filtered.headers["location"] == "/ui/jobs?page=2&status=queued&status=failed"
+    assert "page 1 of 1" in client.get("/ui/jobs", params={"page": 10**9, "status": "failed"}).text
+
+
 def test_a_huge_unknown_key_is_not_echoed_back(client: TestClient) -> None:
     response = client.post("/jobs", json={"problem": _with(**{"x" * 1_000_000: 1}), "method": "static"})
     assert response.status_code == 422 and len(response.content) < 2000
@@ -85,6 +99,57 @@ def test_names_must_be_short_strings(client: TestClient) -> None:
     assert _field(client.post("/jobs", json={"problem": _with(name="n" * 5000), "method": "static"})) == "problem.name"
     big = {"blob": "x" * 9000, "more": ["y" * 9000] * 10}
     assert _field(client.post("/jobs", json={"problem": _with(metadata=big), "method": "static"})) == "problem.metadata"
+
+
+def _with_muscle_name(name: str) -> dict:
+    problem = copy.deepcopy(PROBLEM)
+    problem["muscles"][1]["name"] = name
+    return problem
+
+
+@pytest.mark.parametrize("problem, options, field", [
+    (_with(name="gait\x00trial"), {}, "problem.name"),
+    (_with_muscle_name("soleus\x00"), {}, "problem.muscles[1].name"),
+    (_with(dofs=[PROBLEM["dofs"][0], "knee\x00"]), {}, "problem.dofs[1]"),
+    (_with(metadata={"lab": "A\x00B"}), {}, "problem.metadata.lab"),
+    (_with(metadata={"la\x00b": "A"}), {}, "problem.metadata"),
+    (_with(description="bell \x07"), {}, "problem.description"),
+    (_with(name="two\nlines"), {}, "problem.name"),
+    (PROBLEM, {"transcription": "radau\x00"}, "options.transcription"),
+])
+def test_control_characters_are_refused_naming_the_field_and_nothing_is_stored(
+        client: TestClient, problem: dict, options: dict, field: str) -> None:
+    response = client.post("/jobs", json={"problem": problem, "method": "fiber-length-implicit", "options": options})
+    assert _field(response) == field
+    assert "control character U+00" in response.json()["detail"][0]["msg"]
+    assert client.get("/jobs").json()["total"] == 0
+
+
+def test_a_nul_says_why_and_tabs_and_newlines_stay_allowed_outside_names(client: TestClient) -> None:
+    refused = client.post("/jobs", json={"problem": _with(name="a\x00"), "method": "static"})
+    assert refused.json()["detail"][0]["msg"] == ("text holds the control character U+0000 at position 1; "
+                                                  "PostgreSQL text cannot hold it")
+    accepted = client.post("/jobs", json={"problem": _with(description="line 1\n\tline 2\r\n",
+                                                           metadata={"note": "a\tb"}), "method": "static"})
+    assert accepted.status_code == 202, accepted.text
+    assert client.get(f"/jobs/{accepted.json()['id']}/problem").json()["description"] == "line 1\n\tline 2\r\n"
+
+
+def test_control_characters_in_import_form_fields_and_file_names_are_refused(client: TestClient) -> None:
+    if not api.opensim_available():
+        pytest.skip("the opensim extra is not installed: POST /jobs/import answers 501 before reading the form")
+    files = {role: (f"{role}.txt", b"text") for role in ("model", "ik", "id")}
+    for data, field in (({"name": "walk\x00"}, "name"), ({"dofs": "hip_flexion_r,knee\x00"}, "dofs"),
+                        ({"muscles": "soleus_r\x01"}, "muscles"), ({"emg_map": "A=\x00"}, "emg_map")):
+        response = client.post("/jobs/import", files=files, data={"method": "static", **data})
+        assert _field(response) == field, data
+    parts = [(role, f'filename="{role}.txt"'.encode(), b"text") for role in ("model", "id")]
+    parts += [("ik", b'filename="walk\x00.mot"', b"text"), ("method", b"", b"static")]
+    body = b"".join(b'--b0\r\nContent-Disposition: form-data; name="%s"; %s\r\n\r\n%s\r\n'
+                    % (name.encode(), filename, text) for name, filename, text in parts) + b"--b0--\r\n"
+    raw = client.post("/jobs/import", content=body, headers={"content-type": "multipart/form-data; boundary=b0"})
+    assert _field(raw) == "ik"  # a file name with a NUL (httpx would percent-encode it)
+    assert client.get("/jobs").json()["total"] == 0
 
 
 def test_an_unknown_muscle_key_gets_a_did_you_mean(client: TestClient) -> None:
@@ -122,6 +187,9 @@ def test_active_job_quota_per_key_answers_429(client: TestClient, db_url: str) -
         assert client.post("/jobs", json=body, headers={"Authorization": f"Bearer {alice}"}).status_code == 202
     refused = client.post("/jobs", json=body, headers={"Authorization": f"Bearer {alice}"})
     assert refused.status_code == 429 and "MRS_MAX_ACTIVE_JOBS_PER_KEY" in refused.json()["detail"][0]["msg"]
+    assert refused.headers["retry-after"] == "30"
+    documented = client.get("/openapi.json").json()["paths"]["/jobs"]["post"]["responses"]["429"]
+    assert "Retry-After" in documented["headers"]
     assert client.post("/jobs", json=body, headers={"Authorization": f"Bearer {bob}"}).status_code == 202
 
 
@@ -134,6 +202,7 @@ def test_stored_bytes_quota_per_key_answers_429(db_url: str) -> None:
         assert client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=headers).status_code == 202
         refused = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=headers)
         assert refused.status_code == 429 and "MRS_MAX_STORED_BYTES_PER_KEY" in refused.text
+        assert "retry-after" not in refused.headers  # waiting frees no storage; deleting jobs does
 
 
 def test_retention_deletes_only_jobs_finished_before_the_cutoff(db_url: str) -> None:

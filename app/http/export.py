@@ -11,6 +11,9 @@ from solver import api
 CSV_TABLES = ("muscles", "dofs")
 #: The tables of ``?format=sto`` (OpenSim Storage files; ``states`` has OpenSim's state paths).
 STO_TABLES = api.RESULT_TABLES
+#: The tables a method's results lack (the planar leg has no reserve torques, no passive forces, and excitations
+#: only with activation dynamics).
+STO_TABLES_MISSING = {"parameter-optimization": ("excitations", "passive_forces", "reserves")}
 
 
 def result_csv(result: api.Result, table: str = "muscles") -> str:
@@ -27,6 +30,11 @@ def result_csv(result: api.Result, table: str = "muscles") -> str:
             writer.writerow((when, name, *("" if a is None or a[t, j] != a[t, j] else float(a[t, j])
                                            for a in arrays)))
     return out.getvalue()
+
+
+def sto_tables(method: str) -> list[str]:
+    """The ``?format=sto`` tables a result of ``method`` has (what the job page links to)."""
+    return [t for t in STO_TABLES if t not in STO_TABLES_MISSING.get(method, ())]
 
 
 def result_sto(result: api.Result, table: str, data: api.GaitData | None) -> str:

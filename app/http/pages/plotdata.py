@@ -1,4 +1,4 @@
-"""The job page's plot series: muscles grouped by the dofs they cross, normalized fiber states, torques and EMG."""
+"""The job page's plot series: muscles grouped by the dofs they cross, forces, normalized fiber states, torques, EMG."""
 
 from __future__ import annotations
 

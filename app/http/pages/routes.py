@@ -7,6 +7,7 @@ import math
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated, Any
+from urllib.parse import urlencode
 
 from fastapi import APIRouter, Form, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
@@ -18,10 +19,13 @@ from ...reports import cached_verdict, job_report, problem_data
 from ..auth import COOKIE_NAME, CallerDep
 from ...store.models import UNFINISHED, JobStatus
 from ..deps import QueueDep
+from ..export import sto_tables
 from .plotdata import plot_data
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).parent / "templates")
 PAGE_SIZE = 25
+#: The last page the jobs list asks the database for (offset 10**9, the bound of GET /jobs?offset=).
+MAX_PAGE = 10**9 // PAGE_SIZE
 
 router = APIRouter(prefix="/ui", include_in_schema=False)
 
@@ -60,13 +64,18 @@ def ui_home() -> RedirectResponse:
     return RedirectResponse("/ui/jobs", status_code=307)
 
 
-@router.get("/jobs", response_class=HTMLResponse)
+@router.get("/jobs", response_class=HTMLResponse, response_model=None)
 def jobs_page(request: Request, queue: QueueDep, caller: CallerDep, status: Annotated[list[JobStatus] | None, Query()] = None,
-              page: Annotated[int, Query(ge=1)] = 1) -> HTMLResponse:
-    """Jobs newest first, filtered by status, paged; refreshes itself while jobs run."""
-    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(page - 1) * PAGE_SIZE, scope=caller.scope)
-    jobs = [_view(r) for r in rows]
+              page: int = 1) -> HTMLResponse | RedirectResponse:
+    """Jobs newest first, filtered by status, paged; refreshes itself while jobs run. A page out of range
+    (a stale link, an edited URL) redirects to the nearest page that exists."""
+    shown = min(max(page, 1), MAX_PAGE)  # keeps the offset within what /jobs?offset= accepts
+    rows, total = queue.list(status or (), limit=PAGE_SIZE, offset=(shown - 1) * PAGE_SIZE, scope=caller.scope)
     pages = max(1, math.ceil(total / PAGE_SIZE))
+    if page != min(shown, pages):
+        query = urlencode([("page", min(shown, pages)), *(("status", s.value) for s in status or ())])
+        return RedirectResponse(f"/ui/jobs?{query}", status_code=303)
+    jobs = [_view(r) for r in rows]
     return TEMPLATES.TemplateResponse(request, "jobs.html", {
         "jobs": jobs, "total": total, "page": page, "pages": pages, "statuses": [s.value for s in JobStatus],
         "selected": [s.value for s in status or ()], "refresh": any(j["unfinished"] for j in jobs)})
@@ -74,8 +83,10 @@ def jobs_page(request: Request, queue: QueueDep, caller: CallerDep, status: Anno
 
 @router.get("/submit", response_class=HTMLResponse)
 def submit_page(request: Request) -> HTMLResponse:
-    """Upload a problem, pick a method, fill its options (the form is built from GET /methods)."""
-    return TEMPLATES.TemplateResponse(request, "submit.html", {"methods": list(api.METHODS)})
+    """Upload a problem (or OpenSim files, when this service can import them), pick a method, fill its options
+    (the form is built from GET /methods)."""
+    return TEMPLATES.TemplateResponse(request, "submit.html", {"methods": list(api.METHODS),
+                                                               "opensim": api.opensim_available()})
 
 
 @router.get("/jobs/{job_id}", response_class=HTMLResponse)
@@ -85,7 +96,9 @@ def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep) 
     report = None
     if row["status"] not in UNFINISHED:
         row, report = job_report(queue, job_id, caller.scope)
-    return TEMPLATES.TemplateResponse(request, "job.html", {"job": _view(row), "report": report})
+    return TEMPLATES.TemplateResponse(request, "job.html", {
+        "job": _view(row), "report": report, "sto_tables": sto_tables(row["method"]),
+        "dynamic": row["method"] in api.DYNAMIC_FORMULATIONS})
 
 
 @router.get("/jobs/{job_id}/plots.json")
