@@ -61,7 +61,7 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
         for key, item in value.items():
             if not isinstance(key, str):
                 raise api.ProblemError(path, "keys must be strings")
-            _check_string(key, path, limit=MAX_KEY_CHARS, what="a key")
+            _check_string(key, path or "problem", limit=MAX_KEY_CHARS, what="a key")
             check_value(item, _join(path, key), depth + 1)
     elif isinstance(value, list):
         for index, item in enumerate(value):

@@ -15,14 +15,29 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 from . import methods
-from .analysis.references import id_torques_at, static_reference
-from .analysis.report import build_report
 from .model.problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
-from .model.problem import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, MUSCLE_OPTIONAL_KEYS, MUSCLE_REQUIRED_KEYS
+from .model.problem import (
+    MAX_DOFS,
+    MAX_FRAMES,
+    MAX_MUSCLES,
+    MIN_FRAMES,
+    MUSCLE_OPTIONAL_KEYS,
+    MUSCLE_REQUIRED_KEYS,
+    SCHEMA,
+    GaitData,
+    ProblemError,
+)
 from .model.problem import REQUIRED_KEYS as PROBLEM_REQUIRED_KEYS
-from .model.problem import SCHEMA, GaitData, ProblemError
-from .model.settings import (DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, MAX_NODES, METHODS, DynamicSettings,
-                             MethodSettings, describe_options, settings_for)
+from .model.settings import (
+    DYNAMIC_FORMULATIONS,
+    MAX_MESH_INTERVALS,
+    MAX_NODES,
+    METHODS,
+    DynamicSettings,
+    MethodSettings,
+    describe_options,
+    settings_for,
+)
 from .numerics.progress import IterationInfo, ProgressCallback
 from .result import COLUMNS as RESULT_COLUMNS
 from .result import Column, Result, SolveStats, SolveStatus, as_array
@@ -31,9 +46,9 @@ __all__ = [
     "DYNAMIC_FORMULATIONS", "EXAMPLES", "LIMITS", "METHODS", "MUSCLE_OPTIONAL_KEYS", "MUSCLE_REQUIRED_KEYS",
     "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
     "DynamicSettings", "GaitData", "IterationInfo", "Limits", "MethodSettings", "OpenSimUnavailableError",
-    "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames", "describe_options",
-    "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
-    "parse_emg_mapping", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
+    "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
+    "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
+    "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
     "trust_report", "validate", "write_result_sto", "write_sto",
 ]
 
@@ -80,6 +95,9 @@ def trust_report(result: Result, data: GaitData | None, compare_static: bool = T
     A dynamic result is compared with static optimization at its points: the static solution it started
     from when it carries one (``Result.static_reference``), else a static solve (with ``compare_static``).
     """
+    from .analysis.references import id_torques_at, static_reference
+    from .analysis.report import build_report
+
     id_torques = None if data is None else id_torques_at(result, data)
     static = None
     if compare_static and data is not None:
@@ -113,16 +131,25 @@ def format_study(study_result: Mapping[str, Any]) -> str:
 
 
 from .examples import EXAMPLES, example  # noqa: E402
-
-
-# --- OpenSim files in and out (solver/io/opensim.py runs OpenSim in a fresh interpreter) -------------
-
-from .io.opensim import OpenSimUnavailableError  # noqa: E402
-from .io.opensim import import_problem as import_opensim  # noqa: E402
 from .io.emg import emg_block  # noqa: E402
 from .io.emg import parse_mapping as parse_emg_mapping  # noqa: E402
-from .io.resample import at_frames  # noqa: E402
+
+# --- OpenSim files in and out (solver/io/opensim.py runs OpenSim in a fresh interpreter) -------------
+from .io.opensim import OpenSimUnavailableError  # noqa: E402
+from .io.opensim import import_problem as import_opensim  # noqa: E402
 from .io.sto import RESULT_TABLES, read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+
+
+def at_frames(result: Result, frames: Any) -> Result:
+    """A dynamic result resampled from its collocation grid at ``frames`` (see :mod:`solver.io.resample`)."""
+    from .io.resample import at_frames as resample
+
+    return resample(result, frames)
+
+
+def preload() -> None:
+    """Import every numerical module now: a solve process does this before it limits its own memory."""
+    methods.preload()
 
 
 def opensim_available() -> bool:

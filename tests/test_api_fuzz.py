@@ -8,7 +8,7 @@ checked too). The CLI rather than ``schemathesis.pytest.from_fixture``: the latt
 
 No operation is excluded: ``POST /jobs/import`` gets generated multipart forms (garbage files are queued and
 fail in the worker, which is fine), and ``DELETE`` only removes finished jobs, so it cannot wipe what other
-cases need. The deprecated ``GET /formulations`` is not in the schema, so it is not fuzzed.
+cases need.
 """
 
 from __future__ import annotations

@@ -206,7 +206,7 @@ def muscle_tuple(name: str) -> tuple:
 def test_lengths_and_moment_arms_match_the_hand_geometry(files, ik):
     problem = imported(files, ik, dofs=["hip_q", "knee_q", "slide_x"], muscles=[m[0] for m in MUSCLES])
     time, q = trajectory()
-    np.testing.assert_allclose(problem["time"], time, atol=0, rtol=0)
+    np.testing.assert_allclose(problem["time"], time, atol=1e-12, rtol=0)  # .sto times have 12 digits
     np.testing.assert_allclose(problem["joint_angles"], q, atol=1e-12)
     lengths, arms = np.array(problem["muscle_tendon_lengths"]), np.array(problem["moment_arms"])
     for m, muscle in enumerate(MUSCLES):

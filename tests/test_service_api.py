@@ -194,25 +194,6 @@ def test_every_solver_method_is_accepted(client: TestClient) -> None:
         assert _post(client, method=method).status_code == 202, method
 
 
-def test_the_deprecated_formulation_field_still_names_the_method(client: TestClient) -> None:
-    response = client.post("/jobs", json={"problem": PROBLEM, "formulation": "tendon-force-implicit"})
-    assert response.status_code == 202, response.text
-    assert response.json()["method"] == "tendon-force-implicit"
-    same = client.post("/jobs", json={"problem": PROBLEM, "method": "static", "formulation": "static"})
-    assert same.status_code == 202 and same.json()["method"] == "static"
-    assert _field(client.post("/jobs", json={"problem": PROBLEM, "method": "static",
-                                             "formulation": "fiber-length-implicit"})) == "formulation"
-    assert _field(client.post("/jobs", json={"problem": PROBLEM, "formulation": "gradient-descent"})) == "method"
-
-
-def test_the_deprecated_formulations_route_keeps_its_old_body(client: TestClient) -> None:
-    old = client.get("/formulations").json()
-    assert old == {"formulations": list(api.METHODS), "options": client.get("/methods").json()["options"]}
-    spec = client.get("/openapi.json").json()
-    assert "/formulations" not in spec["paths"] and "/methods" in spec["paths"]
-    assert spec["components"]["schemas"]["JobCreate"]["properties"]["formulation"]["deprecated"] is True
-
-
 def test_unknown_job_is_404(client: TestClient) -> None:
     for response in (client.get("/jobs/nope"), client.get("/jobs/nope/result"), client.post("/jobs/nope/cancel"),
                      client.delete("/jobs/nope")):

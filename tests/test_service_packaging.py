@@ -75,12 +75,11 @@ def test_cli_has_every_command_and_the_solver_flags() -> None:
         assert args.command == argv[0] and callable(args.func)
 
 
-def test_cli_choices_are_the_solvers_and_formulation_is_a_hidden_alias_of_method() -> None:
+def test_cli_choices_are_the_solvers() -> None:
     parser = build_parser()
     options = api.describe_options()
-    args = parser.parse_args(shlex.split("solve p.json --formulation tendon-force-implicit --mesh-intervals 7"))
+    args = parser.parse_args(shlex.split("solve p.json --method tendon-force-implicit --mesh-intervals 7"))
     assert args.method == "tendon-force-implicit" and args.mesh_intervals == 7
-    assert parser.parse_args(["demo", "--formulation", "fiber-length-implicit"]).method == "fiber-length-implicit"
     assert parser.parse_args(["demo"]).method == "static"
     assert parser.parse_args(["study", "p.json"]).method is None
     solve = next(a for a in parser._subparsers._group_actions[0].choices["solve"]._actions
@@ -95,10 +94,10 @@ def test_every_mrs_command_sets_single_threaded_blas_before_numpy_loads(tmp_path
     code = ("import os, sys\n"
             "from app.cli import THREAD_ENV, main\n"
             "assert 'numpy' not in sys.modules, 'importing the CLI loaded numpy before main() set the threads'\n"
-            "main(['migrate', '--database-url', sys.argv[1]])\n"
+            "main(['example', 'synthetic-leg', '-o', sys.argv[1]])\n"
             "assert 'numpy' in sys.modules\n"
             "print(*(os.environ[name] for name in THREAD_ENV))\n")
-    done = subprocess.run([sys.executable, "-c", code, f"sqlite:///{tmp_path / 'm.db'}"], capture_output=True,
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "leg.json")], capture_output=True,
                           text=True, timeout=60, env={**os.environ, "OPENBLAS_NUM_THREADS": "4"})
     assert done.returncode == 0, done.stderr
     assert done.stdout.split()[-3:] == ["1", "1", "1"]

@@ -16,13 +16,11 @@ THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THRE
 
 def add_method_argument(parser: argparse.ArgumentParser, required: bool = False, default: str | None = None,
                         help: str | None = None) -> None:
-    """``--method`` (one of the solver's methods), with ``--formulation`` as its hidden former name."""
-    from solver import api
+    """``--method``: one of the solver's methods."""
+    from solver.model.settings import METHODS
 
-    group = parser.add_mutually_exclusive_group(required=required)
-    group.add_argument("--method", choices=api.METHODS, default=default, metavar="METHOD",
-                       help=help or f"one of {', '.join(api.METHODS)}")
-    group.add_argument("--formulation", dest="method", choices=api.METHODS, help=argparse.SUPPRESS)
+    parser.add_argument("--method", choices=METHODS, default=default, required=required, metavar="METHOD",
+                        help=help or f"one of {', '.join(METHODS)}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +38,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    os.environ.update(THREAD_ENV)  # before the parser imports the solver (and numpy)
+    os.environ.update(THREAD_ENV)  # before any command imports numpy
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     return int(args.func(args) or 0)

@@ -13,15 +13,16 @@ import sys
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-import httpx
-
-from solver import api
+from solver.examples import EXAMPLES
 
 from . import add_method_argument
 from .data import EXIT_BAD_INPUT, import_arguments
 from .solve import CliInputError, collect_options, read_problem
+
+if TYPE_CHECKING:  # httpx loads only when a command talks to a service
+    import httpx
 
 #: Job statuses that are still moving (the service's ``queued`` and ``running``).
 UNFINISHED = ("queued", "running")
@@ -48,12 +49,16 @@ def server_url(args: argparse.Namespace) -> str:
 
 def open_client(args: argparse.Namespace, timeout: float = 60) -> httpx.Client:
     """An HTTP client for the service, sending the key (--key, else MRS_API_KEY) when there is one."""
+    import httpx
+
     key = args.key or os.environ.get("MRS_API_KEY")
     return httpx.Client(base_url=server_url(args), headers=_headers(key), timeout=timeout)
 
 
 def unreachable(exc: httpx.HTTPError) -> str:
     """Why the service did not answer, in a few words (``connection refused``, ``no answer within 60 s``)."""
+    import httpx
+
     cause: BaseException | None = exc
     while cause is not None:
         if isinstance(cause, ConnectionRefusedError) or getattr(cause, "errno", None) == errno.ECONNREFUSED:
@@ -159,6 +164,8 @@ def _wait(client: httpx.Client, job: dict[str, Any], timeout: float, poll: float
 
 def cmd_submit(args: argparse.Namespace) -> int:
     """`mrs submit`: 0 when the job succeeded (or was queued without --wait), 1 when it failed, 2 when refused."""
+    import httpx
+
     if bool(args.problem) == bool(args.model):
         print("error: problem: give a problem file or --model/--ik/--id, not both", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -207,9 +214,12 @@ def _demo_problem(args: argparse.Namespace) -> dict[str, Any]:
     parameters: dict[str, Any] = {"n_frames": args.frames} if args.frames else {}
     if args.muscles:
         parameters["muscles"] = args.muscles
+    from solver.examples import example
+    from solver.model.errors import ProblemError
+
     try:
-        return api.example(args.example, **parameters)
-    except (api.ProblemError, TypeError, ValueError) as exc:
+        return example(args.example, **parameters)
+    except (ProblemError, TypeError, ValueError) as exc:
         raise CliInputError(f"example: {exc}") from None
 
 
@@ -239,6 +249,8 @@ def _summary(result: dict[str, Any]) -> None:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """`mrs demo`: post a shipped example, wait, print a summary; exit codes as `mrs submit`'s."""
+    import httpx
+
     try:
         problem, options = _demo_problem(args), _demo_options(args.options)
         with open_client(args, timeout=30) as client:
@@ -287,7 +299,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_server_arguments(demo)
     add_method_argument(demo, default="static", help="method (default static)")
     demo.add_argument("--options", default=None, help='method options as JSON, e.g. \'{"mesh_intervals": 50}\'')
-    demo.add_argument("--example", default="synthetic-leg", choices=list(api.EXAMPLES),
+    demo.add_argument("--example", default="synthetic-leg", choices=list(EXAMPLES),
                       help="the problem (default synthetic-leg; mrs example --list)")
     demo.add_argument("--frames", type=int, default=None, help="frames of the synthesized gait data")
     demo.add_argument("--muscles", type=int, default=None, help="muscles of synthetic-2dof (1..6)")

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from solver import api
+from solver.examples import EXAMPLES, example
+from solver.model.errors import ProblemError
 
 EXIT_BAD_INPUT = 2
 
@@ -31,12 +32,12 @@ def describe(problem: dict[str, Any]) -> str:
 def cmd_example(args: argparse.Namespace) -> int:
     """`mrs example`: list the examples, or write one as a problem file."""
     if args.list or not args.name:
-        for name, text in api.EXAMPLES.items():
+        for name, text in EXAMPLES.items():
             print(f"{name:16s} {text}")
         return 0 if args.list else EXIT_BAD_INPUT
     try:
-        problem = api.example(args.name)
-    except api.ProblemError as exc:
+        problem = example(args.name)
+    except ProblemError as exc:
         print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
         return EXIT_BAD_INPUT
     write_problem(problem, args.output)
@@ -62,7 +63,9 @@ def import_arguments(parser: argparse.ArgumentParser, required: bool = True) -> 
 
 
 def import_problem(args: argparse.Namespace) -> dict[str, Any]:
-    """The problem from the OpenSim files of the arguments, with its emg block; raises api.ProblemError."""
+    """The problem from the OpenSim files of the arguments, with its emg block; raises ProblemError."""
+    from solver import api
+
     if not api.opensim_available():
         raise api.ProblemError("model", "importing OpenSim files needs the optional extra: pip install '.[opensim]'")
     mapping = api.parse_emg_mapping(args.emg_map)
@@ -84,7 +87,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     """`mrs import`: exit 0 with the problem written, 2 with ``error: <field>: <reason>``."""
     try:
         problem = import_problem(args)
-    except api.ProblemError as exc:
+    except ProblemError as exc:
         print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (TimeoutError, RuntimeError) as exc:
@@ -100,7 +103,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``mrs example`` and ``mrs import`` to the ``mrs`` parser."""
     example = sub.add_parser("example", help="write a shipped example problem (mrs example --list)")
-    example.add_argument("name", nargs="?", help=f"one of {', '.join(api.EXAMPLES)}")
+    example.add_argument("name", nargs="?", help=f"one of {', '.join(EXAMPLES)}")
     example.add_argument("--list", action="store_true", help="list the examples")
     example.add_argument("-o", "--output", default="-", help="problem file to write ('-', the default, for stdout)")
     example.set_defaults(func=cmd_example)

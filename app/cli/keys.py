@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..config import Settings
-
 
 def _store(args: argparse.Namespace):  # noqa: ANN202 - KeyStore, imported late
+    from ..config import Settings
     from ..store.db import make_engine
     from ..store.keys import KeyStore
     from ..store.migrate import upgrade

@@ -6,12 +6,16 @@ import argparse
 import logging
 import signal
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..config import Settings
+if TYPE_CHECKING:  # pydantic-settings loads only when a command runs
+    from ..config import Settings
 
 
 def _settings(args: argparse.Namespace) -> Settings:
+    """The settings from the environment, with this command's flags on top."""
+    from ..config import Settings
+
     overrides = {key: getattr(args, key) for key in ("database_url", "host", "port", "workers")
                  if getattr(args, key, None) is not None}
     return Settings(**overrides)

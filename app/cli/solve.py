@@ -7,13 +7,16 @@ import json
 import sys
 from collections import Counter
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-import numpy as np
-
-from solver import api
+from solver.model.errors import ProblemError
+from solver.model.limits import SCHEMA
+from solver.model.settings import describe_options
 
 from . import add_method_argument
+
+if TYPE_CHECKING:  # the solver loads only when a command solves
+    from solver.api import GaitData, MethodSettings, Result
 
 #: Solver options with a flag of their own (``--mesh-intervals`` ...); any other: ``--option KEY=VALUE``.
 SOLVE_FLAGS = ("mesh_intervals", "tendon", "initial_guess", "transcription", "coordinates", "cost",
@@ -32,7 +35,7 @@ def _merged_options() -> dict[str, dict[str, Any]]:
     the help text most methods share."""
     merged: dict[str, dict[str, Any]] = {}
     helps: dict[str, Counter[str]] = {}
-    for options in api.describe_options().values():
+    for options in describe_options().values():
         for name, spec in options.items():
             known = merged.setdefault(name, {**spec, "choices": []})
             known["choices"] += [c for c in spec.get("choices", ()) if c not in known["choices"]]
@@ -62,7 +65,7 @@ def add_option_flags(parser: argparse.ArgumentParser, names: tuple[str, ...]) ->
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``mrs solve`` and ``mrs study`` to the ``mrs`` parser."""
     solve = sub.add_parser("solve", help="solve a problem file directly (no service)")
-    solve.add_argument("problem", help=f"gait-data JSON file (schema {api.SCHEMA})")
+    solve.add_argument("problem", help=f"gait-data JSON file (schema {SCHEMA})")
     add_method_argument(solve, required=True)
     add_option_flags(solve, SOLVE_FLAGS)
     solve.add_argument("-o", "--output", help="write the result JSON here ('-' for stdout)")
@@ -116,7 +119,7 @@ def _write_json(payload: dict[str, Any], output: str | None, stream: TextIO) -> 
         Path(output).write_text(text + "\n", encoding="utf-8")
 
 
-def summarize(result: api.Result) -> str:
+def summarize(result: Result) -> str:
     """A few lines a person reads: convergence, objective, iterations, times, reserves per dof."""
     stats = result.stats
     lines = [
@@ -128,6 +131,8 @@ def summarize(result: api.Result) -> str:
         f"size             {stats.n_variables} variables, {stats.n_constraints} constraints",
     ]
     if result.reserve_torques is not None:
+        import numpy as np
+
         reserves = np.asarray(result.reserve_torques, dtype=float)
         for j, dof in enumerate(result.dofs):
             peak = np.max(np.abs(reserves[:, j]))
@@ -142,8 +147,10 @@ def _summary_stream(output: str | None) -> TextIO:
     return sys.stderr if output == "-" else sys.stdout
 
 
-def _checked_input(args: argparse.Namespace, method: str) -> tuple[api.GaitData, api.MethodSettings] | None:
+def _checked_input(args: argparse.Namespace, method: str) -> tuple[GaitData, MethodSettings] | None:
     """The problem and settings, validated for ``method``; None after printing why they are bad."""
+    from solver import api
+
     try:
         problem = read_problem(args.problem)
         options = collect_options(args)
@@ -151,7 +158,7 @@ def _checked_input(args: argparse.Namespace, method: str) -> tuple[api.GaitData,
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return None
-    except api.ProblemError as exc:
+    except ProblemError as exc:
         print(f"error: {args.problem}: {exc.field}: {exc.reason}", file=sys.stderr)
         return None
     return checked
@@ -159,6 +166,8 @@ def _checked_input(args: argparse.Namespace, method: str) -> tuple[api.GaitData,
 
 def run_solve(args: argparse.Namespace) -> int:
     """`mrs solve`: exit 0 when converged, 1 when the solver failed, 2 for bad input."""
+    from solver import api
+
     checked = _checked_input(args, args.method)
     if checked is None:
         return EXIT_BAD_INPUT
@@ -178,6 +187,8 @@ def run_solve(args: argparse.Namespace) -> int:
 
 def run_study(args: argparse.Namespace) -> int:
     """`mrs study`: print the comparison table and optionally write it as JSON."""
+    from solver import api
+
     method = args.method
     if method == "static":
         print("error: --method static: the study always includes static as its reference row", file=sys.stderr)

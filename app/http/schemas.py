@@ -6,7 +6,7 @@ import math
 from datetime import datetime, timezone
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, create_model, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 
 from solver import api
 
@@ -166,23 +166,6 @@ class JobCreate(BaseModel):
                                                 "max_wall_time is the job's time limit in seconds")
     max_attempts: int | None = Field(None, ge=1, le=100,
                                      description="claims allowed before a job whose workers keep dying fails")
-    formulation: str | None = Field(None, deprecated=True,
-                                    description="deprecated name of `method`, still accepted from older clients")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _formulation_is_method(cls, data: Any) -> Any:
-        """An old client's ``formulation`` stands for ``method`` when ``method`` is absent."""
-        if isinstance(data, dict) and "formulation" in data and "method" not in data:
-            return {**data, "method": data["formulation"]}
-        return data
-
-    @field_validator("formulation")
-    @classmethod
-    def _same_as_method(cls, value: str | None, info: ValidationInfo) -> str | None:
-        if value is not None and "method" in info.data and value != info.data["method"]:
-            raise ValueError("is the deprecated name of method; give method only")
-        return value
 
 
 class Progress(BaseModel):

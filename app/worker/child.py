@@ -68,6 +68,7 @@ def _is_memory_error(exc: BaseException) -> bool:
 def _child(conn: Connection, parent: int) -> None:
     """The child's body: for each job sent, limit memory, solve, send iterations and the outcome."""
     _die_with_parent(parent)
+    api.preload()  # every numerical library mapped now: under the job's memory limit that could fail
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the worker decides when the solve stops
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _, hard = resource.getrlimit(resource.RLIMIT_AS)

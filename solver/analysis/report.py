@@ -229,8 +229,9 @@ def _edges(d: _Data) -> list[dict[str, Any]]:
     peaks: list[str] = []
     if d.activations is not None and d.interior.any():
         at = np.nanargmax(d.activations, axis=0)
-        peaks = [n for n, i in zip(d.muscles, at) if not d.interior[i]
-                 and d.activations[i, d.muscles.index(n)] > 1.1 * np.nanmax(d.activations[d.interior, d.muscles.index(n)])]
+        interior_peak = np.nanmax(d.activations[d.interior], axis=0)
+        peaks = [n for j, (n, i) in enumerate(zip(d.muscles, at))
+                 if not d.interior[i] and d.activations[i, j] > 1.1 * interior_peak[j]]
     sentence = (f"The first and last {edge * 1000:.0f} ms ({windows[0][0]:.2f}-{windows[0][1]:.2f} s and "
                 f"{windows[1][0]:.2f}-{windows[1][1]:.2f} s) are edge effects of the boundaries; read them with care.")
     if peaks:

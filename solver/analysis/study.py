@@ -18,9 +18,15 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .. import methods
-from ..model.settings import (DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION, STATIC, DynamicSettings, MethodSettings,
-                              settings_for)
 from ..model.problem import GaitData
+from ..model.settings import (
+    DYNAMIC_FORMULATIONS,
+    PARAMETER_OPTIMIZATION,
+    STATIC,
+    DynamicSettings,
+    MethodSettings,
+    settings_for,
+)
 from ..result import Result
 
 EDGE_SECONDS = 0.05

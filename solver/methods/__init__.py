@@ -2,6 +2,7 @@
 
 ``api.validate`` and ``api.solve`` come through here, and so does the study. A problem's plausibility
 is checked once (its warnings then travel with the :class:`GaitData`), however often it is solved.
+The numerical modules load on the first solve (or :func:`preload`), so validating a request needs only numpy.
 """
 
 from __future__ import annotations
@@ -12,9 +13,16 @@ from typing import Any, Mapping
 from ..model.plausibility import check_plausibility
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings, MethodSettings, PlanarLegSettings, StaticSettings, settings_for
-from ..numerics.groups import solve_by_groups  # at import time: a solve under a memory limit cannot map new libraries
 from ..numerics.progress import ProgressCallback
 from ..result import Result
+
+
+def preload() -> None:
+    """Import every module a solve needs now (a solve process under a memory limit cannot map new libraries)."""
+    from ..analysis import references, report  # noqa: F401
+    from ..io import resample  # noqa: F401
+    from ..numerics import groups  # noqa: F401
+    from . import dynamic, planar_leg, static  # noqa: F401
 
 
 def checked(data: GaitData) -> GaitData:
@@ -50,6 +58,7 @@ def _dispatch(data: GaitData, settings: MethodSettings, on_iteration: ProgressCa
 
         return solve_static(data, settings, on_iteration)
     if isinstance(settings, DynamicSettings):
+        from ..numerics.groups import solve_by_groups
         from .dynamic import solve_dynamic
 
         return solve_by_groups(data, settings, solve_dynamic, on_iteration)

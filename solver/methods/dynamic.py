@@ -23,15 +23,15 @@ import casadi as ca
 import numpy as np
 
 from ..model import muscle as mm
-from ..numerics.collocation import Transcription, defect_rows
-from ..numerics.derivatives import NlpDerivatives, nlp_derivatives
 from ..model.formulations import Formulation, TiledMuscles
-from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
-from ..numerics.ipopt import IpoptOutcome, solve_nlp
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
+from ..numerics.collocation import Transcription, defect_rows
+from ..numerics.derivatives import NlpDerivatives, nlp_derivatives
+from ..numerics.ipopt import IpoptOutcome, solve_nlp
 from ..numerics.progress import ProgressCallback
+from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from ..result import Result, SolveStats
 from .static import StaticSolution, passive_share, static_optimization, static_result
 
@@ -113,7 +113,8 @@ def _point_function(formulation: Formulation, muscles: MuscleSet, layout: Layout
 
     Inputs: the point's decision column w and its data p = [lMT (M); vMT (M); nonzero r (P); tau (D)].
     Outputs: state rates, equality path constraints (scaled torque balance; Hill equilibrium if
-    implicit), inequality path constraints (-1 <= vM~ <= 1 where vM~ is not a bounded control), the cost integrand, and the normalized tendon force, fiber length and fiber velocity.
+    implicit), inequality path constraints (-1 <= vM~ <= 1 where vM~ is not a bounded control), the cost
+    integrand, and the normalized tendon force, fiber length and fiber velocity.
     Only the nonzero moment arms enter, so the constraint Jacobian keeps the anatomy's sparsity.
     """
     m, d, n_pairs = muscles.size, layout.n_dofs, len(pattern[0])

@@ -16,14 +16,14 @@ import numpy as np
 from scipy import sparse
 
 from ..model import muscle as mm
-from ..numerics.collocation import trapezoid_weights
-from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
-from ..numerics.frame_qp import solve_frame_qps
-from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
 from ..model.settings import RedundancyOptions, StaticSettings
+from ..numerics.collocation import trapezoid_weights
+from ..numerics.frame_qp import solve_frame_qps
+from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
 from ..numerics.progress import ProgressCallback
+from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from ..result import Result, SolveStats, SolveStatus
 
 
@@ -172,7 +172,8 @@ def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.nda
     arms, rhs = frame_torque_balance(inputs, f_active, f_passive, scale)
     solution = solve_frame_qps(arms, settings.reserve_scale / scale, rhs, settings.reserve_weight, min_activation)
     if solution.converged:
-        status, word, message = SolveStatus.CONVERGED, "Solve_Succeeded", f"converged in {solution.iterations} iterations"
+        status, word = SolveStatus.CONVERGED, "Solve_Succeeded"
+        message = f"converged in {solution.iterations} iterations"
     elif np.isfinite(solution.max_residual):
         status, word = SolveStatus.NOT_CONVERGED, "Maximum_Iterations_Exceeded"
         message = f"the frame QPs did not converge (torque residual {solution.max_residual:.1e})"

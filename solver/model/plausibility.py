@@ -85,7 +85,8 @@ def _fiber_length_checks(data: GaitData) -> list[str]:
         t, m = bad
         raise ProblemError(
             f"muscle_tendon_lengths[{t}][{m}]",
-            f"muscle {data.muscle_names[m]} at t = {data.time[t]:.4g} s: lMT = {data.muscle_tendon_lengths[t, m]:.4g} m "
+            f"muscle {data.muscle_names[m]} at t = {data.time[t]:.4g} s: "
+            f"lMT = {data.muscle_tendon_lengths[t, m]:.4g} m "
             f"needs a fiber of {lengths[t, m]:.3g} optimal lengths with a rigid tendon (possible: 0 to "
             f"{FIBER_LENGTH.refuse_high:g}); {UNITS_HINT}")
     warnings = []

@@ -15,14 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import ProblemError
-
-SCHEMA = "muscle-redundancy/gait-data@1"
-
-#: Size limits on accepted problems (the service enforces them before queueing).
-MIN_FRAMES = 4
-MAX_FRAMES = 20_000
-MAX_MUSCLES = 300
-MAX_DOFS = 60
+from .limits import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, SCHEMA
 
 REQUIRED_KEYS = ("time", "dofs", "joint_torques", "muscles", "muscle_tendon_lengths", "moment_arms")
 MUSCLE_REQUIRED_KEYS = (
@@ -294,7 +287,8 @@ def _parse_emg(emg: Any, muscles: set[str]) -> None:
             raise ProblemError(f"emg.{key}", "is required")
     unknown = sorted(set(emg) - {"time", "channels", "values", "muscles", "source"})
     if unknown:
-        raise ProblemError(f"emg.{unknown[0]}", "is not a key of the emg block (time, channels, values, muscles, source)")
+        raise ProblemError(f"emg.{unknown[0]}",
+                           "is not a key of the emg block (time, channels, values, muscles, source)")
     channels = emg["channels"]
     if not isinstance(channels, list) or not channels:
         raise ProblemError("emg.channels", "must be a non-empty list of channel names")

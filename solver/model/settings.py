@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, Mapping
 
 from .errors import ProblemError
+from .limits import MAX_MESH_INTERVALS, MAX_NODES
 from .options import describe, from_options, option, to_options
 
 if TYPE_CHECKING:  # the numerics load only when a solve needs them: the CLI parses its arguments without them
@@ -30,8 +31,6 @@ DYNAMIC_FORMULATIONS = (
 PARAMETER_OPTIMIZATION = "parameter-optimization"
 METHODS = (STATIC, *DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION)
 
-MAX_MESH_INTERVALS = 5000
-MAX_NODES = 2000
 TRANSCRIPTIONS = ("radau", "hermite-simpson", "trapezoidal")
 LINEAR_SOLVERS = ("mumps", "ma27")
 

@@ -175,7 +175,8 @@ class Radau(Transcription):
     def node_indices(self) -> np.ndarray:
         return np.arange(0, 2 * self.n_intervals + 1, 2)
 
-    def _slope_residual(self, row: int, x: Any, xdot: Any, columns: list[list[int]], at: list[int], h: np.ndarray) -> Any:
+    def _slope_residual(self, row: int, x: Any, xdot: Any, columns: list[list[int]], at: list[int],
+                        h: np.ndarray) -> Any:
         """h * (polynomial slope at TAU[row]) - h * f there, for the intervals whose points are ``columns``."""
         d = lagrange_derivative_matrix(self.TAU)[row]
         slope = d[0] * x[:, columns[0]] + d[1] * x[:, columns[1]] + d[2] * x[:, columns[2]]

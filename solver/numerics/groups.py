@@ -19,8 +19,8 @@ from scipy.sparse.csgraph import connected_components
 
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
-from .progress import IterationInfo, ProgressCallback
 from ..result import COLUMNS, Result, SolveStats, SolveStatus
+from .progress import IterationInfo, ProgressCallback
 
 #: Which outcome of a group decides the merged status: the most severe one.
 SEVERITY = (SolveStatus.CONVERGED, SolveStatus.NOT_CONVERGED, SolveStatus.TIME_LIMIT, SolveStatus.INFEASIBLE,
@@ -94,7 +94,8 @@ def merge(data: GaitData, groups: list[Group], results: list[Result], started: f
         n_constraints=sum(s.n_constraints for s in stats),
         max_torque_error=max(s.max_torque_error or 0.0 for s in stats),
         build_seconds=sum(s.build_seconds or 0.0 for s in stats),
-        extra={**stats[0].extra, "static_guess_iterations": sum(s.extra.get("static_guess_iterations", 0) for s in stats),
+        extra={**stats[0].extra,
+               "static_guess_iterations": sum(s.extra.get("static_guess_iterations", 0) for s in stats),
                "passive_share": share[0].tolist(), "independent_groups": [list(r.dofs) for r in results],
                "group_iterations": iterations})
     references = [r.static_reference for r in results]
@@ -141,5 +142,7 @@ def solve_by_groups(data: GaitData, settings: DynamicSettings,
         if results[-1].status in (SolveStatus.STOPPED, SolveStatus.TIME_LIMIT, SolveStatus.ERROR):
             break
     merged = merge(data, groups[:len(results)], results, started)
-    message = merged.message if len(results) == len(groups) else f"{merged.message} (the groups after it were not solved)"
+    message = merged.message
+    if len(results) < len(groups):
+        message += " (the groups after it were not solved)"
     return dataclasses.replace(merged, message=message, settings=settings.to_dict())

@@ -14,8 +14,9 @@ import casadi as ca
 import numpy as np
 
 from ..model.settings import SolverOptions
-from .progress import IterationCallback, ProgressCallback
 from ..result import SolveStatus
+from .iteration_callback import IterationCallback
+from .progress import ProgressCallback
 
 #: IPOPT's return status -> the result's status. Anything not listed is an ERROR.
 IPOPT_STATUS: dict[str, SolveStatus] = {
@@ -131,6 +132,7 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     message = describe(status, ipopt_status, iterations)
     if not (np.all(np.isfinite(x_opt)) and np.isfinite(f_opt)):
         status = SolveStatus.ERROR
-        message = f"the model evaluated to NaN or Inf (IPOPT: {ipopt_status}, {iterations} iterations); {IMPLAUSIBLE_INPUT}"
+        message = (f"the model evaluated to NaN or Inf (IPOPT: {ipopt_status}, {iterations} iterations); "
+                   f"{IMPLAUSIBLE_INPUT}")
     return IpoptOutcome(x=x_opt, f=f_opt, status=status, ipopt_status=ipopt_status, iterations=iterations,
                         solve_seconds=solve_seconds, build_seconds=build_seconds, message=message)

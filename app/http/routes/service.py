@@ -41,9 +41,3 @@ def get_health(queue: QueueDep, settings: SettingsDep, caller: OptionalCallerDep
 def list_methods() -> Methods:
     """Every method the solver offers, with each option's default, kind and allowed values."""
     return Methods(methods=list(api.METHODS), options=api.describe_options(), opensim_import=api.opensim_available())
-
-
-@router.get("/formulations", deprecated=True, include_in_schema=False)
-def list_formulations() -> dict[str, Any]:
-    """Deprecated: GET /methods under its old name and body (``formulations`` for ``methods``)."""
-    return {"formulations": list(api.METHODS), "options": api.describe_options()}

@@ -17,8 +17,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ...numerics.collocation import trapezoid_weights
 from ...model.problem import GaitData, ProblemError
+from ...numerics.collocation import trapezoid_weights
 from .model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometry
 
 #: Joint coordinates of the planar leg, by the prefix of their OpenSim names, in model order.

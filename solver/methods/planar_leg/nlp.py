@@ -48,9 +48,9 @@ import casadi as ca
 import numpy as np
 
 from ...model import muscle as mm
-from ...numerics.ipopt import IpoptOutcome, solve_nlp
 from ...model.muscle_set import MuscleSet
 from ...model.settings import PlanarLegSettings
+from ...numerics.ipopt import IpoptOutcome, solve_nlp
 from ...numerics.progress import ProgressCallback
 from .data import NodeData
 from .model import JOINT_TO_SEGMENT, GeneralizedModel, LegGeometry

@@ -11,8 +11,8 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from ...model.muscle_set import MuscleSet
-from ...model.settings import PARAMETER_OPTIMIZATION, PlanarLegSettings, settings_for
 from ...model.problem import GaitData
+from ...model.settings import PARAMETER_OPTIMIZATION, PlanarLegSettings, settings_for
 from ...numerics.progress import ProgressCallback
 from ...result import Result, SolveStats
 from .data import NodeData, check, node_data
@@ -21,7 +21,6 @@ from .model import LegGeometry
 from .natural import MULTIPLIER_NOTE
 from .nlp import COST_UNITS, POWER_SMOOTHING, ParameterNLP
 from .optima import energy_optimum_summary
-
 
 REACTION_NOTE = ("hip reaction force (N) of the pelvis on the thigh, [F_x, F_y] per node, ground frame "
                  "(x anterior, y up)")
