@@ -95,17 +95,30 @@ PROBLEM_JSON_SCHEMA: dict[str, Any] = {
         "metadata": {"description": f"anything the client wants kept with the problem; {_FREE_FORM} (the job page "
                                     "overlays metadata.emg like emg)"},
         "emg": {"type": "object", "required": ["time", "channels", "values", "muscles"], "additionalProperties": False,
-                "description": "EMG envelopes at their own sampling; checked and carried to the result (no method "
-                               "uses them yet)",
+                "description": "EMG envelopes at their own sampling. With the options emg_weight or emg_band a "
+                               "solve tracks them (one scale factor per driven muscle); every result reports each "
+                               "driven muscle's fit (r, RMS) and scale",
                 "properties": {
                     "time": {**_NUMBER_LIST, "description": "[K] s, strictly increasing (usually faster than the "
                                                             "frames)"},
                     "channels": {**_NAMES, "minItems": 1, "uniqueItems": True, "description": "[C] channel names"},
                     "values": {**_MATRIX, "description": "[K][C] the processed envelope of each channel at each "
                                                          "sample, about 0 to 1"},
-                    "muscles": {"type": "object", "additionalProperties": {"type": "string"},
-                                "description": "{channel: muscle}: the problem's muscle each channel measures"},
+                    "muscles": {"type": "object", "additionalProperties": {"anyOf": [{"type": "string"}, _NAMES]},
+                                "description": "{channel: muscle or [muscles]}: the problem's muscle(s) each channel "
+                                               "drives; a muscle is driven by at most one channel"},
                     "source": {"type": "string", "description": "where the EMG came from"}}},
+        "ultrasound": {"type": "object", "required": ["time", "muscles", "fiber_lengths"], "additionalProperties": False,
+                       "description": "fiber lengths measured by ultrasound. With the option ultrasound_weight a "
+                                      "dynamic solve tracks them; every result reports each muscle's fit (RMS in mm, r)",
+                       "properties": {
+                           "time": {**_NUMBER_LIST, "description": "[K] s, strictly increasing"},
+                           "muscles": {**_NAMES, "minItems": 1, "uniqueItems": True,
+                                       "description": "[U] muscles of the problem"},
+                           "fiber_lengths": {**_MATRIX, "description": "[K][U] m, along the fiber (like the model's "
+                                                                       "lM, not its projection)"},
+                           "unit": {"type": "string", "const": "m", "description": "the unit of fiber_lengths: m"},
+                           "source": {"type": "string", "description": "where the measurement came from"}}},
         "planar_leg": {
             "type": "object", "required": ["segments", "gravity", "knee_center_in_thigh_frame",
                                            "ankle_center_in_shank_frame", "mtp_in_foot_frame", "joint_positions"],

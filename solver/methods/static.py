@@ -9,7 +9,7 @@ the dynamic formulations.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -25,6 +25,7 @@ from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
 from ..numerics.progress import ProgressCallback
 from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from ..result import Result, SolveStats, SolveStatus
+from .tracking import Tracking, fits, tracking_at
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,9 @@ class StaticSolution:
     build_seconds: float
     n_variables: int
     n_constraints: int
+    #: The EMG scale factors of the tracked muscles, when EMG entered the solve (see :class:`Tracking`).
+    emg_scales: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tracking: Tracking = field(default_factory=Tracking)
 
 
 def rigid_force_components(muscles: MuscleSet, inputs: SampledInputs) -> tuple[np.ndarray, ...]:
@@ -109,9 +113,11 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: RedundancyO
     inputs = sample_inputs(data, times)
     f_active, f_passive, lm, vm = rigid_force_components(muscles, inputs)
     scale = torque_scale(data)
+    tracking, scales = Tracking(), np.zeros(0)
     if isinstance(settings, StaticSettings):
-        act, reserves, outcome = _solve_stacked_nlp(inputs, f_active, f_passive, scale, settings, on_iteration,
-                                                    min_activation)
+        tracking = tracking_at(data, settings, times)
+        act, reserves, scales, outcome = _solve_stacked_nlp(inputs, f_active, f_passive, scale, settings,
+                                                            on_iteration, min_activation, tracking)
     else:
         act, reserves, outcome = _solve_frames(inputs, f_active, f_passive, scale, settings, min_activation)
     weights = trapezoid_weights(times)
@@ -132,19 +138,25 @@ def static_optimization(data: GaitData, times: np.ndarray, settings: RedundancyO
         iterations=outcome.iterations,
         solve_seconds=outcome.solve_seconds,
         build_seconds=time.perf_counter() - started - outcome.solve_seconds,
-        n_variables=act.size + reserves.size,
+        n_variables=act.size + reserves.size + scales.size,
         n_constraints=reserves.size,
+        emg_scales=scales,
+        tracking=tracking,
     )
 
 
 def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
-                       settings: StaticSettings, on_iteration: ProgressCallback | None, min_activation: float
-                       ) -> tuple[np.ndarray, np.ndarray, IpoptOutcome]:
-    """All frames as one block-diagonal NLP for IPOPT: ([K, M] activations, [K, D] scaled reserves, outcome)."""
+                       settings: StaticSettings, on_iteration: ProgressCallback | None, min_activation: float,
+                       tracking: Tracking) -> tuple[np.ndarray, np.ndarray, np.ndarray, IpoptOutcome]:
+    """All frames as one NLP for IPOPT: ([K, M] activations, [K, D] scaled reserves, EMG scales, outcome).
+
+    Block-diagonal in the frames, unless EMG enters the solve: its scale factors are shared by all frames.
+    """
     times = inputs.time
     n_times, n_dofs, n_muscles = inputs.moment_arms.shape
-    rows_per_point = n_muscles + n_dofs
+    rows_per_point, n_scales = n_muscles + n_dofs, tracking.n_scales
     z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
+    scales = ca.SX.sym("s", n_scales)
     matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings.reserve_scale)
     g = ca.mtimes(ca.DM(matrix), z) - ca.DM(rhs)
     weights = trapezoid_weights(times)
@@ -152,17 +164,30 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
     per_variable = np.vstack([np.ones((n_muscles, 1)), np.full((n_dofs, 1), settings.reserve_weight)])
     cost_weights = (per_variable * weights[None, :]).ravel(order="F") / mean_h
     f_scaled = ca.dot(ca.DM(cost_weights), z ** 2)
+    lbg, ubg = np.zeros(g.numel()), np.zeros(g.numel())
+    if n_scales:
+        activations = ca.reshape(z, rows_per_point, n_times)[tracking.emg_muscles.tolist(), :]
+        difference = (activations - ca.repmat(scales, 1, n_times) * ca.DM(tracking.emg.T)) * ca.DM(tracking.emg_mask.T)
+        if tracking.emg_weight > 0:
+            root = ca.repmat(ca.DM(np.sqrt(weights / mean_h)).T, difference.size1(), 1)
+            f_scaled += tracking.emg_weight * ca.sumsqr(difference * root)
+        if tracking.emg_band is not None:
+            g = ca.vertcat(g, ca.vec(difference))
+            band = np.full(difference.numel(), tracking.emg_band)
+            lbg, ubg = np.concatenate([lbg, -band]), np.concatenate([ubg, band])
 
     lbx = np.vstack([np.full((n_muscles, n_times), float(min_activation)),
                      np.full((n_dofs, n_times), -np.inf)])
     ubx = np.vstack([np.ones((n_muscles, n_times)), np.full((n_dofs, n_times), np.inf)])
     x0 = np.vstack([np.full((n_muscles, n_times), 0.1), np.zeros((n_dofs, n_times))])
-    zero = np.zeros(g.numel())
-    outcome = solve_nlp(z, f_scaled, g, x0.ravel(order="F"), lbx.ravel(order="F"),
-                        ubx.ravel(order="F"), zero, zero, settings, on_iteration, objective_scale=mean_h,
+    s0 = np.full(n_scales, np.clip(1.0, settings.emg_scale_min, settings.emg_scale_max))
+    outcome = solve_nlp(ca.vertcat(z, scales), f_scaled, g, np.concatenate([x0.ravel(order="F"), s0]),
+                        np.concatenate([lbx.ravel(order="F"), np.full(n_scales, settings.emg_scale_min)]),
+                        np.concatenate([ubx.ravel(order="F"), np.full(n_scales, settings.emg_scale_max)]),
+                        lbg, ubg, settings, on_iteration, objective_scale=mean_h,
                         ipopt_extra={"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
-    solution = outcome.x.reshape((rows_per_point, n_times), order="F")
-    return solution[:n_muscles].T, solution[n_muscles:].T, outcome
+    solution = outcome.x[:z.numel()].reshape((rows_per_point, n_times), order="F")
+    return solution[:n_muscles].T, solution[n_muscles:].T, outcome.x[z.numel():], outcome
 
 
 def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
@@ -225,4 +250,17 @@ def static_result(data: GaitData, sol: StaticSolution, settings: RedundancyOptio
         muscle_torques=muscle_torques,
         stats=stats,
         settings={**settings.to_dict(), "tendon": "rigid"},
+        extra=_measurement_fits(data, sol, settings, muscles),
     )
+
+
+def _measurement_fits(data: GaitData, sol: StaticSolution, settings: RedundancyOptions,
+                      muscles: MuscleSet) -> dict:
+    """The result's EMG and ultrasound keys (static: excitations are the activations, fibers rigid)."""
+    if not isinstance(settings, StaticSettings):
+        return {}
+    estimated = None
+    if sol.tracking.n_scales:
+        estimated = dict(zip([data.muscle_names[m] for m in sol.tracking.emg_muscles], map(float, sol.emg_scales)))
+    return fits(data, settings, sol.inputs.time, sol.activations,
+                sol.norm_fiber_lengths * muscles.optimal_fiber_length.T, estimated)

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .muscle import MIN_NORM_FIBER_LENGTH
 from .problem import GaitData
+from .slack import min_norm_fiber_length, shortest_taut_length
 
 
 @dataclass(frozen=True)
@@ -30,8 +30,13 @@ class MuscleSet:
 
     @property
     def min_norm_fiber_length(self) -> np.ndarray:
-        """Lower fiber-length bound: 0.2 lMopt, or above the pennation singularity (alpha < ~72 deg)."""
-        return np.maximum(MIN_NORM_FIBER_LENGTH, self.sin_alpha0 / np.sin(np.deg2rad(72.0)))
+        """Lower fiber-length bound: 0.2 lMopt, or above the pennation singularity (alpha < 72 deg)."""
+        return min_norm_fiber_length(self.sin_alpha0)
+
+    @property
+    def shortest_taut_length(self) -> np.ndarray:
+        """[M, 1] the shortest lMT (m) at which the tendon is not slack (see :mod:`solver.model.slack`)."""
+        return shortest_taut_length(self.optimal_fiber_length, self.tendon_slack_length, self.sin_alpha0)
 
     @classmethod
     def from_data(cls, data: GaitData, tendon_stiffness: float | None = None,

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .problem import GaitData, ProblemError
+from .slack import shortest_taut_length, slack_spans
 
 
 @dataclass(frozen=True)
@@ -26,8 +27,10 @@ class Range:
     refuse_high: float
 
 
-#: Normalized rigid-tendon fiber length lM / lMopt.
-FIBER_LENGTH = Range(0.0, 0.3, 1.8, 3.0)
+#: Normalized rigid-tendon fiber length lM / lMopt (below the shortest taut length the tendon goes slack instead).
+FIBER_LENGTH = Range(-np.inf, 0.3, 1.8, 3.0)
+#: A unit shorter than this share of its tendon slack length cannot be a slack tendon: its data are wrong.
+SLACK_FLOOR = 0.5
 #: |moment arm| (m): the largest in the human lower limb are below 0.1 m.
 MOMENT_ARM = Range(-np.inf, -np.inf, 0.1, 0.2)
 #: |joint torque| (N*m, or N for a translational dof).
@@ -78,6 +81,27 @@ def _muscle_parameter_checks(data: GaitData) -> list[str]:
     return warnings
 
 
+def _slack_checks(data: GaitData) -> list[str]:
+    """Refuse a unit far shorter than its tendon; warn, per muscle, of the time spans where its tendon is slack."""
+    lts = data.muscle_array("tendon_slack_length")
+    short = _first_outside(data.muscle_tendon_lengths / lts, SLACK_FLOOR, np.inf)
+    if short is not None:
+        t, m = short
+        raise ProblemError(
+            f"muscle_tendon_lengths[{t}][{m}]",
+            f"muscle {data.muscle_names[m]} at t = {data.time[t]:.4g} s: lMT = {data.muscle_tendon_lengths[t, m]:.4g} "
+            f"m is less than {SLACK_FLOOR:g} of its tendon slack length ({lts[m]:.4g} m); {UNITS_HINT}")
+    shortest = shortest_taut_length(data.muscle_array("optimal_fiber_length"), lts,
+                                    np.sin(data.muscle_array("pennation_angle_at_optimal")))
+    warnings = []
+    for name, spans in zip(data.muscle_names, slack_spans(data.time, data.muscle_tendon_lengths, shortest)):
+        if spans:
+            when = ", ".join(f"{a:.3f}-{b:.3f} s" for a, b in spans)
+            warnings.append(f"muscle {name}: slack tendon at {when} (lMT shorter than its tendon slack length plus "
+                            "its shortest fiber): it carries almost no force there")
+    return warnings
+
+
 def _fiber_length_checks(data: GaitData) -> list[str]:
     lengths = rigid_fiber_lengths(data)
     bad = _first_outside(lengths, FIBER_LENGTH.refuse_low, FIBER_LENGTH.refuse_high)
@@ -87,7 +111,7 @@ def _fiber_length_checks(data: GaitData) -> list[str]:
             f"muscle_tendon_lengths[{t}][{m}]",
             f"muscle {data.muscle_names[m]} at t = {data.time[t]:.4g} s: "
             f"lMT = {data.muscle_tendon_lengths[t, m]:.4g} m "
-            f"needs a fiber of {lengths[t, m]:.3g} optimal lengths with a rigid tendon (possible: 0 to "
+            f"needs a fiber of {lengths[t, m]:.3g} optimal lengths with a rigid tendon (possible: up to "
             f"{FIBER_LENGTH.refuse_high:g}); {UNITS_HINT}")
     warnings = []
     for m, name in enumerate(data.muscle_names):
@@ -134,4 +158,4 @@ def _describe(data: GaitData, key: str, index: tuple[int, ...]) -> str:
 
 def check_plausibility(data: GaitData) -> list[str]:
     """Raise ProblemError for impossible values; return warnings for borderline ones."""
-    return _muscle_parameter_checks(data) + _signal_checks(data) + _fiber_length_checks(data)
+    return _muscle_parameter_checks(data) + _signal_checks(data) + _slack_checks(data) + _fiber_length_checks(data)

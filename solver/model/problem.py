@@ -14,8 +14,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .checks import finite_array, number
 from .errors import ProblemError
 from .limits import MAX_DOFS, MAX_FRAMES, MAX_MUSCLES, MIN_FRAMES, SCHEMA
+from .measurements import EmgBlock, UltrasoundBlock, parse_emg, parse_ultrasound
 
 REQUIRED_KEYS = ("time", "dofs", "joint_torques", "muscles", "muscle_tendon_lengths", "moment_arms")
 MUSCLE_REQUIRED_KEYS = (
@@ -40,6 +42,7 @@ KNOWN_EXTRA_KEYS = (
     "planar_leg",
     "metadata",
     "emg",
+    "ultrasound",
 )
 
 
@@ -74,6 +77,9 @@ class GaitData:
     extra: Mapping[str, Any] = field(default_factory=dict)
     #: The plausibility warnings, once checked (None: not checked yet; see ``methods.checked``).
     warnings: tuple[str, ...] | None = None
+    #: Measured EMG and ultrasound fiber lengths (see :mod:`solver.model.measurements`), when the problem has them.
+    emg: EmgBlock | None = None
+    ultrasound: UltrasoundBlock | None = None
 
     @property
     def n_frames(self) -> int:
@@ -105,43 +111,9 @@ class GaitData:
         return _parse(data)
 
 
-def _number(value: Any, field_name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ProblemError(field_name, f"must be a number, got {type(value).__name__}")
-    if not math.isfinite(value):
-        raise ProblemError(field_name, "must be a finite number")
-    return float(value)
-
-
 def _array(data: Mapping[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A finite float array of the given shape, with the first bad element named in the error."""
-    value = data[key]
-    _check_nested_shape(value, shape, key)
-    array = np.asarray(value, dtype=float)
-    bad = np.argwhere(~np.isfinite(array))
-    if bad.size:
-        index = "".join(f"[{i}]" for i in bad[0])
-        raise ProblemError(key + index, "must be a finite number")
-    return array
-
-
-def _check_nested_shape(value: Any, shape: tuple[int, ...], path: str) -> None:
-    if not shape:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            if value is None:
-                raise ProblemError(path, "must be a finite number, got null")
-            raise ProblemError(path, f"must be a number, got {type(value).__name__}")
-        return
-    if not isinstance(value, list):
-        raise ProblemError(path, f"must be a list of length {shape[0]}, got {type(value).__name__}")
-    if len(value) != shape[0]:
-        raise ProblemError(path, f"must have length {shape[0]} to match the other arrays, got {len(value)}")
-    if len(shape) == 1:
-        for i, v in enumerate(value):
-            _check_nested_shape(v, (), f"{path}[{i}]")
-    else:
-        for i, v in enumerate(value):
-            _check_nested_shape(v, shape[1:], f"{path}[{i}]")
+    """``data[key]`` as a finite float array of ``shape``, the first bad element named in the error."""
+    return finite_array(data[key], key, shape)
 
 
 def _parse_muscle(raw: Any, index: int) -> MuscleParameters:
@@ -163,7 +135,7 @@ def _parse_muscle(raw: Any, index: int) -> MuscleParameters:
     values: dict[str, float] = {}
     for key in MUSCLE_REQUIRED_KEYS[1:] + tuple(MUSCLE_OPTIONAL_KEYS):
         if key in raw:
-            values[key] = _number(raw[key], f"{path}.{key}")
+            values[key] = number(raw[key], f"{path}.{key}")
         elif key in MUSCLE_OPTIONAL_KEYS:
             values[key] = MUSCLE_OPTIONAL_KEYS[key]
     for key in ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
@@ -262,58 +234,10 @@ def _parse(data: Any) -> GaitData:
     dofs = _parse_names(data["dofs"], "dofs", "coordinate names", MAX_DOFS)
     muscles = _parse_muscles(data)
     torques, lengths, moment_arms = _parse_geometry(data, len(time), len(dofs), len(muscles))
-    if "emg" in data:
-        _parse_emg(data["emg"], {m.name for m in muscles})
+    names = [m.name for m in muscles]
+    emg = parse_emg(data["emg"], names) if "emg" in data else None
+    ultrasound = parse_ultrasound(data["ultrasound"], names) if "ultrasound" in data else None
     name = data.get("name", "")
     return GaitData(time=time, dofs=tuple(dofs), joint_torques=torques, muscles=muscles,
                     muscle_tendon_lengths=lengths, moment_arms=moment_arms, name=name if isinstance(name, str) else "",
-                    extra={k: v for k, v in data.items() if k not in REQUIRED_KEYS})
-
-
-def _emg_array(emg: Mapping[str, Any], key: str, shape: tuple[int, ...]) -> np.ndarray:
-    """An array of the emg block, its errors named ``emg.<key>...``."""
-    try:
-        return _array(emg, key, shape)
-    except ProblemError as exc:
-        raise ProblemError("emg." + exc.field, exc.reason) from None
-
-
-def _parse_emg(emg: Any, muscles: set[str]) -> None:
-    """Check the optional ``emg`` block: its own time, named channels, a row per sample, a muscle per channel."""
-    if not isinstance(emg, dict):
-        raise ProblemError("emg", "must be an object with time, channels, values and muscles")
-    for key in ("time", "channels", "values", "muscles"):
-        if key not in emg:
-            raise ProblemError(f"emg.{key}", "is required")
-    unknown = sorted(set(emg) - {"time", "channels", "values", "muscles", "source"})
-    if unknown:
-        raise ProblemError(f"emg.{unknown[0]}",
-                           "is not a key of the emg block (time, channels, values, muscles, source)")
-    channels = emg["channels"]
-    if not isinstance(channels, list) or not channels:
-        raise ProblemError("emg.channels", "must be a non-empty list of channel names")
-    for i, channel in enumerate(channels):
-        if not isinstance(channel, str) or not channel:
-            raise ProblemError(f"emg.channels[{i}]", "must be a non-empty string")
-    if len(set(channels)) != len(channels):
-        raise ProblemError("emg.channels", "names must be unique")
-    if not isinstance(emg["time"], list) or not 2 <= len(emg["time"]) <= MAX_FRAMES:
-        raise ProblemError("emg.time", f"must be a list of 2 to {MAX_FRAMES} times (s)")
-    time = _emg_array(emg, "time", (len(emg["time"]),))
-    if np.any(np.diff(time) <= 0):
-        raise ProblemError(f"emg.time[{int(np.argmax(np.diff(time) <= 0)) + 1}]", "must be strictly increasing")
-    _emg_array(emg, "values", (len(time), len(channels)))
-    mapping = emg["muscles"]
-    if not isinstance(mapping, dict):
-        raise ProblemError("emg.muscles", "must map each channel to a muscle name")
-    for channel in channels:
-        if channel not in mapping:
-            raise ProblemError(f"emg.muscles.{channel}", "is required: every channel names the muscle it measures")
-        muscle = mapping[channel]
-        if muscle not in muscles:
-            close = difflib.get_close_matches(str(muscle), sorted(muscles), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ProblemError(f"emg.muscles.{channel}", f"{muscle!r} is not a muscle of the problem{hint}")
-    extra = sorted(set(mapping) - set(channels))
-    if extra:
-        raise ProblemError(f"emg.muscles.{extra[0]}", "is not one of emg.channels")
+                    extra={k: v for k, v in data.items() if k not in REQUIRED_KEYS}, emg=emg, ultrasound=ultrasound)

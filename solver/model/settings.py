@@ -49,6 +49,9 @@ class MethodSettings:
 
     method: str = ""
 
+    def __post_init__(self) -> None:
+        """Checks across options (each settings class adds its own, after its bases')."""
+
     def to_dict(self) -> dict[str, Any]:
         """Every option, defaults included (JSON-ready)."""
         return to_options(self)
@@ -67,6 +70,7 @@ class SolverOptions(MethodSettings):
                                 help="IPOPT's linear solver (ma27 only where an HSL library is installed)")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.linear_solver == "ma27" and not hsl_available():
             raise ProblemError("options.linear_solver", "ma27 needs HSL's library (libhsl or libcoinhsl), which "
                                                         "this machine does not have; use mumps")
@@ -98,7 +102,37 @@ class ActivationOptions(MethodSettings):
 
 
 @dataclass(frozen=True)
-class StaticSettings(SolverOptions, RedundancyOptions):
+class TrackingOptions(MethodSettings):
+    """How measured EMG and ultrasound fiber lengths enter the solve (see :mod:`solver.methods.tracking`)."""
+
+    emg_weight: float = option(0.0, "float", minimum=0.0, maximum=1e6,
+                               help="weight of the EMG tracking term emg_weight * sum_m (e_m - s_m EMG_m)^2 over the "
+                                    "muscles the problem's emg block drives (a weight of 1 weighs as much as their "
+                                    "effort; 0: EMG does not enter the solve, its fit is still reported)")
+    emg_band: float | None = option(None, "optional-float", minimum=0.0, maximum=1.0,
+                                    help="bound |e_m - s_m EMG_m| <= band at every point (0: EMG-driven muscles; "
+                                         "none: no bound)")
+    emg_scale_min: float = option(0.01, "float", minimum=1e-6, maximum=1e3,
+                                  help="lower bound of each EMG-driven muscle's scale factor s_m")
+    emg_scale_max: float = option(5.0, "float", minimum=1e-6, maximum=1e3,
+                                  help="upper bound of each EMG-driven muscle's scale factor s_m")
+    emg_normalize: bool = option(False, "bool",
+                                 help="divide each EMG channel by its peak before scaling (for envelopes in volts)")
+    emg_delay: float = option(0.0, "float", minimum=0.0, maximum=0.2,
+                              help="electromechanical delay (s): the excitation at t follows the EMG at t - delay")
+    ultrasound_weight: float = option(0.0, "float", minimum=0.0, maximum=1e6,
+                                      help="weight of the fiber-length tracking term sum_u ((lM_u - lM_meas,u) / "
+                                           "lMopt_u)^2 over the problem's ultrasound muscles (0: reported only)")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.emg_scale_min > self.emg_scale_max:
+            raise ProblemError("options.emg_scale_min", f"must be at most emg_scale_max ({self.emg_scale_max:g}), "
+                                                        f"got {self.emg_scale_min:g}")
+
+
+@dataclass(frozen=True)
+class StaticSettings(SolverOptions, RedundancyOptions, TrackingOptions):
     """Static optimization: per frame, rigid tendon."""
 
     family: ClassVar[str] = "static"
@@ -115,7 +149,7 @@ _FIBER_VELOCITY_HELP = ("weight w_v of w_v * sum_m vM~^2 in the cost integrand (
 
 
 @dataclass(frozen=True)
-class DynamicSettings(SolverOptions, RedundancyOptions, ActivationOptions):
+class DynamicSettings(SolverOptions, RedundancyOptions, ActivationOptions, TrackingOptions):
     """Direct collocation in one of the four formulations of De Groote et al. (2016)."""
 
     family: ClassVar[str] = "dynamic"

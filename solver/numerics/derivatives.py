@@ -1,13 +1,17 @@
 """Exact NLP derivatives assembled from per-point SX derivatives, for IPOPT (CasADi's ``grad_f``,
 ``jac_g`` and ``hess_lag`` options).
 
+The NLP's variables are ``x = [vec(Z_1); ...; vec(Z_T); q]``: one decision matrix per :class:`Segment`
+(a transcribed trial; one column per collocation point) and the global variables ``q`` they share (EMG
+scale factors, estimated muscle parameters; none for a plain solve).
+
 The transcribed NLP has a structure CasADi's MX AD of the whole graph does not use: every nonlinear
 term lives at one collocation point (the point function), and the defects are *linear* in the
 states and the state rates, ``defects = A z + B rates(z)`` with constant A and B from the
 transcription. So the constraint Jacobian is ``[A + B diag(J_rates,k); diag(J_path,k); diag(J_ineq,k)]``
 and the Lagrangian Hessian is block-diagonal, one block per point, with the point's rate multipliers
-``B^T lambda_defects``. Each block is one mapped SX function evaluation. On 43 muscles this evaluates
-the Jacobian in a quarter and the Hessian in under half the time of the generic MX derivatives.
+``B^T lambda_defects``. Each block is one mapped SX function evaluation. The globals add dense columns
+(one per global) to the Jacobian and an arrowhead to the Hessian, each assembled from per-point blocks.
 """
 
 from __future__ import annotations
@@ -19,6 +23,28 @@ import numpy as np
 from scipy import sparse
 
 from .collocation import Transcription
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One transcribed trial: its point function ``(w, p, q) -> rates, path, inequalities, integrand, ...``,
+    its data columns [rows, K], its transcription and its quadrature weights."""
+
+    point: ca.Function
+    data: np.ndarray
+    transcription: Transcription
+    n_rows: int
+    n_start_states: int
+    weights: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return int(self.data.shape[1])
+
+    @property
+    def size(self) -> int:
+        """Its decision variables: rows times points."""
+        return self.n_rows * self.n_points
 
 
 @dataclass(frozen=True)
@@ -68,53 +94,134 @@ def _block_diagonal(stacked: ca.MX, block: ca.Sparsity, n_points: int) -> ca.MX:
     return ca.sparsity_cast(stacked, ca.diagcat(*([block] * n_points)))
 
 
-def nlp_derivatives(point: ca.Function, point_data: np.ndarray, transcription: Transcription, n_rows: int,
-                    n_start_states: int, weights: np.ndarray, objective_scale: float) -> NlpDerivatives:
-    """The derivative functions of min sum_k w_k integrand_k / scale s.t. [defects; path; inequalities].
+def _transposed_stack(stacked: ca.MX) -> ca.MX:
+    """[n x m] blocks stacked vertically, from a map's horizontally stacked [m x n] transposes."""
+    return ca.transpose(stacked)
 
-    ``point`` is the point function (outputs 0-3: rates, path, inequalities, integrand) and
-    ``point_data`` its [rows, K] data columns; the constraint order is that of ``build_problem``.
-    """
-    n_points = point_data.shape[1]
-    w = ca.SX.sym("w", n_rows)
-    p = ca.SX.sym("p", point.size1_in(1))
-    rates, path, inequalities, integrand = point(w, p)[:4]
-    n_states, n_path, n_ineq = rates.numel(), path.numel(), inequalities.numel()
+
+@dataclass(frozen=True)
+class _SegmentParts:
+    """One segment's pieces of f, g, their first and second derivatives, as MX on the NLP's x."""
+
+    f: ca.MX
+    grad_z: ca.MX
+    grad_q: ca.MX | None
+    g: ca.MX
+    jac_z: ca.MX
+    jac_q: ca.MX | None
+    hess: tuple[ca.MX, ca.MX | None, ca.MX | None]  # zz (upper triangle), zq, qq (upper triangle)
+
+
+def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.Function, ca.Function, list]:
+    """The per-point cost, first-order and second-order functions of a segment, and the blocks' sparsity."""
+    w = ca.SX.sym("w", segment.n_rows)
+    p = ca.SX.sym("p", segment.point.size1_in(1))
+    q = ca.SX.sym("q", n_globals)
+    rates, path, inequalities, integrand = segment.point(w, p, q)[:4]
     blocks = [ca.jacobian(rates, w), ca.jacobian(path, w), ca.jacobian(inequalities, w)]
-    cost = ca.Function("point_cost", [w, p], [integrand, ca.gradient(integrand, w)])
-    first = ca.Function("point_first", [w, p], [rates, path, inequalities, *blocks])
-    mu = [ca.SX.sym("mu_rates", n_states), ca.SX.sym("mu_path", n_path), ca.SX.sym("mu_ineq", n_ineq),
-          ca.SX.sym("mu_f")]
+    cost_out = [integrand, ca.gradient(integrand, w)] + ([ca.gradient(integrand, q)] if n_globals else [])
+    first_out = [rates, path, inequalities, *blocks]
+    if n_globals:
+        first_out += [ca.jacobian(rates, q).T, ca.jacobian(path, q).T, ca.jacobian(inequalities, q).T]
+    mu = [ca.SX.sym("mu_rates", rates.numel()), ca.SX.sym("mu_path", path.numel()),
+          ca.SX.sym("mu_ineq", inequalities.numel()), ca.SX.sym("mu_f")]
     lagrangian = mu[3] * integrand + ca.dot(mu[0], rates) + ca.dot(mu[1], path) + ca.dot(mu[2], inequalities)
     hessian_block = ca.triu(ca.hessian(lagrangian, w)[0])
-    second = ca.Function("point_second", [w, p, *mu], [hessian_block])
+    second_out = [hessian_block]
+    if n_globals:
+        gradient_w = ca.gradient(lagrangian, w)
+        second_out += [ca.jacobian(gradient_w, q).T, ca.hessian(lagrangian, q)[0]]
+    cost = ca.Function("point_cost", [w, p, q], cost_out)
+    first = ca.Function("point_first", [w, p, q], first_out)
+    second = ca.Function("point_second", [w, p, q, *mu], second_out)
+    return cost, first, second, [blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(),
+                                 hessian_block.sparsity()]
 
-    a, b = _linear_parts(transcription, n_rows, n_points, n_states, n_start_states)
-    x = ca.MX.sym("x", n_rows * n_points)
-    empty = ca.MX.sym("p", 0)
-    z = ca.reshape(x, n_rows, n_points)
-    data = ca.DM(point_data)
-    quad = ca.DM(np.asarray(weights, dtype=float).reshape(1, -1) / objective_scale)
 
-    integrand_row, grad = cost.map(n_points)(z, data)
-    r, g_path, g_ineq, j_rates, j_path, j_ineq = first.map(n_points)(z, data)
-    f = ca.mtimes(integrand_row, quad.T)
-    grad_f = ca.Function("grad_f", [x, empty], [f, ca.vec(grad * ca.repmat(quad, n_rows, 1))],
-                         ["x", "p"], ["f", "grad_f_x"])
+def _mapped(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
+    """``function`` over the points, the globals (input 2) the same for every point."""
+    return function.map(f"{function.name()}_map", "serial", n_points, [2], list(n_summed))
 
-    j_defects = a + ca.mtimes(b, _block_diagonal(j_rates, blocks[0].sparsity(), n_points))
-    g = ca.vertcat(ca.mtimes(a, x) + ca.mtimes(b, ca.vec(r)), ca.vec(g_path), ca.vec(g_ineq))
-    jac = ca.vertcat(j_defects, _block_diagonal(j_path, blocks[1].sparsity(), n_points),
-                     _block_diagonal(j_ineq, blocks[2].sparsity(), n_points))
-    jac_g = ca.Function("jac_g", [x, empty], [g, jac], ["x", "p"], ["g", "jac_g_x"])
 
-    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca.MX, n_globals: int,
+                   objective_scale: float) -> _SegmentParts:
+    n_points, n_rows = segment.n_points, segment.n_rows
+    cost, first, second, sparsities = _point_functions(segment, n_globals)
+    a, b = _linear_parts(segment.transcription, n_rows, n_points, first.size1_out(0), segment.n_start_states)
+    data = ca.DM(segment.data)
+    quad = ca.DM(np.asarray(segment.weights, dtype=float).reshape(1, -1) / objective_scale)
+
+    cost_values = _mapped(cost, n_points, n_globals).call([z, data, q])
+    f = ca.mtimes(cost_values[0], quad.T)
+    grad_z = ca.vec(cost_values[1] * ca.repmat(quad, n_rows, 1))
+    grad_q = ca.mtimes(cost_values[2], quad.T) if n_globals else None
+
+    first_values = _mapped(first, n_points, n_globals).call([z, data, q])
+    r, g_path, g_ineq, j_rates, j_path, j_ineq = first_values[:6]
+    n_states, n_path, n_ineq = r.size1(), g_path.size1(), g_ineq.size1()
+    g = ca.vertcat(ca.mtimes(a, ca.vec(z)) + ca.mtimes(b, ca.vec(r)), ca.vec(g_path), ca.vec(g_ineq))
+    j_defects = a + ca.mtimes(b, _block_diagonal(j_rates, sparsities[0], n_points))
+    jac_z = ca.vertcat(j_defects, _block_diagonal(j_path, sparsities[1], n_points),
+                       _block_diagonal(j_ineq, sparsities[2], n_points))
+    jac_q = None
+    if n_globals:
+        jr_q, jp_q, ji_q = (_transposed_stack(v) for v in first_values[6:9])
+        jac_q = ca.vertcat(ca.mtimes(b, jr_q), jp_q, ji_q)
+
     n_defects = a.size1()
     mu_rates = ca.reshape(ca.mtimes(b.T, lam_g[:n_defects]), n_states, n_points)
     mu_path = ca.reshape(lam_g[n_defects:n_defects + n_path * n_points], n_path, n_points)
     mu_ineq = ca.reshape(lam_g[n_defects + n_path * n_points:], n_ineq, n_points)
-    blocks_h = second.map(n_points)(z, data, mu_rates, mu_path, mu_ineq, lam_f * quad)
-    hess = _block_diagonal(blocks_h, hessian_block.sparsity(), n_points)
+    summed = (2,) if n_globals else ()
+    second_values = _mapped(second, n_points, n_globals, summed).call([z, data, q, mu_rates, mu_path, mu_ineq,
+                                                                       lam_f * quad])
+    hess_zz = _block_diagonal(second_values[0], sparsities[3], n_points)
+    hess_zq = _transposed_stack(second_values[1]) if n_globals else None
+    hess_qq = ca.triu(second_values[2]) if n_globals else None
+    return _SegmentParts(f, grad_z, grad_q, g, jac_z, jac_q, (hess_zz, hess_zq, hess_qq))
+
+
+def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: float) -> NlpDerivatives:
+    """The derivative functions of min sum_t sum_k w_tk integrand_tk / scale s.t. each segment's
+    [defects; path; inequalities], for x = [vec(Z_1); ...; vec(Z_T); q]."""
+    n_x = sum(s.size for s in segments) + n_globals
+    x = ca.MX.sym("x", n_x)
+    q = x[n_x - n_globals:] if n_globals else ca.MX(0, 1)
+    lam_f = ca.MX.sym("lam_f")
+    n_g = [_constraint_count(s) for s in segments]
+    lam_g = ca.MX.sym("lam_g", sum(n_g))
+    parts, start, row = [], 0, 0
+    for segment, rows in zip(segments, n_g):
+        z = ca.reshape(x[start:start + segment.size], segment.n_rows, segment.n_points)
+        parts.append(_segment_parts(segment, z, q, lam_f, lam_g[row:row + rows], n_globals, objective_scale))
+        start, row = start + segment.size, row + rows
+    empty = ca.MX.sym("p", 0)
+    f = sum((part.f for part in parts), ca.MX(0))
+    gradient = ca.vertcat(*[part.grad_z for part in parts],
+                          *([sum((part.grad_q for part in parts), ca.MX(n_globals, 1))] if n_globals else []))
+    grad_f = ca.Function("grad_f", [x, empty], [f, gradient], ["x", "p"], ["f", "grad_f_x"])
+    g = ca.vertcat(*[part.g for part in parts])
+    jac = ca.diagcat(*[part.jac_z for part in parts])
+    hess = ca.diagcat(*[part.hess[0] for part in parts])
+    if n_globals:
+        jac = ca.horzcat(jac, ca.vertcat(*[part.jac_q for part in parts]))
+        hess_qq = sum((part.hess[2] for part in parts), ca.MX(n_globals, n_globals))
+        hess = ca.blockcat([[hess, ca.vertcat(*[part.hess[1] for part in parts])],
+                            [ca.MX(n_globals, hess.size2()), hess_qq]])
+    jac_g = ca.Function("jac_g", [x, empty], [g, jac], ["x", "p"], ["g", "jac_g_x"])
     hess_lag = ca.Function("hess_lag", [x, empty, lam_f, lam_g], [hess],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return NlpDerivatives(grad_f, jac_g, hess_lag)
+
+
+def _constraint_count(segment: Segment) -> int:
+    """Rows of a segment's constraints: its defects (and start condition), path constraints and inequalities."""
+    w = ca.SX.sym("w", segment.n_rows)
+    p = ca.SX.sym("p", segment.point.size1_in(1))
+    q = ca.SX.sym("q", segment.point.size1_in(2))
+    rates, path, inequalities = segment.point(w, p, q)[:3]
+    x, rate = ca.SX.sym("x", 1, segment.n_points), ca.SX.sym("r", 1, segment.n_points)
+    defects = segment.transcription.defects(x, rate).numel() * rates.numel()
+    start = segment.transcription.start_condition(x, rate)
+    start_rows = 0 if start is None else start.numel() * segment.n_start_states
+    return defects + start_rows + (path.numel() + inequalities.numel()) * segment.n_points

@@ -1,4 +1,8 @@
-"""Input signals sampled at solver times: cubic splines of the gait data, with dlMT/dt from the spline."""
+"""Input signals sampled at solver times: cubic splines of the gait data, with dlMT/dt from the spline.
+
+The muscle-tendon lengths are the effective ones of :mod:`solver.model.slack`: a unit shorter than it can
+be taut is held at its shortest taut length (its tendon slack).
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
+from ..model.slack import effective_lengths
 
 
 @dataclass(frozen=True)
@@ -28,13 +34,16 @@ def sample_inputs(data: GaitData, times: np.ndarray) -> SampledInputs:
     if times.min() < t[0] - 1e-12 or times.max() > t[-1] + 1e-12:
         raise ValueError("solver times must lie inside the data's time window")
     lmt_spline = CubicSpline(t, data.muscle_tendon_lengths, axis=0)
+    muscles = MuscleSet.from_data(data)
+    lengths, velocities = effective_lengths(lmt_spline(times), lmt_spline(times, 1), muscles.shortest_taut_length.T,
+                                            muscles.optimal_fiber_length.T)
     moment_arms = CubicSpline(t, data.moment_arms, axis=0)(times)
     # A muscle-dof pair that is zero in every frame stays exactly zero (keeps the Jacobian sparse).
     moment_arms = np.where(data.crossing_pattern()[None, :, :], moment_arms, 0.0)
     return SampledInputs(
         time=times,
-        muscle_tendon_lengths=lmt_spline(times),
-        muscle_tendon_velocities=lmt_spline(times, 1),
+        muscle_tendon_lengths=lengths,
+        muscle_tendon_velocities=velocities,
         moment_arms=moment_arms,
         joint_torques=CubicSpline(t, data.joint_torques, axis=0)(times),
     )
