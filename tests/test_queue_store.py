@@ -11,11 +11,14 @@ from alembic.runtime.migration import MigrationContext
 from sqlalchemy import LargeBinary, insert, select, text, type_coerce, update
 from sqlalchemy.exc import IntegrityError
 
+from app.store import models as models_module
+from app.store import queue as queue_module
 from app.store.jsontype import CompressedJSON, encode
 from app.store.db import make_engine
 from app.store.models import Base, Job, JobStatus, one_of, utcnow
 from app.store.migrate import current_revision, upgrade
 from app.store.queue import Queue
+from harness import wait_for
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
@@ -223,6 +226,32 @@ def test_expired_lease_of_a_job_being_cancelled_ends_cancelled(queue: Queue) -> 
     queue.cancel(job_id)
     assert queue.requeue_expired(now=utcnow() + timedelta(seconds=1))["cancelled"] == [job_id]
     assert queue.get(job_id)["status"] == "cancelled"
+
+
+def _db_time(queue: Queue):
+    with queue.engine.connect() as conn:
+        return conn.execute(select(queue.db_now())).scalar_one()
+
+
+@pytest.mark.parametrize("skew", [timedelta(hours=1), -timedelta(hours=1)], ids=["ahead", "behind"])
+def test_leases_heartbeats_and_the_sweep_go_by_the_database_clock_not_the_workers(
+        queue: Queue, monkeypatch: pytest.MonkeyPatch, skew: timedelta) -> None:
+    """A worker whose clock is an hour off neither expires a live lease nor keeps a dead one alive."""
+    for module in (queue_module, models_module):
+        monkeypatch.setattr(module, "utcnow", lambda: utcnow() + skew)
+    live, dead = _enqueue(queue, 2)
+    before = _db_time(queue)
+    claim = queue.claim_next("w1", lease_seconds=30)
+    assert queue.touch(claim, "w1", lease_seconds=30) is False
+    after = _db_time(queue)
+    row = queue.get(live)
+    assert before <= row["heartbeat_at"] <= after  # the database's time, not the worker's
+    assert before + timedelta(seconds=30) <= row["lease_expires_at"] <= after + timedelta(seconds=30)
+    queue.claim_next("w2", lease_seconds=0.01)
+    wait_for(lambda: _db_time(queue) > queue.get(dead)["lease_expires_at"], 5, 0.01, "the short lease to expire")
+    assert queue.requeue_expired() == {"cancelled": [], "failed": [], "requeued": [dead]}
+    queue.worker_seen("w1", "host", 1, live)
+    assert [w["id"] for w in queue.recent_workers(10)] == ["w1"]
 
 
 def test_delete_removes_only_finished_jobs(queue: Queue) -> None:

@@ -5,7 +5,8 @@ so concurrent claimers pass over each other; on SQLite (WAL mode, busy timeout) 
 statement is atomic because SQLite runs one writer at a time. A claim increments ``attempts`` and
 sets a lease; the worker renews the lease by heartbeat and finishes the job only while it still
 holds it (same worker id and attempt, status ``running``). Expired leases are swept back to
-``queued`` (or to ``failed`` once ``max_attempts`` claims were used up).
+``queued`` (or to ``failed`` once ``max_attempts`` claims were used up). Leases, heartbeats and the sweep use
+the database's clock, so a worker whose clock is off can neither expire nor extend a lease wrongly.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
-from sqlalchemy import Engine, String, cast, delete, false, func, insert, literal, select, type_coerce, update
+from sqlalchemy import (ColumnElement, DateTime, Engine, String, cast, delete, false, func, insert, literal, select,
+                        type_coerce, update)
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
 from .models import FINISHED, UNFINISHED, Job, JobStatus, Worker, utcnow
@@ -66,6 +68,15 @@ class Queue:
         self.engine = engine
         self._blob = CompressedJSON(compress_min_bytes)  # writes honour MRS_COMPRESS_MIN_BYTES
         self.postgres = engine.dialect.name == "postgresql"
+
+    def db_now(self, plus_seconds: float = 0.0) -> ColumnElement[datetime]:
+        """The database's clock plus ``plus_seconds``, as SQL (stored as the DateTime columns store a datetime)."""
+        if self.postgres:
+            return func.now() + timedelta(seconds=plus_seconds) if plus_seconds else func.now()
+        # SQLite keeps a DateTime as text, 'YYYY-MM-DD HH:MM:SS.ffffff' in UTC, and compares it as text; its own
+        # clock has millisecond precision
+        return type_coerce(func.strftime("%Y-%m-%d %H:%M:%f000", "now", f"{plus_seconds:+.3f} seconds"),
+                           DateTime(timezone=True))
 
     # --- producers and readers -------------------------------------------------------------------
 
@@ -134,7 +145,7 @@ class Queue:
             stored = conn.execute(select(func.coalesce(func.sum(Job.stored_bytes), 0)).where(Job.owner == owner)).scalar_one()
         return int(active), int(stored)
 
-    def delete_finished_before(self, cutoff: datetime) -> int:
+    def delete_finished_before(self, cutoff: datetime | ColumnElement[datetime]) -> int:
         """Delete the jobs that finished before ``cutoff`` (retention); returns how many."""
         with self.engine.begin() as conn:
             gone = conn.execute(delete(Job).where(Job.status.in_(FINISHED), Job.finished_at < cutoff)
@@ -153,7 +164,7 @@ class Queue:
     def cancel(self, job_id: str, scope: str | None = None
                ) -> tuple[Literal["cancelled", "requested", "finished", "missing"], dict | None]:
         """Cancel a queued job at once; ask a running one to stop (its worker checks while solving)."""
-        now = utcnow()
+        now = self.db_now()
         with self.engine.begin() as conn:
             row = conn.execute(
                 update(Job).where(*_mine(job_id, scope), Job.status == JobStatus.queued)
@@ -188,14 +199,14 @@ class Queue:
 
     def claim_next(self, worker_id: str, lease_seconds: float) -> Claim | None:
         """Atomically take the oldest queued job, or None when the queue is empty."""
-        now = utcnow()
+        now = self.db_now()
         oldest = (select(Job.id).where(Job.status == JobStatus.queued)
                   .order_by(Job.created_at, Job.id).limit(1))
         if self.postgres:
             oldest = oldest.with_for_update(skip_locked=True)
         stmt = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
                 .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=worker_id, started_at=now,
-                        heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_seconds), progress=None)
+                        heartbeat_at=now, lease_expires_at=self.db_now(lease_seconds), progress=None)
                 .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested,
                            Job.uploads))
         with self.engine.begin() as conn:
@@ -211,8 +222,7 @@ class Queue:
     def touch(self, claim: Claim, worker_id: str, lease_seconds: float,
               progress: dict[str, Any] | None = None) -> bool | None:
         """Renew the lease (and store progress); returns cancel_requested, or None if the lease was lost."""
-        now = utcnow()
-        values: dict[str, Any] = dict(heartbeat_at=now, lease_expires_at=now + timedelta(seconds=lease_seconds))
+        values: dict[str, Any] = dict(heartbeat_at=self.db_now(), lease_expires_at=self.db_now(lease_seconds))
         if progress is not None:
             values["progress"] = _finite(progress)
         with self.engine.begin() as conn:
@@ -232,7 +242,7 @@ class Queue:
                progress: dict[str, Any] | None = None) -> bool:
         """Record the outcome if this worker still holds the job; False means someone else owns it now."""
         assert status in FINISHED
-        values: dict[str, Any] = dict(status=status, error=error, finished_at=utcnow(), lease_expires_at=None,
+        values: dict[str, Any] = dict(status=status, error=error, finished_at=self.db_now(), lease_expires_at=None,
                                       has_result=result is not None,
                                       stored_bytes=Job.stored_bytes + (len(json.dumps(result)) if result else 0),
                                       result=literal(result, self._blob))
@@ -253,8 +263,9 @@ class Queue:
         return row is not None
 
     def requeue_expired(self, now: datetime | None = None) -> dict[str, list[str]]:
-        """Sweep jobs whose lease expired: cancelled if asked, failed when out of attempts, else re-queued."""
-        now = now or utcnow()
+        """Sweep jobs whose lease expired (by the database's clock, or ``now``): cancelled if asked, failed when
+        out of attempts, else re-queued."""
+        now = now or self.db_now()
         expired = (Job.status == JobStatus.running, Job.lease_expires_at < now)
         out: dict[str, list[str]] = {}
         with self.engine.begin() as conn:
@@ -281,19 +292,20 @@ class Queue:
 
     def worker_seen(self, worker_id: str, hostname: str, pid: int, current_job_id: str | None,
                     stopped: bool = False) -> None:
-        now = utcnow()
+        """Note that this worker is alive (by the database's clock), and what it is running (for /health)."""
+        now = self.db_now()
         with self.engine.begin() as conn:
             done = conn.execute(update(Worker).where(Worker.id == worker_id)
                                 .values(heartbeat_at=now, current_job_id=current_job_id,
                                         stopped_at=now if stopped else None).returning(Worker.id)).first()
             if done is None:
-                conn.execute(delete(Worker).where(Worker.heartbeat_at < now - timedelta(days=1)))
+                conn.execute(delete(Worker).where(Worker.heartbeat_at < self.db_now(-86400.0)))
                 conn.execute(insert(Worker).values(id=worker_id, hostname=hostname, pid=pid, started_at=now,
                                                    heartbeat_at=now, current_job_id=current_job_id,
                                                    stopped_at=now if stopped else None))
 
     def recent_workers(self, within_seconds: float) -> list[dict[str, Any]]:
-        since = utcnow() - timedelta(seconds=within_seconds)
+        since = self.db_now(-within_seconds)
         with self.engine.connect() as conn:
             rows = conn.execute(select(*Worker.__table__.c).where(Worker.heartbeat_at >= since, Worker.stopped_at.is_(None))
                                 .order_by(Worker.id)).mappings().all()
