@@ -8,14 +8,14 @@ from datetime import timedelta
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from sqlalchemy import LargeBinary, insert, select, text, type_coerce, update
+from sqlalchemy import LargeBinary, event, insert, select, text, type_coerce, update
 from sqlalchemy.exc import IntegrityError
 
 from app.store import models as models_module
 from app.store import queue as queue_module
 from app.store.jsontype import CompressedJSON, encode
 from app.store.db import make_engine
-from app.store.models import Base, Job, JobStatus, one_of, utcnow
+from app.store.models import Base, Job, JobStatus, Maintenance, one_of, utcnow
 from app.store.migrate import current_revision, upgrade
 from app.store.queue import Queue
 from harness import wait_for
@@ -252,6 +252,38 @@ def test_leases_heartbeats_and_the_sweep_go_by_the_database_clock_not_the_worker
     assert queue.requeue_expired() == {"cancelled": [], "failed": [], "requeued": [dead]}
     queue.worker_seen("w1", "host", 1, live)
     assert [w["id"] for w in queue.recent_workers(10)] == ["w1"]
+
+
+def test_retention_runs_at_most_once_a_minute_per_database(db_url: str) -> None:
+    """Two workers' queues on one database: the first to ask runs the delete, the other skips it."""
+    one, two = Queue(make_engine(db_url)), Queue(make_engine(db_url))
+    old, recent = _enqueue(one, 2)
+    for job_id in (old, recent):
+        one.cancel(job_id)
+    with one.engine.begin() as conn:
+        conn.execute(update(Job).where(Job.id == old).values(finished_at=utcnow() - timedelta(days=31)))
+    assert one.retention(days=30) == 1 and one.get(old) is None and one.get(recent) is not None
+    assert two.retention(days=30) is None and one.retention(days=30) is None  # within the minute
+    with one.engine.begin() as conn:  # a minute later
+        conn.execute(update(Maintenance).values(last_run_at=utcnow() - timedelta(seconds=61)))
+    assert two.retention(days=30) == 0 and one.retention(days=30) is None
+    assert two.retention(days=1e-9, every_seconds=1e9) is None
+    for queue in (one, two):
+        queue.engine.dispose()
+
+
+def test_the_retention_delete_searches_its_index(sqlite_url: str) -> None:
+    queue = Queue(make_engine(sqlite_url))
+    statements: list[tuple[str, tuple]] = []
+    event.listen(queue.engine, "before_cursor_execute",
+                 lambda _c, _cur, statement, parameters, _ctx, _many: statements.append((statement, parameters)))
+    queue.retention(days=30)
+    statement, parameters = statements[-1]
+    assert statement.startswith("DELETE FROM jobs")
+    with queue.engine.connect() as conn:
+        plan = conn.exec_driver_sql("EXPLAIN QUERY PLAN " + statement, parameters).all()
+    assert "INDEX ix_jobs_status_finished_at (status=? AND finished_at<?)" in " ".join(r[-1] for r in plan)
+    queue.engine.dispose()
 
 
 def test_delete_removes_only_finished_jobs(queue: Queue) -> None:

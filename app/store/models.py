@@ -64,6 +64,7 @@ class Job(Base):
         Index("ix_jobs_status_created_at", "status", "created_at"),
         Index("ix_jobs_created_at", "created_at"),
         Index("ix_jobs_owner_created_at", "owner", "created_at"),
+        Index("ix_jobs_status_finished_at", "status", "finished_at"),  # the retention delete
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
@@ -119,3 +120,14 @@ class Worker(Base):
     heartbeat_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), nullable=False, index=True)
     current_job_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
     stopped_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class Maintenance(Base):
+    """When a periodic task last ran against this database (a worker claims a run by a guarded UPDATE of its row).
+
+    The migration creates the one row, ``retention`` (the delete of jobs past ``MRS_RETENTION_DAYS``)."""
+
+    __tablename__ = "maintenance"
+
+    task: Mapped[str] = mapped_column(String(32), primary_key=True)
+    last_run_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

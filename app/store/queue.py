@@ -5,8 +5,9 @@ so concurrent claimers pass over each other; on SQLite (WAL mode, busy timeout) 
 statement is atomic because SQLite runs one writer at a time. A claim increments ``attempts`` and
 sets a lease; the worker renews the lease by heartbeat and finishes the job only while it still
 holds it (same worker id and attempt, status ``running``). Expired leases are swept back to
-``queued`` (or to ``failed`` once ``max_attempts`` claims were used up). Leases, heartbeats and the sweep use
-the database's clock, so a worker whose clock is off can neither expire nor extend a lease wrongly.
+``queued`` (or to ``failed`` once ``max_attempts`` claims were used up). Leases, heartbeats, the sweep and the retention cutoff use the database's clock, so a worker
+whose clock is off can neither expire nor extend a lease wrongly. The retention delete runs at most once per
+``every_seconds`` per database: the run is claimed by a guarded ``UPDATE`` of a row of ``maintenance``.
 """
 
 from __future__ import annotations
@@ -19,11 +20,11 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
-from sqlalchemy import (ColumnElement, DateTime, Engine, String, cast, delete, false, func, insert, literal, select,
-                        type_coerce, update)
+from sqlalchemy import (ColumnElement, DateTime, Engine, String, cast, delete, false, func, insert, literal, or_,
+                        select, type_coerce, update)
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
-from .models import FINISHED, UNFINISHED, Job, JobStatus, Worker, utcnow
+from .models import FINISHED, UNFINISHED, Job, JobStatus, Maintenance, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
 JOB_COLUMNS = tuple(c for c in Job.__table__.c if c.name not in ("problem", "result", "uploads"))
@@ -151,6 +152,18 @@ class Queue:
             gone = conn.execute(delete(Job).where(Job.status.in_(FINISHED), Job.finished_at < cutoff)
                                 .returning(Job.id)).all()
         return len(gone)
+
+    def retention(self, days: float, every_seconds: float = 60.0) -> int | None:
+        """Delete the jobs finished more than ``days`` ago, unless a run began within ``every_seconds``.
+
+        Returns how many were deleted, or None when this database's last run is too recent (any worker's)."""
+        due = or_(Maintenance.last_run_at.is_(None), Maintenance.last_run_at < self.db_now(-every_seconds))
+        with self.engine.begin() as conn:
+            claimed = conn.execute(update(Maintenance).where(Maintenance.task == "retention", due)
+                                   .values(last_run_at=self.db_now()).returning(Maintenance.task)).first()
+        if claimed is None:
+            return None
+        return self.delete_finished_before(self.db_now(-days * 86400.0))
 
     def counts(self) -> dict[str, int]:
         with self.engine.connect() as conn:

@@ -24,7 +24,6 @@ import time
 import traceback
 import uuid
 from dataclasses import dataclass, field
-from datetime import timedelta
 from typing import Any, Callable
 
 from solver import api
@@ -33,10 +32,13 @@ from .. import jobs
 from . import child
 from ..config import Settings
 from ..store.db import make_engine
-from ..store.models import JobStatus, utcnow
+from ..store.models import JobStatus
 from ..store.queue import Claim, Queue
 
 log = logging.getLogger("mrs.worker")
+
+#: A worker offers to run the retention delete this often (the database lets one worker a minute run it).
+RETENTION_EVERY_SECONDS = 60.0
 
 #: How a solve that returned ends its job: the solver's status -> the job's status and ``error``
 #: (``{solver_status}`` is IPOPT's own word, ``{message}`` the solver's one-sentence reason,
@@ -116,6 +118,7 @@ class Worker:
         self._cold = False
         self._current: _Running | None = None
         self._last_sweep = 0.0
+        self._last_retention = -RETENTION_EVERY_SECONDS
 
     # --- stopping ----------------------------------------------------------------------------------------
 
@@ -338,10 +341,11 @@ class Worker:
                         swept = self.queue.requeue_expired()
                         if any(swept.values()):
                             log.warning("worker %s: expired leases: %s", self.id, swept)
-                        if self.settings.retention_days is not None:
-                            cutoff = utcnow() - timedelta(days=self.settings.retention_days)
-                            if deleted := self.queue.delete_finished_before(cutoff):
-                                log.info("worker %s: deleted %d jobs past retention", self.id, deleted)
+                    retention_due = now - self._last_retention >= RETENTION_EVERY_SECONDS
+                    if self.settings.retention_days is not None and retention_due:
+                        self._last_retention = now
+                        if deleted := self.queue.retention(self.settings.retention_days, RETENTION_EVERY_SECONDS):
+                            log.info("worker %s: deleted %d jobs past retention", self.id, deleted)
                     claim = (self.queue.claim_next(self.id, self.settings.lease_seconds)
                              if self.queue.has_queued() else None)
                 except Exception:  # noqa: BLE001 - database unavailable: wait and retry
