@@ -228,6 +228,34 @@ def test_expired_lease_of_a_job_being_cancelled_ends_cancelled(queue: Queue) -> 
     assert queue.get(job_id)["status"] == "cancelled"
 
 
+def test_a_crash_costs_an_attempt_requeues_the_job_while_attempts_remain_then_fails_it(queue: Queue) -> None:
+    job_id = _enqueue(queue, max_attempts=2)[0]
+    first = queue.claim_next("w1", 30)
+    assert queue.crashed(first, "intruder", "the solve process exited with code 3") is None
+    assert queue.crashed(first, "w1", "the solve process exited with code 3") is JobStatus.queued
+    row = queue.get(job_id)
+    assert row["status"] == "queued" and row["attempts"] == 1 and row["worker_id"] is None
+    assert row["error"] == "the solve process exited with code 3; the job crashed on attempt 1 of 2 and was re-queued"
+    assert row["finished_at"] is None and row["lease_expires_at"] is None
+    assert queue.crashed(first, "w1", "again") is None  # not this worker's any more
+    second = queue.claim_next("w2", 30)
+    assert second.attempt == 2 and queue.touch(second, "w2", 30, progress={"iteration": 4}) is False
+    assert queue.crashed(second, "w2", "the solve process exited with code 3") is JobStatus.failed
+    row = queue.get(job_id)
+    assert row["status"] == "failed" and row["attempts"] == 2 and row["worker_id"] == "w2"
+    assert row["error"] == "the solve process exited with code 3; the job crashed on its last attempt (2 of 2)"
+    assert row["finished_at"] is not None and row["progress"] == {"iteration": 4}  # where it crashed
+
+
+def test_a_crash_of_a_job_being_cancelled_ends_it_cancelled(queue: Queue) -> None:
+    job_id = _enqueue(queue)[0]
+    claim = queue.claim_next("w1", 30)
+    queue.cancel(job_id)
+    assert queue.crashed(claim, "w1", "the solve process exited with code 3") is JobStatus.cancelled
+    row = queue.get(job_id)
+    assert row["status"] == "cancelled" and row["error"] == "cancelled (the solve process exited with code 3)"
+
+
 def _db_time(queue: Queue):
     with queue.engine.connect() as conn:
         return conn.execute(select(queue.db_now())).scalar_one()

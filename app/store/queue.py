@@ -5,7 +5,8 @@ so concurrent claimers pass over each other; on SQLite (WAL mode, busy timeout) 
 statement is atomic because SQLite runs one writer at a time. A claim increments ``attempts`` and
 sets a lease; the worker renews the lease by heartbeat and finishes the job only while it still
 holds it (same worker id and attempt, status ``running``). Expired leases are swept back to
-``queued`` (or to ``failed`` once ``max_attempts`` claims were used up). Leases, heartbeats, the sweep and the retention cutoff use the database's clock, so a worker
+``queued`` (or to ``failed`` once ``max_attempts`` claims were used up), and so is the job of a solve process
+that crashed. Leases, heartbeats, the sweep and the retention cutoff use the database's clock, so a worker
 whose clock is off can neither expire nor extend a lease wrongly. The retention delete runs at most once per
 ``every_seconds`` per database: the run is claimed by a guarded ``UPDATE`` of a row of ``maintenance``.
 """
@@ -20,8 +21,8 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
-from sqlalchemy import (ColumnElement, DateTime, Engine, String, cast, delete, false, func, insert, literal, or_,
-                        select, type_coerce, update)
+from sqlalchemy import (ColumnElement, DateTime, Engine, String, and_, case, cast, delete, false, func, insert, literal,
+                        null, or_, select, type_coerce, update)
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
 from .models import FINISHED, UNFINISHED, Job, JobStatus, Maintenance, Worker, utcnow
@@ -274,6 +275,31 @@ class Queue:
                                        lease_expires_at=None, heartbeat_at=None, progress=None)
                                .returning(Job.id)).first()
         return row is not None
+
+    def crashed(self, claim: Claim, worker_id: str, cause: str) -> JobStatus | None:
+        """A solve process died (``cause`` says how): re-queue the job while attempts remain, else fail it.
+
+        The claim used up an attempt, and so does the crash. A job whose cancel was requested ends cancelled. One
+        guarded ``UPDATE``; returns the job's new status, or None if this worker no longer holds the job."""
+        now = self.db_now()
+        cancel = Job.cancel_requested.is_(True)
+        retry = and_(Job.attempts < Job.max_attempts, ~cancel)
+        status = case((cancel, literal(JobStatus.cancelled.value)), (retry, literal(JobStatus.queued.value)),
+                      else_=literal(JobStatus.failed.value))
+        error = case(
+            (cancel, literal(f"cancelled ({cause})")),
+            (retry, literal(f"{cause}; the job crashed on attempt {claim.attempt} of ")
+             + cast(Job.max_attempts, String) + literal(" and was re-queued")),
+            else_=literal(f"{cause}; the job crashed on its last attempt ({claim.attempt} of ")
+            + cast(Job.max_attempts, String) + literal(")"))
+        with self.engine.begin() as conn:
+            row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt))
+                               .values(status=status, error=error, lease_expires_at=None,
+                                       worker_id=case((retry, null()), else_=Job.worker_id),
+                                       progress=case((retry, null()), else_=Job.progress),
+                                       finished_at=case((retry, null()), else_=now))
+                               .returning(Job.status)).first()
+        return None if row is None else JobStatus(row.status)
 
     def requeue_expired(self, now: datetime | None = None) -> dict[str, list[str]]:
         """Sweep jobs whose lease expired (by the database's clock, or ``now``): cancelled if asked, failed when
