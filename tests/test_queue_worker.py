@@ -161,12 +161,15 @@ def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease
 
 
 def test_a_stop_that_arrives_after_convergence_does_not_undo_the_solution() -> None:
-    """The worker's outcome table: a converged solve succeeds whatever stop crossed it in the pipe."""
-    from app.worker.loop import Stop, outcome
+    """The worker's outcome function: a converged solve succeeds whatever stop crossed it in the pipe."""
+    from app.worker.outcomes import Action, JobEnd, Stop, job_end
 
     converged = api.solve(api.example(n_frames=21, muscles=3), "static")
-    for stop in (None, Stop.cancel, Stop.time_limit):
-        assert outcome(converged, stop, 10.0) == (JobStatus.succeeded, None)
+    for stop in (None, Stop.cancel, Stop.time_limit, Stop.shutdown):
+        assert job_end(converged, stop, 10.0, "8GiB") == JobEnd(Action.finish, JobStatus.succeeded, None, converged)
+    assert job_end(converged, Stop.lost, 10.0, "8GiB").action is Action.drop  # another worker owns it
     stopped = dataclasses.replace(converged, status=api.SolveStatus.STOPPED)
-    assert outcome(stopped, Stop.cancel, None) == (JobStatus.cancelled, "cancelled while running")
-    assert outcome(stopped, Stop.time_limit, 10.0)[1] == "time limit of 10 s exceeded"
+    assert job_end(stopped, Stop.cancel, None, "8GiB") == JobEnd(Action.finish, JobStatus.cancelled,
+                                                                 "cancelled while running", stopped)
+    assert job_end(stopped, Stop.time_limit, 10.0, "8GiB").error == "time limit of 10 s exceeded"
+    assert job_end(stopped, Stop.shutdown, 10.0, "8GiB").action is Action.release

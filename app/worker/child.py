@@ -1,15 +1,20 @@
-"""Each solve runs in a child process the worker can stop at any moment, whatever the solver is doing.
+"""Each solve runs in a child process the worker can stop at any moment, and that may die at any moment.
 
 The child (a fresh interpreter, multiprocessing's ``spawn``) receives a job over a pipe, then sends
 each IPOPT iteration and the job's ``Result`` (or its error). Importing the solver takes a fresh
-interpreter about 0.5 s, so a child that ended its job normally (a result, or a problem error) serves
-the worker's next jobs too, up to ``JOBS_PER_CHILD``; one that was killed, ran out of memory or
-raised is replaced, and the replacement starts at once so it is warm when the next job comes.
+interpreter about 0.5 s, so the worker's :class:`SolveProcesses` keeps one warm child: a child that ended its
+job normally (a result, or a problem error) serves the worker's next jobs too, up to ``JOBS_PER_CHILD``; one that
+was killed, died, ran out of memory or raised is replaced at once, so that a warm one waits for the next job.
 The worker asks a child to stop by a message (the next iteration callback returns True, so a
 cancel keeps the last iterate) and kills it when it has not returned within ``STOP_GRACE_SECONDS``
 (problem set-up, a long factorization, native code that hangs).
-``RLIMIT_AS`` bounds the child's memory; the child dies with its worker (``PR_SET_PDEATHSIG``, which is
-why it is the worker's direct child: a forkserver would outlive a SIGKILLed worker, and its children too).
+A child that dies on its own (the out-of-memory killer's SIGKILL, a segfault in MUMPS, ``os._exit`` in a native
+library) is noticed within a tick, by the end of file on its pipe or by its exit, and raises :class:`Crashed`.
+``RLIMIT_AS`` bounds the child's memory; an allocation that fails in Python or C++ reports itself, and a death by
+a signal or an exit code counts as a memory failure when the child's address space, sampled every tick from
+``/proc``, was last seen within ``NEAR_LIMIT`` of the limit (a SIGKILL never is: ``RLIMIT_AS`` does not send it).
+The child dies with its worker (``PR_SET_PDEATHSIG``, which is why it is the worker's direct child: a forkserver
+would outlive a SIGKILLed worker, and its children too).
 """
 
 from __future__ import annotations
@@ -33,14 +38,32 @@ STOP_GRACE_SECONDS = 1.0
 STOPPING_GRACE_SECONDS = 10.0
 #: A child serves at most this many jobs, then a fresh one takes over (bounds what a job can leave behind).
 JOBS_PER_CHILD = 50
-#: How often the worker looks at the pipe and asks ``check`` whether to stop.
+#: How often the worker looks at the pipe, samples the child's address space and asks ``check`` whether to stop.
 TICK_SECONDS = 0.1
+#: A child that dies with its address space last seen above this share of the memory limit ran out of memory.
+NEAR_LIMIT = 0.8
+#: What a signal that ends a solve process most likely means (shown in the job's error).
+SIGNAL_CAUSES = {
+    signal.SIGKILL: "out of memory?",
+    signal.SIGSEGV: "a crash in native code",
+    signal.SIGABRT: "an abort in native code",
+    signal.SIGBUS: "a bad memory access in native code",
+}
 _PR_SET_PDEATHSIG = 1
 
 log = logging.getLogger("mrs.worker")
 
+
 class Killed(Exception):
-    """The child was killed before it returned (the caller knows why: it asked)."""
+    """The child was stopped by the worker before it returned (the caller knows why: it asked)."""
+
+
+class Crashed(Exception):
+    """The child died on its own before it returned; the message says how (signal or exit code)."""
+
+    def __init__(self, exitcode: int | None) -> None:
+        super().__init__(describe_exit(exitcode))
+        self.exitcode = exitcode
 
 
 class MemoryLimitExceeded(Exception):
@@ -49,6 +72,36 @@ class MemoryLimitExceeded(Exception):
 
 class ChildError(Exception):
     """The solver raised in the child (type name and message)."""
+
+
+def describe_exit(exitcode: int | None, guess: bool = True) -> str:
+    """How a solve process ended, for a job's error: "... was killed by signal 9 (SIGKILL: out of memory?)".
+
+    ``guess``: add what the signal most likely means (:data:`SIGNAL_CAUSES`)."""
+    if exitcode is None:
+        return "the solve process vanished"
+    if exitcode >= 0:
+        return f"the solve process exited with code {exitcode}"
+    number = -exitcode
+    try:
+        sig: signal.Signals | None = signal.Signals(number)
+    except ValueError:
+        sig = None
+    verb = "was killed by" if sig in (signal.SIGKILL, signal.SIGTERM) else "died of"
+    name = sig.name if sig else "an unnamed signal"
+    cause = SIGNAL_CAUSES.get(sig) if sig and guess else None
+    return f"the solve process {verb} signal {number} ({name}{': ' + cause if cause else ''})"
+
+
+def died_of_memory(exitcode: int | None, address_space: int | None, memory_limit: int | None) -> bool:
+    """Whether a solve process that died before it answered ran out of its memory limit.
+
+    ``address_space`` is the child's last sampled size: near the limit, a death by SIGSEGV, SIGABRT or SIGBUS (native
+    code that did not check an allocation) or an exit (a Fortran runtime's) is a memory failure; a SIGKILL never is,
+    as ``RLIMIT_AS`` does not send one."""
+    if not memory_limit or not address_space or exitcode == -signal.SIGKILL:
+        return False
+    return address_space >= NEAR_LIMIT * memory_limit
 
 
 def _die_with_parent(parent: int) -> None:
@@ -101,62 +154,8 @@ def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, A
         conn.send(("memory", str(exc)) if _is_memory_error(exc) else ("error", type(exc).__name__, str(exc)))
 
 
-def solve(problem: Any, method: str, options: dict[str, Any], on_iteration: Callable[[api.IterationInfo], Any],
-          check: Callable[[], bool], memory_limit: int | None = None) -> api.Result:
-    """Solve in a child; ``check`` is asked every tick whether to stop (then: stop message, kill after a grace).
-
-    Raises :class:`Killed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or ``api.ProblemError``.
-    """
-    child = _take_spare()
-    try:
-        child.conn.send((problem, method, options, memory_limit))
-    except (BrokenPipeError, OSError):  # the spare died while idle: start one for this job
-        child.discard()
-        child = _start_child()
-        child.conn.send((problem, method, options, memory_limit))
-    proc, ours = child.proc, child.conn
-    log.info("job sent to solve process %d", proc.pid)
-    stop_sent_at: float | None = None
-    grace = STOP_GRACE_SECONDS
-    healthy = False
-    try:
-        while True:
-            if ours.poll(TICK_SECONDS):
-                try:
-                    message = ours.recv()
-                except (EOFError, OSError):
-                    message = None
-                if message is not None:
-                    kind, *payload = message
-                    if kind == "iteration":
-                        on_iteration(api.IterationInfo(**payload[0]))
-                        continue
-                    if kind == "stopping":
-                        grace = STOPPING_GRACE_SECONDS
-                        continue
-                    healthy = kind in ("result", "problem_error")
-                    return _outcome(kind, payload)
-            if not proc.is_alive() and not ours.poll():
-                proc.join()
-                if stop_sent_at is not None:
-                    raise Killed()
-                code = proc.exitcode
-                if memory_limit and code in (-signal.SIGSEGV, -signal.SIGABRT, -signal.SIGKILL, -signal.SIGBUS):
-                    raise MemoryLimitExceeded(f"the solve process died ({_signal_name(code)})")
-                raise ChildError(f"the solve process died ({_signal_name(code)})")
-            now = time.monotonic()
-            if stop_sent_at is None and check():
-                stop_sent_at = now
-                try:
-                    ours.send("stop")
-                except (BrokenPipeError, OSError):
-                    pass
-            elif stop_sent_at is not None and now - stop_sent_at >= grace:
-                proc.kill()
-                proc.join()
-                raise Killed()
-    finally:
-        _give_back(child, healthy)
+#: What :meth:`_SolveProcess.receive` returns once the pipe is at its end or the child has exited.
+_GONE = object()
 
 
 @dataclass
@@ -167,6 +166,53 @@ class _SolveProcess:
     conn: Connection
     served: int = 0
 
+    @classmethod
+    def start(cls) -> "_SolveProcess":
+        """A new child that imports the solver and waits for jobs."""
+        ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
+        ours, theirs = ctx.Pipe()
+        proc = ctx.Process(target=_child, args=(theirs, os.getpid()), daemon=True, name="mrs-solve")
+        proc.start()
+        theirs.close()
+        return cls(proc, ours)
+
+    def receive(self, timeout: float) -> Any:
+        """The child's next message; None when none came within ``timeout``; ``_GONE`` once the child is gone.
+
+        At end of file ``poll()`` answers True for ever and ``recv()`` raises, so both mean gone; so does an exited
+        child whose pipe stays empty (a process it started may hold the pipe open)."""
+        if not self.conn.poll(timeout):
+            return None if self.proc.is_alive() or self.conn.poll(0) else _GONE
+        try:
+            return self.conn.recv()
+        except (EOFError, OSError):
+            return _GONE
+
+    def ask_to_stop(self) -> None:
+        try:
+            self.conn.send("stop")
+        except (BrokenPipeError, OSError):  # gone already: the next receive() says so
+            pass
+
+    def exitcode(self) -> int | None:
+        """The exit code of a child whose pipe ended (killed if it lingers on without its pipe)."""
+        self.proc.join(timeout=STOP_GRACE_SECONDS)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join()
+        return self.proc.exitcode
+
+    def address_space(self) -> int | None:
+        """The child's virtual memory size in bytes (what ``RLIMIT_AS`` limits); None if it cannot be read."""
+        try:
+            with open(f"/proc/{self.proc.pid}/status", "rb") as status:
+                for line in status:
+                    if line.startswith(b"VmSize:"):
+                        return int(line.split()[1]) * 1024
+        except (OSError, ValueError, IndexError):
+            pass
+        return None
+
     def discard(self) -> None:
         if self.proc.is_alive():
             self.proc.kill()
@@ -174,56 +220,128 @@ class _SolveProcess:
         self.conn.close()
 
 
-_spare: _SolveProcess | None = None
+@dataclass
+class _Watch:
+    """What the worker knows about the job a child is solving while it waits for the child's answer."""
+
+    child: _SolveProcess
+    memory_limit: int | None
+    stop_sent_at: float | None = None
+    grace: float = STOP_GRACE_SECONDS
+    sampled_at: float = 0.0
+    address_space: int | None = None
+
+    def sample(self, now: float) -> None:
+        if self.memory_limit and now - self.sampled_at >= TICK_SECONDS:
+            self.sampled_at = now
+            self.address_space = self.child.address_space() or self.address_space
+
+    def death(self) -> Exception:
+        """The exception for a child that is gone before it answered."""
+        code = self.child.exitcode()
+        if self.stop_sent_at is not None:
+            return Killed()
+        if died_of_memory(code, self.address_space, self.memory_limit):
+            in_use = f"{self.address_space / 2**20:.0f} MiB"
+            return MemoryLimitExceeded(f"{describe_exit(code, guess=False)} with {in_use} of address space in use")
+        return Crashed(code)
 
 
-def _start_child() -> _SolveProcess:
-    """A new child that imports the solver and waits for jobs."""
-    ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
-    ours, theirs = ctx.Pipe()
-    proc = ctx.Process(target=_child, args=(theirs, os.getpid()), daemon=True, name="mrs-solve")
-    proc.start()
-    theirs.close()
-    return _SolveProcess(proc, ours)
+class SolveProcesses:
+    """A worker's solve processes: one warm child at a time, reused for jobs that ended normally, else replaced.
 
+    ``start()`` it when the worker starts (the first job then does not wait for the solver's imports) and
+    ``stop()`` it when the worker stops; :meth:`solve` runs one job in the warm child.
+    """
 
-def _take_spare() -> _SolveProcess:
-    """The idle child (warm), or a new one."""
-    global _spare
-    taken, _spare = _spare, None
-    if taken is not None and taken.proc.is_alive():
-        return taken
-    if taken is not None:
-        taken.discard()
-    return _start_child()
+    def __init__(self, jobs_per_child: int = JOBS_PER_CHILD) -> None:
+        self.jobs_per_child = jobs_per_child
+        self._spare: _SolveProcess | None = None
 
+    def start(self) -> None:
+        """Start the warm child now, if there is none."""
+        if self._spare is None:
+            self._spare = _SolveProcess.start()
 
-def _give_back(child: _SolveProcess, healthy: bool) -> None:
-    """Keep a child that ended its job normally for the next one; replace any other at once."""
-    global _spare
-    child.served += 1
-    if healthy and child.proc.is_alive() and child.served < JOBS_PER_CHILD:
-        _spare = child
-        return
-    child.discard()
-    _spare = _start_child()
+    def stop(self) -> None:
+        """Stop the warm child: its ``recv()`` ends and it returns; killed if it has not within 2 s."""
+        child, self._spare = self._spare, None
+        if child is not None:
+            child.conn.close()
+            child.proc.join(timeout=2.0)
+            child.discard()
 
+    def solve(self, problem: Any, method: str, options: dict[str, Any],
+              on_iteration: Callable[[api.IterationInfo], Any], check: Callable[[], bool],
+              memory_limit: int | None = None) -> api.Result:
+        """Solve in a child; ``check`` is asked every tick whether to stop (then: stop message, kill after a grace).
 
-def warm_up() -> None:
-    """Start the idle child now, so the worker's first job does not wait for its imports."""
-    global _spare
-    if _spare is None:
-        _spare = _start_child()
+        Raises :class:`Killed`, :class:`Crashed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or
+        ``api.ProblemError``.
+        """
+        child = self._send((problem, method, options, memory_limit))
+        log.info("job sent to solve process %d", child.proc.pid)
+        healthy = False
+        try:
+            result = self._wait(_Watch(child, memory_limit), on_iteration, check)
+            healthy = True
+            return result
+        except api.ProblemError:
+            healthy = True
+            raise
+        finally:
+            self._give_back(child, healthy)
 
+    def _send(self, job: tuple) -> _SolveProcess:
+        """The warm child (or a new one) with ``job`` sent to it."""
+        child, self._spare = self._spare, None
+        if child is not None and child.proc.is_alive():
+            try:
+                child.conn.send(job)
+                return child
+            except (BrokenPipeError, OSError):  # it died while idle
+                pass
+        if child is not None:
+            child.discard()
+        child = _SolveProcess.start()
+        child.conn.send(job)
+        return child
 
-def stop_spare() -> None:
-    """Stop the idle child (the worker calls this when it stops)."""
-    global _spare
-    if _spare is not None:
-        child, _spare = _spare, None
-        child.conn.close()  # the child's recv() ends and it returns
-        child.proc.join(timeout=2.0)
+    @staticmethod
+    def _wait(watch: _Watch, on_iteration: Callable[[api.IterationInfo], Any],
+              check: Callable[[], bool]) -> api.Result:
+        """Pass on the child's iterations until it answers, stop it when ``check`` says so, notice its death."""
+        child = watch.child
+        while True:
+            message = child.receive(TICK_SECONDS)
+            if message is _GONE:
+                raise watch.death()
+            if message is not None:
+                kind, *payload = message
+                if kind == "iteration":
+                    on_iteration(api.IterationInfo(**payload[0]))
+                elif kind == "stopping":
+                    watch.grace = STOPPING_GRACE_SECONDS
+                else:
+                    return _outcome(kind, payload)
+            now = time.monotonic()
+            watch.sample(now)
+            if watch.stop_sent_at is None:
+                if check():
+                    watch.stop_sent_at = now
+                    child.ask_to_stop()
+            elif now - watch.stop_sent_at >= watch.grace:
+                child.discard()
+                raise Killed()
+
+    def _give_back(self, child: _SolveProcess, healthy: bool) -> None:
+        """Keep a child that ended its job normally for the next one; replace any other at once."""
+        child.served += 1
+        if healthy and child.proc.is_alive() and child.served < self.jobs_per_child:
+            self._spare = child
+            return
         child.discard()
+        self._spare = _SolveProcess.start()
 
 
 def _outcome(kind: str, payload: list[Any]) -> api.Result:
@@ -234,9 +352,3 @@ def _outcome(kind: str, payload: list[Any]) -> api.Result:
     if kind == "memory":
         raise MemoryLimitExceeded(payload[0])
     raise ChildError(f"{payload[0]}: {payload[1]}")
-
-
-def _signal_name(code: int | None) -> str:
-    if code is not None and code < 0:
-        return f"signal {signal.Signals(-code).name}"
-    return f"exit code {code}"

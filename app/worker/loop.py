@@ -1,20 +1,20 @@
 """The worker: claim the oldest queued job, solve it with heartbeats, record the outcome; repeat.
 
-One job at a time per process. A background thread renews the lease (and the worker's own
-row for /health) every ``heartbeat_seconds`` so a long IPOPT iteration cannot expire it. The
-IPOPT iteration callback writes progress and reads the cancel flag at most every
-``progress_seconds``, and stops the solve on cancel, time limit, lost lease or shutdown.
+One job at a time per process, solved in a child process of the worker's :class:`SolveProcesses` pool
+(``child.py``). A background thread renews the lease (and the worker's own row for /health) every
+``heartbeat_seconds`` so a long IPOPT iteration cannot expire it. The IPOPT iteration callback writes progress
+and reads the cancel flag at most every ``progress_seconds``, and stops the solve on cancel, time limit, lost
+lease or shutdown. How a solve ends its job is decided in one place, :func:`outcomes.job_end`.
 
 Signals: the first SIGTERM/SIGINT is a warm shutdown (the current job may run on for
 ``shutdown_grace_seconds``, then it is handed back to the queue); a second one is cold
-(the job is handed back at the next iteration). How a solve ends its job is the table
-:data:`OUTCOMES`; a cancel keeps the last iterate as the result, an exception fails the job
-with "solver error: ...".
+(the job is handed back at the next tick). Every ``sweep_seconds`` a worker re-queues jobs whose lease
+expired, and every ``RETENTION_EVERY_SECONDS`` it offers to run the retention delete (one worker per database
+runs it).
 """
 
 from __future__ import annotations
 
-import enum
 import logging
 import os
 import signal
@@ -29,56 +29,20 @@ from typing import Any, Callable
 from solver import api
 
 from .. import jobs
-from . import child
 from ..config import Settings
 from ..store.db import make_engine
 from ..store.models import JobStatus
 from ..store.queue import Claim, Queue
+from . import outcomes
+from .child import ChildError, Crashed, Killed, MemoryLimitExceeded, SolveProcesses
+from .outcomes import Action, JobEnd, Stop
 
 log = logging.getLogger("mrs.worker")
 
 #: A worker offers to run the retention delete this often (the database lets one worker a minute run it).
 RETENTION_EVERY_SECONDS = 60.0
-
-#: How a solve that returned ends its job: the solver's status -> the job's status and ``error``
-#: (``{solver_status}`` is IPOPT's own word, ``{message}`` the solver's one-sentence reason,
-#: ``{limit}`` the job's time limit in seconds).
-OUTCOMES: dict[api.SolveStatus, tuple[JobStatus, str | None]] = {
-    api.SolveStatus.CONVERGED: (JobStatus.succeeded, None),
-    api.SolveStatus.NOT_CONVERGED: (JobStatus.failed, "solver did not converge: {solver_status}"),
-    api.SolveStatus.INFEASIBLE: (JobStatus.failed, "solver did not converge: {solver_status}: {message}"),
-    api.SolveStatus.TIME_LIMIT: (JobStatus.failed, "time limit of {limit:g} s exceeded"),
-    api.SolveStatus.STOPPED: (JobStatus.failed, "solver did not converge: {solver_status}"),
-    api.SolveStatus.ERROR: (JobStatus.failed, "solver error: {message}"),
-}
-
-
-class Stop(enum.Enum):
-    """Why the worker itself stopped a solve from the iteration callback."""
-
-    #: The user asked: the job ends ``cancelled`` with its last iterate.
-    cancel = "cancel"
-    #: The job's time limit passed (enforced here too, as IPOPT checks its own only between iterations).
-    time_limit = "time limit"
-    #: Another worker owns the job now: the result is dropped.
-    lost = "lost"
-    #: This worker is stopping: the job goes back to the queue.
-    shutdown = "shutdown"
-
-
-def outcome(solution: api.Result, stop: Stop | None, limit: float | None) -> tuple[JobStatus, str | None]:
-    """The job's status and error for a returned solve (a lost job or a shutdown never gets here).
-
-    A cancel or time limit that reaches the solver only after it converged does not undo the solution:
-    the job succeeds (the stop message and the last iteration can cross in the pipe)."""
-    if solution.status is api.SolveStatus.CONVERGED:
-        return OUTCOMES[api.SolveStatus.CONVERGED]
-    if stop is Stop.cancel:
-        return JobStatus.cancelled, "cancelled while running"
-    status = api.SolveStatus.TIME_LIMIT if stop is Stop.time_limit else solution.status
-    job_status, error = OUTCOMES[status]
-    return job_status, None if error is None else error.format(solver_status=solution.solver_status,
-                                                          message=solution.message, limit=limit)
+#: What a solve raises in the normal course of things (anything else is logged with its traceback).
+_EXPECTED = (Killed, Crashed, MemoryLimitExceeded, ChildError, api.ProblemError, outcomes.ImportFailed)
 
 
 def new_worker_id() -> str:
@@ -102,6 +66,8 @@ class _Running:
     stop: Stop | None = None
     last_write: float = 0.0
     last_progress: dict[str, Any] | None = None
+    #: the problem solved (an import job's once imported), for the trust report
+    problem: dict[str, Any] | None = None
 
 
 class Worker:
@@ -119,6 +85,7 @@ class Worker:
         self._current: _Running | None = None
         self._last_sweep = 0.0
         self._last_retention = -RETENTION_EVERY_SECONDS
+        self.solves = SolveProcesses()
 
     # --- stopping ----------------------------------------------------------------------------------------
 
@@ -215,60 +182,52 @@ class Worker:
             options["max_wall_time"] = limit
         started = time.monotonic()
         running = _Running(claim=claim, started=started, deadline=None if limit is None else started + limit,
-                           last_write=started)
-        if claim.cancel_requested:
-            self._finish(running, JobStatus.cancelled, None, "cancelled before the solve started")
-            return "cancelled"
+                           last_write=started, problem=claim.problem)
         self._current = running
         try:
-            log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.method)
-            problem = claim.problem
-            if claim.uploads is not None and not problem:
-                problem = self._import(running)
-                if problem is None:
-                    return "failed"
-            memory = self.settings.max_job_memory
-            try:
-                solution: api.Result | None = child.solve(
-                    problem, claim.method, options, on_iteration=self._on_iteration, check=self._check,
-                    memory_limit=int(memory) if memory else None)
-            except child.Killed:
-                solution = None  # stopped by this worker (running.stop says why) before the solver returned
-            except child.MemoryLimitExceeded as exc:
-                self._finish(running, JobStatus.failed, None,
-                             f"memory limit of {memory.human_readable() if memory else 'the machine'} exceeded "
-                             f"(MRS_MAX_JOB_MEMORY): {exc}")
-                return "failed"
-            except child.ChildError as exc:
-                log.error("worker %s: job %s raised: %s", self.id, claim.id, exc)
-                self._finish(running, JobStatus.failed, None, f"solver error: {exc}")
-                return "failed"
-            except api.ProblemError as exc:
-                self._finish(running, JobStatus.failed, None, f"invalid problem: {exc.field}: {exc.reason}")
-                return "failed"
-            except Exception as exc:  # noqa: BLE001 - the job fails, the worker lives on
-                log.error("worker %s: job %s raised\n%s", self.id, claim.id, traceback.format_exc())
-                self._finish(running, JobStatus.failed, None, f"solver error: {type(exc).__name__}: {exc}")
-                return "failed"
-            if running.lost.is_set() or running.stop is Stop.lost:
-                log.warning("worker %s: lost the lease of job %s; dropping its result", self.id, claim.id)
-                return "lost"
-            if running.stop is Stop.shutdown:
-                self._with_retries(f"handing back job {claim.id}", lambda: self.queue.release(claim, self.id), 3)
-                log.info("worker %s: handed job %s back to the queue", self.id, claim.id)
-                return "released"
-            if solution is None:
-                status, error = ((JobStatus.cancelled, "cancelled while running") if running.stop is Stop.cancel
-                                 else (JobStatus.failed, f"time limit of {limit:g} s exceeded"))
-            else:
-                status, error = outcome(solution, running.stop, limit)
-            self._finish(running, status, solution, error, problem)
-            return status.value
+            end = outcomes.CANCELLED_BEFORE_START if claim.cancel_requested else self._solve(running, options, limit)
+            self._record(running, end)
+            return end.label
         finally:
             self._current = None
 
-    def _import(self, running: _Running) -> dict[str, Any] | None:
-        """An import job's problem from its uploads, stored on the job; None after failing the job."""
+    def _solve(self, running: _Running, options: dict[str, Any], limit: float | None) -> JobEnd:
+        """Import the problem if the job is an import, solve it in a solve process, and decide how the job ends."""
+        claim = running.claim
+        log.info("worker %s: job %s attempt %d (%s)", self.id, claim.id, claim.attempt, claim.method)
+        memory = self.settings.max_job_memory
+        try:
+            if claim.uploads is not None and not claim.problem:
+                running.problem = self._import(running)
+            ended: api.Result | Exception = self.solves.solve(
+                running.problem, claim.method, options, on_iteration=self._on_iteration, check=self._check,
+                memory_limit=int(memory) if memory else None)
+        except Exception as exc:  # noqa: BLE001 - every end is the job's, the worker lives on
+            if isinstance(exc, ChildError):
+                log.error("worker %s: job %s raised: %s", self.id, claim.id, exc)
+            elif not isinstance(exc, _EXPECTED):
+                log.error("worker %s: job %s raised\n%s", self.id, claim.id, traceback.format_exc())
+            ended = exc
+        stop = Stop.lost if running.lost.is_set() else running.stop
+        return outcomes.job_end(ended, stop, limit, memory.human_readable() if memory else "the machine")
+
+    def _record(self, running: _Running, end: JobEnd) -> None:
+        """Write the job's end to the queue (each write guarded by this worker's claim)."""
+        claim = running.claim
+        if end.action is Action.drop:
+            log.warning("worker %s: lost the lease of job %s; dropping its result", self.id, claim.id)
+        elif end.action is Action.release:
+            self._with_retries(f"handing back job {claim.id}", lambda: self.queue.release(claim, self.id), 3)
+            log.info("worker %s: handed job %s back to the queue", self.id, claim.id)
+        elif end.action is Action.crash:
+            log.error("worker %s: job %s: %s", self.id, claim.id, end.error)
+            self._with_retries(f"recording job {claim.id}'s crash",
+                               lambda: self.queue.crashed(claim, self.id, end.error or "") is not None)
+        else:
+            self._finish(running, end.status, end.result, end.error)
+
+    def _import(self, running: _Running) -> dict[str, Any]:
+        """An import job's problem from its uploads, stored on the job; raises ``ImportFailed``."""
         from .importing import import_uploads
 
         claim = running.claim
@@ -276,12 +235,10 @@ class Worker:
             problem = import_uploads(claim.uploads or {})
             data, _settings = api.validate(problem, claim.method, claim.options)
         except api.ProblemError as exc:
-            self._finish(running, JobStatus.failed, None, f"import failed: {exc.field}: {exc.reason}")
-            return None
+            raise outcomes.ImportFailed(f"{exc.field}: {exc.reason}") from exc
         except Exception as exc:  # noqa: BLE001 - OpenSim missing on this worker, the import process died, ...
             log.error("worker %s: job %s import raised\n%s", self.id, claim.id, traceback.format_exc())
-            self._finish(running, JobStatus.failed, None, f"import failed: {type(exc).__name__}: {exc}")
-            return None
+            raise outcomes.ImportFailed(f"{type(exc).__name__}: {exc}") from exc
         self._with_retries(f"storing job {claim.id}'s imported problem",
                            lambda: self.queue.set_problem(claim, self.id, problem, jobs.problem_summary(data)))
         return problem
@@ -300,12 +257,11 @@ class Worker:
                 time.sleep(2.0 ** attempt)
         return False
 
-    def _finish(self, running: _Running, status: JobStatus, solution: api.Result | None, error: str | None,
-                problem: dict | None = None) -> None:
+    def _finish(self, running: _Running, status: JobStatus, solution: api.Result | None, error: str | None) -> None:
         claim = running.claim
         result = None if solution is None else solution.to_dict()  # the JSON form, at the storage edge
-        if result is not None and problem:
-            result["report"] = self._report(result, problem, solution.static_reference)
+        if result is not None and running.problem:
+            result["report"] = self._report(result, running.problem, solution.static_reference)
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):
             log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
@@ -330,22 +286,12 @@ class Worker:
         beat = threading.Thread(target=self._heartbeat_loop, name="mrs-heartbeat", daemon=True)
         beat.start()
         handled = 0
-        child.warm_up()
+        self.solves.start()
         log.info("worker %s: started on %s", self.id, self.engine.dialect.name)
         try:
             while not self._stop.is_set() and (max_jobs is None or handled < max_jobs):
-                now = time.monotonic()
                 try:
-                    if now - self._last_sweep >= self.settings.sweep_seconds:
-                        self._last_sweep = now
-                        swept = self.queue.requeue_expired()
-                        if any(swept.values()):
-                            log.warning("worker %s: expired leases: %s", self.id, swept)
-                    retention_due = now - self._last_retention >= RETENTION_EVERY_SECONDS
-                    if self.settings.retention_days is not None and retention_due:
-                        self._last_retention = now
-                        if deleted := self.queue.retention(self.settings.retention_days, RETENTION_EVERY_SECONDS):
-                            log.info("worker %s: deleted %d jobs past retention", self.id, deleted)
+                    self._sweep()
                     claim = (self.queue.claim_next(self.id, self.settings.lease_seconds)
                              if self.queue.has_queued() else None)
                 except Exception:  # noqa: BLE001 - database unavailable: wait and retry
@@ -366,6 +312,20 @@ class Worker:
             except Exception:  # noqa: BLE001
                 pass
             self.engine.dispose()
-            child.stop_spare()
+            self.solves.stop()
             log.info("worker %s: stopped after %d jobs", self.id, handled)
         return handled
+
+    def _sweep(self) -> None:
+        """Re-queue expired leases every ``sweep_seconds``; offer to run the retention delete once a minute."""
+        now = time.monotonic()
+        if now - self._last_sweep < self.settings.sweep_seconds:
+            return
+        self._last_sweep = now
+        swept = self.queue.requeue_expired()
+        if any(swept.values()):
+            log.warning("worker %s: expired leases: %s", self.id, swept)
+        if self.settings.retention_days is not None and now - self._last_retention >= RETENTION_EVERY_SECONDS:
+            self._last_retention = now
+            if deleted := self.queue.retention(self.settings.retention_days, RETENTION_EVERY_SECONDS):
+                log.info("worker %s: deleted %d jobs past retention", self.id, deleted)
