@@ -6,8 +6,9 @@ interpreter about 0.5 s, so the worker's :class:`SolveProcesses` keeps one warm 
 job normally (a result, or a problem error) serves the worker's next jobs too, up to ``JOBS_PER_CHILD``; one that
 was killed, died, ran out of memory or raised is replaced at once, so that a warm one waits for the next job.
 The worker asks a child to stop by a message (the next iteration callback returns True, so a
-cancel keeps the last iterate) and kills it when it has not returned within ``STOP_GRACE_SECONDS``
-(problem set-up, a long factorization, native code that hangs).
+cancel keeps the last iterate) and kills it when it has not answered within ``STOP_GRACE_SECONDS``
+(problem set-up, native code that hangs), or ``ITERATING_GRACE_SECONDS`` once it has reported an
+iteration (it answers at its next one, which a loaded machine can delay beyond a second).
 A child that dies on its own (the out-of-memory killer's SIGKILL, a segfault in MUMPS, ``os._exit`` in a native
 library) is noticed within a tick, by the end of file on its pipe or by its exit, and raises :class:`Crashed`.
 ``RLIMIT_AS`` bounds the child's memory; an allocation that fails in Python or C++ reports itself, and a death by
@@ -34,6 +35,8 @@ from solver import api
 
 #: After asking the child to stop, wait this long for it to answer before killing it.
 STOP_GRACE_SECONDS = 1.0
+#: The same, once the child has reported an IPOPT iteration: it answers at its next iteration callback.
+ITERATING_GRACE_SECONDS = 3.0
 #: A child that answered (IPOPT stopped at an iteration) gets this long to send its last iterate.
 STOPPING_GRACE_SECONDS = 10.0
 #: A child serves at most this many jobs, then a fresh one takes over (bounds what a job can leave behind).
@@ -227,9 +230,17 @@ class _Watch:
     child: _SolveProcess
     memory_limit: int | None
     stop_sent_at: float | None = None
-    grace: float = STOP_GRACE_SECONDS
+    iterating: bool = False
+    stopping: bool = False
     sampled_at: float = 0.0
     address_space: int | None = None
+
+    @property
+    def grace(self) -> float:
+        """How long after the stop message the child may take to answer and then to return."""
+        if self.stopping:
+            return STOPPING_GRACE_SECONDS
+        return ITERATING_GRACE_SECONDS if self.iterating else STOP_GRACE_SECONDS
 
     def sample(self, now: float) -> None:
         if self.memory_limit and now - self.sampled_at >= TICK_SECONDS:
@@ -319,9 +330,10 @@ class SolveProcesses:
             if message is not None:
                 kind, *payload = message
                 if kind == "iteration":
+                    watch.iterating = True
                     on_iteration(api.IterationInfo(**payload[0]))
                 elif kind == "stopping":
-                    watch.grace = STOPPING_GRACE_SECONDS
+                    watch.stopping = True
                 else:
                     return _outcome(kind, payload)
             now = time.monotonic()
@@ -331,6 +343,7 @@ class SolveProcesses:
                     watch.stop_sent_at = now
                     child.ask_to_stop()
             elif now - watch.stop_sent_at >= watch.grace:
+                log.info("solve process %d did not stop within %g s of being asked; killed", child.proc.pid, watch.grace)
                 child.discard()
                 raise Killed()
 
