@@ -343,7 +343,8 @@ class SolveProcesses:
                     watch.stop_sent_at = now
                     child.ask_to_stop()
             elif now - watch.stop_sent_at >= watch.grace:
-                log.info("solve process %d did not stop within %g s of being asked; killed", child.proc.pid, watch.grace)
+                log.info("solve process %d did not stop within %g s of being asked; killed", child.proc.pid,
+                         watch.grace)
                 child.discard()
                 raise Killed()
 
