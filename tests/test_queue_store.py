@@ -8,14 +8,17 @@ from datetime import timedelta
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from sqlalchemy import LargeBinary, insert, select, text, type_coerce, update
+from sqlalchemy import LargeBinary, event, insert, select, text, type_coerce, update
 from sqlalchemy.exc import IntegrityError
 
+from app.store import models as models_module
+from app.store import queue as queue_module
 from app.store.jsontype import CompressedJSON, encode
 from app.store.db import make_engine
-from app.store.models import Base, Job, JobStatus, one_of, utcnow
+from app.store.models import Base, Job, JobStatus, Maintenance, one_of, utcnow
 from app.store.migrate import current_revision, upgrade
 from app.store.queue import Queue
+from harness import wait_for
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
@@ -223,6 +226,92 @@ def test_expired_lease_of_a_job_being_cancelled_ends_cancelled(queue: Queue) -> 
     queue.cancel(job_id)
     assert queue.requeue_expired(now=utcnow() + timedelta(seconds=1))["cancelled"] == [job_id]
     assert queue.get(job_id)["status"] == "cancelled"
+
+
+def test_a_crash_costs_an_attempt_requeues_the_job_while_attempts_remain_then_fails_it(queue: Queue) -> None:
+    job_id = _enqueue(queue, max_attempts=2)[0]
+    first = queue.claim_next("w1", 30)
+    assert queue.crashed(first, "intruder", "the solve process exited with code 3") is None
+    assert queue.crashed(first, "w1", "the solve process exited with code 3") is JobStatus.queued
+    row = queue.get(job_id)
+    assert row["status"] == "queued" and row["attempts"] == 1 and row["worker_id"] is None
+    assert row["error"] == "the solve process exited with code 3; the job crashed on attempt 1 of 2 and was re-queued"
+    assert row["finished_at"] is None and row["lease_expires_at"] is None
+    assert queue.crashed(first, "w1", "again") is None  # not this worker's any more
+    second = queue.claim_next("w2", 30)
+    assert second.attempt == 2 and queue.touch(second, "w2", 30, progress={"iteration": 4}) is False
+    assert queue.crashed(second, "w2", "the solve process exited with code 3") is JobStatus.failed
+    row = queue.get(job_id)
+    assert row["status"] == "failed" and row["attempts"] == 2 and row["worker_id"] == "w2"
+    assert row["error"] == "the solve process exited with code 3; the job crashed on its last attempt (2 of 2)"
+    assert row["finished_at"] is not None and row["progress"] == {"iteration": 4}  # where it crashed
+
+
+def test_a_crash_of_a_job_being_cancelled_ends_it_cancelled(queue: Queue) -> None:
+    job_id = _enqueue(queue)[0]
+    claim = queue.claim_next("w1", 30)
+    queue.cancel(job_id)
+    assert queue.crashed(claim, "w1", "the solve process exited with code 3") is JobStatus.cancelled
+    row = queue.get(job_id)
+    assert row["status"] == "cancelled" and row["error"] == "cancelled (the solve process exited with code 3)"
+
+
+def _db_time(queue: Queue):
+    with queue.engine.connect() as conn:
+        return conn.execute(select(queue.db_now())).scalar_one()
+
+
+@pytest.mark.parametrize("skew", [timedelta(hours=1), -timedelta(hours=1)], ids=["ahead", "behind"])
+def test_leases_heartbeats_and_the_sweep_go_by_the_database_clock_not_the_workers(
+        queue: Queue, monkeypatch: pytest.MonkeyPatch, skew: timedelta) -> None:
+    """A worker whose clock is an hour off neither expires a live lease nor keeps a dead one alive."""
+    for module in (queue_module, models_module):
+        monkeypatch.setattr(module, "utcnow", lambda: utcnow() + skew)
+    live, dead = _enqueue(queue, 2)
+    before = _db_time(queue)
+    claim = queue.claim_next("w1", lease_seconds=30)
+    assert queue.touch(claim, "w1", lease_seconds=30) is False
+    after = _db_time(queue)
+    row = queue.get(live)
+    assert before <= row["heartbeat_at"] <= after  # the database's time, not the worker's
+    assert before + timedelta(seconds=30) <= row["lease_expires_at"] <= after + timedelta(seconds=30)
+    queue.claim_next("w2", lease_seconds=0.01)
+    wait_for(lambda: _db_time(queue) > queue.get(dead)["lease_expires_at"], 5, 0.01, "the short lease to expire")
+    assert queue.requeue_expired() == {"cancelled": [], "failed": [], "requeued": [dead]}
+    queue.worker_seen("w1", "host", 1, live)
+    assert [w["id"] for w in queue.recent_workers(10)] == ["w1"]
+
+
+def test_retention_runs_at_most_once_a_minute_per_database(db_url: str) -> None:
+    """Two workers' queues on one database: the first to ask runs the delete, the other skips it."""
+    one, two = Queue(make_engine(db_url)), Queue(make_engine(db_url))
+    old, recent = _enqueue(one, 2)
+    for job_id in (old, recent):
+        one.cancel(job_id)
+    with one.engine.begin() as conn:
+        conn.execute(update(Job).where(Job.id == old).values(finished_at=utcnow() - timedelta(days=31)))
+    assert one.retention(days=30) == 1 and one.get(old) is None and one.get(recent) is not None
+    assert two.retention(days=30) is None and one.retention(days=30) is None  # within the minute
+    with one.engine.begin() as conn:  # a minute later
+        conn.execute(update(Maintenance).values(last_run_at=utcnow() - timedelta(seconds=61)))
+    assert two.retention(days=30) == 0 and one.retention(days=30) is None
+    assert two.retention(days=1e-9, every_seconds=1e9) is None
+    for queue in (one, two):
+        queue.engine.dispose()
+
+
+def test_the_retention_delete_searches_its_index(sqlite_url: str) -> None:
+    queue = Queue(make_engine(sqlite_url))
+    statements: list[tuple[str, tuple]] = []
+    event.listen(queue.engine, "before_cursor_execute",
+                 lambda _c, _cur, statement, parameters, _ctx, _many: statements.append((statement, parameters)))
+    queue.retention(days=30)
+    statement, parameters = statements[-1]
+    assert statement.startswith("DELETE FROM jobs")
+    with queue.engine.connect() as conn:
+        plan = conn.exec_driver_sql("EXPLAIN QUERY PLAN " + statement, parameters).all()
+    assert "INDEX ix_jobs_status_finished_at (status=? AND finished_at<?)" in " ".join(r[-1] for r in plan)
+    queue.engine.dispose()
 
 
 def test_delete_removes_only_finished_jobs(queue: Queue) -> None:
