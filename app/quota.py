@@ -5,7 +5,6 @@ from __future__ import annotations
 from .config import Settings
 from .store.queue import Queue
 
-
 #: Seconds a client over its active-job quota is asked to wait (``Retry-After``): about what a small job takes,
 #: so a client retrying then finds a slot as soon as its jobs finish, without polling every few milliseconds.
 ACTIVE_RETRY_SECONDS = 30

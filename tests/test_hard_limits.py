@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from app import jobs
+from app import submission
 from app.config import Settings
 from app.store.db import make_engine
 from app.store.models import FINISHED
@@ -48,7 +48,7 @@ def worker(sqlite_url: str, tmp_path: Path):
 
 
 def _submit(queue: Queue, problem: dict, method: str, options: dict) -> str:
-    return jobs.submit(queue, Settings(), problem, method, options)["id"]
+    return submission.submit(queue, Settings(), problem, method, options)["id"]
 
 
 def _finished(queue: Queue, job_id: str):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import jobs
+from app import submission
 from app.config import Settings
 from app.store.db import make_engine
 from app.store.models import FINISHED, JobStatus
@@ -53,7 +53,7 @@ def workers(db_url: str, tmp_path: Path):
 def _enqueue(queue: Queue, problem: dict, method: str = "static", options: dict | None = None,
              max_attempts: int | None = None) -> str:
     """Submitted as the API submits (validated, summarized, queued)."""
-    return jobs.submit(queue, Settings(), problem, method, options, max_attempts)["id"]
+    return submission.submit(queue, Settings(), problem, method, options, max_attempts)["id"]
 
 
 def _finished(queue: Queue, job_id: str):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from app import jobs
+from app import submission
 from app.config import Settings
 from app.store.db import make_engine
 from app.store.models import FINISHED
@@ -61,7 +61,7 @@ def worker(db_url: str, tmp_path: Path):
 
 
 def _enqueue(queue: Queue, job: dict, max_attempts: int | None = None) -> str:
-    return jobs.submit(queue, Settings(), job["problem"], job["method"], job["options"], max_attempts)["id"]
+    return submission.submit(queue, Settings(), job["problem"], job["method"], job["options"], max_attempts)["id"]
 
 
 def _finished(queue: Queue, job_id: str):

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from app import hygiene
+from app import request_checks
 from solver import api
 
 PROBLEM = api.example(n_frames=8, muscles=2)
@@ -47,8 +47,8 @@ def _solves(data: api.GaitData, checked: api.MethodSettings) -> None:
 
 def _check(problem: Any, method: str = "static", options: Any = None) -> None:
     try:
-        hygiene.check_problem(problem)
-        hygiene.check_value(options or {}, "options")
+        request_checks.check_problem(problem)
+        request_checks.check_value(options or {}, "options")
         data, checked = api.validate(problem, method, options or {})
     except api.ProblemError as exc:
         _refusal_names_a_field(exc, problem, {"options"})

@@ -63,8 +63,8 @@ def open_access_refusal(settings: Settings, allow_open: bool | None) -> str | No
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from ..http.protocol import limited_protocol
     from ..http.main import create_app
+    from ..http.protocol import limited_protocol
     from ..store.migrate import upgrade
     from ..worker.processes import WorkerPool
 

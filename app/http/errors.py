@@ -13,13 +13,13 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from starlette.exceptions import HTTPException as StarletteHTTPException
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from solver import api
 
-from ..hygiene import shorten
 from ..quota import QuotaExceeded
+from ..request_checks import shorten
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 

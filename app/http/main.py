@@ -19,7 +19,7 @@ from . import docs, errors
 from .bodylimit import BodySizeLimit
 from .headerlimit import HeaderLimit
 from .pages import routes as pages
-from .routes import jobs, opensim, report, service
+from .routes import jobs, opensim, service
 
 API_THREADS = 8
 STATIC_DIR = Path(__file__).parent / "static"
@@ -59,7 +59,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     docs.install(app)
     app.include_router(jobs.router)
     app.include_router(opensim.router)
-    app.include_router(report.router)
     app.include_router(service.router)
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

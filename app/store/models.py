@@ -5,7 +5,7 @@ from __future__ import annotations
 import enum
 from datetime import datetime, timezone
 
-from sqlalchemy import BigInteger, Boolean, CheckConstraint, DateTime, Index, Integer, JSON, MetaData, String, Text
+from sqlalchemy import JSON, BigInteger, Boolean, CheckConstraint, DateTime, Index, Integer, MetaData, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column
 
 from .jsontype import CompressedJSON

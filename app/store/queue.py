@@ -21,8 +21,25 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
-from sqlalchemy import (ColumnElement, DateTime, Engine, String, and_, case, cast, delete, false, func, insert, literal,
-                        null, or_, select, type_coerce, update)
+from sqlalchemy import (
+    ColumnElement,
+    DateTime,
+    Engine,
+    String,
+    and_,
+    case,
+    cast,
+    delete,
+    false,
+    func,
+    insert,
+    literal,
+    null,
+    or_,
+    select,
+    type_coerce,
+    update,
+)
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
 from .models import FINISHED, UNFINISHED, Job, JobStatus, Maintenance, Worker, utcnow

@@ -28,7 +28,7 @@ from typing import Any, Callable
 
 from solver import api
 
-from .. import jobs
+from .. import submission
 from ..config import Settings
 from ..store.db import make_engine
 from ..store.models import JobStatus
@@ -177,7 +177,7 @@ class Worker:
     def run_job(self, claim: Claim) -> str:
         """Solve one claimed job and record its outcome; returns what happened (for logs and tests)."""
         options = dict(claim.options)
-        limit = jobs.time_limit(options, self.settings.max_time_limit)
+        limit = submission.time_limit(options, self.settings.max_time_limit)
         if limit is not None:
             options["max_wall_time"] = limit
         started = time.monotonic()
@@ -240,7 +240,7 @@ class Worker:
             log.error("worker %s: job %s import raised\n%s", self.id, claim.id, traceback.format_exc())
             raise outcomes.ImportFailed(f"{type(exc).__name__}: {exc}") from exc
         self._with_retries(f"storing job {claim.id}'s imported problem",
-                           lambda: self.queue.set_problem(claim, self.id, problem, jobs.problem_summary(data)))
+                           lambda: self.queue.set_problem(claim, self.id, problem, submission.problem_summary(data)))
         return problem
 
     def _with_retries(self, what: str, action: Callable[[], bool], attempts: int = 6) -> bool:

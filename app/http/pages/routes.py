@@ -15,11 +15,11 @@ from fastapi.templating import Jinja2Templates
 
 from solver import api
 
-from ...reports import cached_verdict, job_report, problem_data
-from ..auth import COOKIE_NAME, CallerDep
+from ...report_cache import cached_verdict, job_report, problem_data
 from ...store.models import UNFINISHED, JobStatus
+from ..auth import COOKIE_NAME, CallerDep
 from ..deps import QueueDep
-from ..export import sto_tables
+from ..result_formats import sto_tables
 from .plotdata import plot_data
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).parent / "templates")

@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 
-from ... import jobs
+from ... import submission
+from ...report_cache import job_report
 from ...store.models import UNFINISHED, JobStatus
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
-from ..export import CSV_TABLES, STO_TABLES
-from ..views import result_view
-from ..schemas import (JOB_CREATE_EXAMPLES, QUOTA_RESPONSE, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList,
-                       JobOut)
+from ..result_formats import CSV_TABLES, STO_TABLES
+from ..result_views import result_view
+from ..schemas import JOB_CREATE_EXAMPLES, QUOTA_RESPONSE, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 
@@ -47,7 +47,7 @@ def _not_found(job_id: str) -> HTTPException:
              responses={**_422, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE}, summary="Submit a solve")
 def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
-    row = jobs.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts, owner=caller.key_id)
+    row = submission.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts, owner=caller.key_id)
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
 
@@ -103,3 +103,15 @@ def delete_job(job_id: str, queue: QueueDep, caller: CallerDep) -> Response:
     if outcome == "unfinished":
         raise HTTPException(status_code=409, detail=f"job {job_id} is not finished; cancel it first")
     return Response(status_code=204)
+
+
+@router.get("/{job_id}/report", responses={**_404, 409: {"model": ErrorResponse, "description": "queued or running"}},
+            summary="Trust report of a finished job")
+def get_report(job_id: str, queue: QueueDep, caller: CallerDep) -> dict[str, Any]:
+    """Checks of the result (convergence, torque balance, reserves, saturation, fibers, ...) and the worst verdict."""
+    row, report = job_report(queue, job_id, caller.scope)
+    if row is None:
+        raise _not_found(job_id)
+    if report is None:
+        raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}; no report yet")
+    return report

@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 
 from solver import api
 
-from ... import hygiene, jobs
+from ... import request_checks, submission
 from ...store.models import UNFINISHED
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
@@ -28,7 +28,7 @@ Names = Annotated[str | None, Form(description="comma-separated names")]
 
 def _text(role: str, upload: UploadFile) -> tuple[str, str]:
     """An uploaded file's name and text; refused (ProblemError on the role) when it is not UTF-8 text."""
-    hygiene.check_text(upload.filename or role, role, name=True)
+    request_checks.check_text(upload.filename or role, role, name=True)
     try:
         return upload.filename or role, upload.file.read().decode("utf-8")
     except UnicodeDecodeError:
@@ -78,12 +78,12 @@ def create_import_job(
     try:
         for field, text in (("name", name), ("dofs", dofs), ("muscles", muscles), ("emg_map", emg_map)):
             if text is not None:
-                hygiene.check_text(text, field, name=field == "name")
+                request_checks.check_text(text, field, name=field == "name")
         files = {role: _text(role, upload) for role, upload in
                  (("model", model), ("ik", ik), ("id", id), ("emg", emg)) if upload is not None}
         choices = {"side": side, "dofs": _names(dofs), "start": start, "end": end, "muscles": _names(muscles),
                    "emg_map": _names(emg_map), "name": name}
-        row = jobs.submit_import(queue, settings, files, choices, method, _options(options), max_attempts,
+        row = submission.submit_import(queue, settings, files, choices, method, _options(options), max_attempts,
                                  owner=caller.key_id)
     except api.ProblemError as exc:
         return field_error(exc.field, exc.reason, "problem_error")

@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 from solver import api
 
-from . import hygiene, quota
+from . import quota, request_checks
 from .config import Settings
 from .store.queue import Queue
 
@@ -58,8 +58,8 @@ def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: st
     """Validate a solve request and queue it for ``owner`` (an API key id) with its normalized settings; returns
     the job row. Raises ``api.ProblemError`` before queueing."""
     options = dict(options or {})
-    hygiene.check_problem(problem)
-    hygiene.check_value(options, "options")
+    request_checks.check_problem(problem)
+    request_checks.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
     data, checked = api.validate(problem, method, options)
     check_size(data, checked, settings.max_job_variables)
@@ -78,7 +78,7 @@ def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[st
     imports, then solves. The method and options are checked now; the problem is ``{}`` until imported.
     """
     options = dict(options or {})
-    hygiene.check_value(options, "options")
+    request_checks.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
     checked = api.settings_for(method, options)
     if choices.get("emg_map") and not files.get("emg"):

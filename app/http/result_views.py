@@ -10,9 +10,9 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 
 from solver import api
 
-from ..reports import problem_data
+from ..report_cache import problem_data
 from ..store.queue import Queue
-from .export import CSV_TABLES, STO_TABLES, result_csv, result_sto
+from .result_formats import CSV_TABLES, STO_TABLES, result_csv, result_sto
 
 
 def _attachment(name: str) -> dict[str, str]:
