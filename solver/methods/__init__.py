@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
-from ..model.plausibility import check_plausibility
+from ..model.plausibility import checked
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings, MethodSettings, PlanarLegSettings, StaticSettings, settings_for
 from ..numerics.progress import ProgressCallback
@@ -23,13 +23,6 @@ def preload() -> None:
     from ..io import resample  # noqa: F401
     from ..numerics import groups  # noqa: F401
     from . import dynamic, planar_leg, static  # noqa: F401
-
-
-def checked(data: GaitData) -> GaitData:
-    """The data with its plausibility checked (ProblemError for impossible values) and its warnings attached."""
-    if data.warnings is not None:
-        return data
-    return dataclasses.replace(data, warnings=tuple(check_plausibility(data)))
 
 
 def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None

@@ -9,6 +9,7 @@ lengths, the tendon slack lengths or the units are wrong.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,6 +155,13 @@ def _describe(data: GaitData, key: str, index: tuple[int, ...]) -> str:
     if key == "moment_arms":
         return f"of muscle {data.muscle_names[index[2]]} about {data.dofs[index[1]]} {text}"
     return f"for {data.dofs[index[1]]} {text}"
+
+
+def checked(data: GaitData) -> GaitData:
+    """The data with its plausibility checked (ProblemError for impossible values) and its warnings attached."""
+    if data.warnings is not None:
+        return data
+    return dataclasses.replace(data, warnings=tuple(check_plausibility(data)))
 
 
 def check_plausibility(data: GaitData) -> list[str]:

@@ -138,11 +138,11 @@ class HermiteSimpson(Transcription):
         return w
 
 
-def defect_rows(transcription: Transcription, x: Any, xdot: Any, n_start_states: int) -> Any:
-    """vec(defects) and, where the scheme has one, vec(start condition) on the first ``n_start_states``
-    states (SX or MX), in the order of the NLP's constraint vector."""
+def defect_rows(transcription: Transcription, x: Any, xdot: Any, start_states: list[int]) -> Any:
+    """vec(defects) and, where the scheme has one, vec(start condition) on the states ``start_states``
+    (SX or MX), in the order of the NLP's constraint vector."""
     rows = [ca.vec(transcription.defects(x, xdot))]
-    start = transcription.start_condition(x[:n_start_states, :], xdot[:n_start_states, :])
+    start = transcription.start_condition(x[start_states, :], xdot[start_states, :]) if start_states else None
     if start is not None:
         rows.append(ca.vec(start))
     return ca.vertcat(*rows)

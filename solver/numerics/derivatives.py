@@ -34,7 +34,7 @@ class Segment:
     data: np.ndarray
     transcription: Transcription
     n_rows: int
-    n_start_states: int
+    start_states: tuple[int, ...]
     weights: np.ndarray
 
     @property
@@ -67,7 +67,7 @@ def _to_dm(matrix: sparse.spmatrix) -> ca.DM:
 
 
 def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_states: int,
-                  n_start_states: int) -> tuple[ca.DM, ca.DM]:
+                  start_states: tuple[int, ...]) -> tuple[ca.DM, ca.DM]:
     """A, B with vec(defects) ; vec(start condition) = A vec(z) + B vec(rates) (constant matrices).
 
     Every state row has the same defects, so A and B are Kronecker products of one state's
@@ -77,15 +77,14 @@ def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_st
     rate = ca.SX.sym("r", 1, n_points)
     pick_states = sparse.eye(n_states, n_rows)
     parts_a, parts_b = [], []
-    for rows, n_selected in ((transcription.defects(x, rate), n_states),
-                             (transcription.start_condition(x, rate), n_start_states)):
+    start = transcription.start_condition(x, rate) if start_states else None
+    for rows, selected in ((transcription.defects(x, rate), list(range(n_states))), (start, list(start_states))):
         if rows is None:
             continue
         one_a = ca.evalf(ca.jacobian(ca.vec(rows), x)).tocsc()
         one_b = ca.evalf(ca.jacobian(ca.vec(rows), rate)).tocsc()
-        selector = pick_states.tocsr()[:n_selected]
-        parts_a.append(sparse.kron(one_a, selector))
-        parts_b.append(sparse.kron(one_b, sparse.eye(n_selected, n_states)))
+        parts_a.append(sparse.kron(one_a, pick_states.tocsr()[selected]))
+        parts_b.append(sparse.kron(one_b, sparse.eye(n_states, n_states).tocsr()[selected]))
     return _to_dm(sparse.vstack(parts_a)), _to_dm(sparse.vstack(parts_b))
 
 
@@ -147,7 +146,7 @@ def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca
                    objective_scale: float) -> _SegmentParts:
     n_points, n_rows = segment.n_points, segment.n_rows
     cost, first, second, sparsities = _point_functions(segment, n_globals)
-    a, b = _linear_parts(segment.transcription, n_rows, n_points, first.size1_out(0), segment.n_start_states)
+    a, b = _linear_parts(segment.transcription, n_rows, n_points, first.size1_out(0), segment.start_states)
     data = ca.DM(segment.data)
     quad = ca.DM(np.asarray(segment.weights, dtype=float).reshape(1, -1) / objective_scale)
 
@@ -222,6 +221,6 @@ def _constraint_count(segment: Segment) -> int:
     rates, path, inequalities = segment.point(w, p, q)[:3]
     x, rate = ca.SX.sym("x", 1, segment.n_points), ca.SX.sym("r", 1, segment.n_points)
     defects = segment.transcription.defects(x, rate).numel() * rates.numel()
-    start = segment.transcription.start_condition(x, rate)
-    start_rows = 0 if start is None else start.numel() * segment.n_start_states
+    start = segment.transcription.start_condition(x, rate) if segment.start_states else None
+    start_rows = 0 if start is None else start.numel() * len(segment.start_states)
     return defects + start_rows + (path.numel() + inequalities.numel()) * segment.n_points
