@@ -70,6 +70,37 @@ def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: st
                          max_attempts=max_attempts or settings.max_attempts, owner=owner, stored_bytes=stored)
 
 
+def submit_calibration(queue: Queue, settings: Settings, request: dict[str, Any], max_attempts: int | None = None,
+                       owner: str | None = None) -> dict[str, Any]:
+    """Validate a calibration request and queue it as a job of kind ``calibration`` (the request is its problem).
+
+    Raises ``api.ProblemError`` (``trials[i].<field>`` inside a trial) before queueing."""
+    if not isinstance(request, dict):
+        raise api.ProblemError("request", "must be a JSON object with trials, method and estimate")
+    trials = request.get("trials")
+    for i, trial in enumerate(trials if isinstance(trials, list) else []):
+        try:
+            request_checks.check_problem(trial)
+        except api.ProblemError as exc:
+            raise api.ProblemError(f"trials[{i}].{exc.field}", exc.reason) from None
+    request_checks.check_value({k: v for k, v in request.items() if k != "trials"}, "")
+    check_time_limit(request.get("options") or {}, settings.max_time_limit)
+    checked = api.parse_calibration(request)
+    size = sum(api.estimate_size(trial, checked.settings) for trial in checked.trials)
+    if size > settings.max_job_variables:
+        raise api.ProblemError("trials", f"make a problem of about {size:,} NLP variables and constraint rows; the "
+                                         f"limit of this service is {settings.max_job_variables:,} "
+                                         "(MRS_MAX_JOB_VARIABLES)")
+    stored = len(json.dumps(request))
+    if owner is not None:
+        quota.check(queue, settings, owner, stored)
+    summary = {"name": checked.name or checked.trial_names[0], "frames": sum(t.n_frames for t in checked.trials),
+               "dofs": max(t.n_dofs for t in checked.trials), "muscles": len(checked.muscle_names),
+               "trials": len(checked.trials)}
+    return queue.enqueue(request, checked.method, checked.settings.to_dict(), summary,
+                         max_attempts=max_attempts or settings.max_attempts, owner=owner, stored_bytes=stored,
+                         kind="calibration")
+
 
 def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[str, str]],
                   choices: Mapping[str, Any], method: str, options: Mapping[str, Any] | None = None,

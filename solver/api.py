@@ -12,7 +12,7 @@ Bad input raises :class:`ProblemError` (field and reason).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 from . import methods
 from .model.problem import KNOWN_EXTRA_KEYS as PROBLEM_EXTRA_KEYS
@@ -42,6 +42,10 @@ from .numerics.progress import IterationInfo, ProgressCallback
 from .result import COLUMNS as RESULT_COLUMNS
 from .result import Column, Result, SolveStats, SolveStatus, as_array
 
+if TYPE_CHECKING:
+    from .methods.calibration import Calibration
+    from .model.calibration import CalibrationRequest
+
 __all__ = [
     "DYNAMIC_FORMULATIONS", "EXAMPLES", "LIMITS", "METHODS", "MUSCLE_OPTIONAL_KEYS", "MUSCLE_REQUIRED_KEYS",
     "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
@@ -49,7 +53,7 @@ __all__ = [
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
-    "trust_report", "validate", "write_result_sto", "write_sto",
+    "trust_report", "validate", "write_result_sto", "write_sto", "parse_calibration", "calibrate",
 ]
 
 
@@ -105,6 +109,23 @@ def trust_report(result: Result, data: GaitData | None, compare_static: bool = T
     return build_report(result, data, id_torques, static, compare_static=compare_static and data is not None)
 
 
+def parse_calibration(request: Mapping[str, Any]) -> CalibrationRequest:
+    """Check a calibration request (see :mod:`solver.model.calibration`); ProblemError naming the field."""
+    from .model.calibration import parse_calibration as parse
+
+    return parse(request)
+
+
+def calibrate(request: Mapping[str, Any] | CalibrationRequest, on_iteration: ProgressCallback | None = None
+              ) -> Calibration:
+    """Estimate muscle-tendon parameters over the request's trials (see :mod:`solver.methods.calibration`)."""
+    from .methods.calibration import calibrate as run
+    from .model.calibration import CalibrationRequest
+
+    checked = request if isinstance(request, CalibrationRequest) else parse_calibration(request)
+    return run(checked, on_iteration)
+
+
 def estimate_size(data: GaitData, settings: MethodSettings) -> int:
     """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
     from .methods.nlp_size import estimate_size as size
@@ -157,3 +178,16 @@ def opensim_available() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("opensim") is not None
+
+
+def __getattr__(name: str) -> Any:
+    """The calibration types, loaded on first use (they need the numerics)."""
+    if name in ("Calibration", "SOLUTIONS"):
+        from .methods.calibration import Calibration
+
+        return Calibration if name == "Calibration" else (Result, Calibration)
+    if name == "CalibrationRequest":
+        from .model.calibration import CalibrationRequest
+
+        return CalibrationRequest
+    raise AttributeError(name)

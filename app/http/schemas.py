@@ -191,10 +191,14 @@ class Progress(BaseModel):
 
 
 class ProblemSummary(BaseModel):
+    """What a listing shows of a job's problem (a calibration's: its trials' frames summed)."""
+
     name: str = ""
     frames: int
     dofs: int
     muscles: int
+    trials: int | None = Field(None, description="a calibration's number of trials (absent for a solve)",
+                               exclude_if=lambda value: value is None)
 
 
 def _utc(value: datetime | None) -> datetime | None:
@@ -220,6 +224,8 @@ class JobOut(BaseModel):
                   "cancel": "/jobs/3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4/cancel"}}]})
 
     id: str
+    kind: Literal["solve", "calibration"] = Field("solve", description="solve: one problem; calibration: "
+                                                                         "parameters estimated over several trials")
     status: JobStatus
     method: str
     options: dict[str, Any]
@@ -386,3 +392,41 @@ QUOTA_RESPONSE: dict[int | str, dict[str, Any]] = {429: {
     "headers": {"Retry-After": {"description": "seconds to wait before submitting again (30), when over the "
                                                "active-job quota; absent for the storage quota, which only "
                                                "deleting jobs frees", "schema": {"type": "integer"}}}}}
+
+
+def _example_trial(torque: float) -> dict[str, Any]:
+    return {**EXAMPLE_PROBLEM, "joint_torques": [[torque], [torque + 2], [torque + 4], [torque + 2]]}
+
+
+#: A small valid calibration (two trials of the one-muscle example), shown in the docs.
+CALIBRATION_EXAMPLE: dict[str, Any] = {
+    "name": "example subject", "method": "tendon-force-implicit",
+    "trials": [_example_trial(10.0), _example_trial(14.0)],
+    "estimate": {"optimal_fiber_length": {"muscles": ["vasti"], "bounds": [0.7, 1.5]},
+                 "tendon_slack_length": {"muscles": ["vasti"], "bounds": [0.8, 1.2]}},
+    "options": {"mesh_intervals": 6}}
+
+
+class CalibrationCreate(BaseModel):
+    """A calibration: muscle-tendon parameters (scale factors of the model's) estimated over several trials.
+
+    Every trial holds the same muscles (one subject's model); their dofs and frames may differ. Muscles coupled
+    for a parameter share one scale factor. ``track`` sets the EMG and ultrasound weights of the tracking terms;
+    ``options`` are the dynamic method's other options (``mesh_intervals`` defaults to one interval per frame)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [CALIBRATION_EXAMPLE]})
+
+    trials: list[dict[str, Any]] = Field(..., min_length=1, description="the trials, each a problem (gait data)",
+                                         json_schema_extra={"items": PROBLEM_JSON_SCHEMA})
+    method: Literal[tuple(api.DYNAMIC_FORMULATIONS)] = Field(..., description="a dynamic formulation")
+    estimate: dict[str, Any] = Field(..., description="{parameter: {muscles: [...], bounds: [low, high]}} for "
+                                                      "optimal_fiber_length, tendon_slack_length, tendon_stiffness; "
+                                                      "the bounds are scale factors of the model's value")
+    couple: dict[str, list[list[str]]] | None = Field(None, description="{parameter: [[muscles sharing one scale "
+                                                                        "factor], ...]}")
+    track: dict[str, Any] | None = Field(None, description='{"emg": {"weight": w, "band": b}, "ultrasound": '
+                                                           '{"weight": w}}: how measured EMG and fiber lengths enter')
+    options: dict[str, Any] = Field(default_factory=dict, description="the method's options (GET /methods)")
+    name: str | None = Field(None, description="the subject or study, shown in listings")
+    max_attempts: int | None = Field(None, ge=1, le=100,
+                                     description="claims allowed before a job whose workers keep dying fails")

@@ -68,6 +68,9 @@ class Job(Base):
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    #: what the job does: "solve" (its problem is one problem) or "calibration" (its problem is a calibration
+    #: request: several trials of one subject)
+    kind: Mapped[str] = mapped_column(String(16), nullable=False, default="solve", server_default="solve")
     status: Mapped[str] = mapped_column(String(16), nullable=False)
     method: Mapped[str] = mapped_column(String(64), nullable=False)
     options: Mapped[dict] = mapped_column(JSON, nullable=False)

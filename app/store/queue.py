@@ -60,6 +60,8 @@ class Claim:
     cancel_requested: bool
     #: an import job's files and settings (its ``problem`` is ``{}`` until imported), else None
     uploads: dict[str, Any] | None = None
+    #: "solve", or "calibration" (the problem is then a calibration request)
+    kind: str = "solve"
 
 
 def _finite(value: Any) -> Any:
@@ -101,10 +103,10 @@ class Queue:
 
     def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
                 max_attempts: int = 3, uploads: dict[str, Any] | None = None, owner: str | None = None,
-                stored_bytes: int = 0) -> dict[str, Any]:
+                stored_bytes: int = 0, kind: str = "solve") -> dict[str, Any]:
         """Store a validated job as ``queued`` for ``owner`` (an API key id); returns its row (without blobs)."""
         values = dict(
-            id=uuid.uuid4().hex, status=JobStatus.queued, method=method, options=options, summary=summary,
+            id=uuid.uuid4().hex, kind=kind, status=JobStatus.queued, method=method, options=options, summary=summary,
             problem=literal(problem, self._blob), uploads=literal(uploads, self._blob), result=None,
             has_result=False, attempts=0, max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
             owner=owner, stored_bytes=stored_bytes,
@@ -239,13 +241,14 @@ class Queue:
                 .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=worker_id, started_at=now,
                         heartbeat_at=now, lease_expires_at=self.db_now(lease_seconds), progress=None)
                 .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested,
-                           Job.uploads))
+                           Job.uploads, Job.kind))
         with self.engine.begin() as conn:
             row = conn.execute(stmt).first()
         if row is None:
             return None
         return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
-                     problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads)
+                     problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads,
+                     kind=row.kind)
 
     def _held(self, claim_id: str, worker_id: str, attempt: int):  # noqa: ANN202 - SQL expression list
         return (Job.id == claim_id, Job.worker_id == worker_id, Job.attempts == attempt, Job.status == JobStatus.running)

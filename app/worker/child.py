@@ -137,14 +137,14 @@ def _child(conn: Connection, parent: int) -> None:
             return
         if not isinstance(job, tuple):  # a stop that crossed the previous job's result in the pipe
             continue
-        problem, method, options, memory_limit = job
+        problem, method, options, memory_limit, kind = job
         # the soft limit only, so that the next job can have its own
         soft = hard if not memory_limit else memory_limit if hard == resource.RLIM_INFINITY else min(memory_limit, hard)
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
-        _solve_one(conn, problem, method, options)
+        _solve_one(conn, problem, method, options, kind)
 
 
-def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any]) -> None:
+def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any], kind: str = "solve") -> None:
     def on_iteration(info: api.IterationInfo) -> bool:
         conn.send(("iteration", info.to_dict()))
         if conn.poll():  # any message from the worker means stop
@@ -153,6 +153,11 @@ def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, A
         return False
 
     try:
+        if kind == "calibration":  # the stored request, with the job's time limit
+            limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
+            request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
+            conn.send(("result", api.calibrate(request, on_iteration=on_iteration)))
+            return
         data, settings = api.validate(problem, method, options)
         conn.send(("result", with_report(api.solve_checked(data, settings, on_iteration=on_iteration), data)))
     except api.ProblemError as exc:
@@ -299,13 +304,13 @@ class SolveProcesses:
 
     def solve(self, problem: Any, method: str, options: dict[str, Any],
               on_iteration: Callable[[api.IterationInfo], Any], check: Callable[[], bool],
-              memory_limit: int | None = None) -> api.Result:
+              memory_limit: int | None = None, kind: str = "solve") -> api.Result:
         """Solve in a child; ``check`` is asked every tick whether to stop (then: stop message, kill after a grace).
 
         Raises :class:`Killed`, :class:`Crashed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or
         ``api.ProblemError``.
         """
-        child = self._send((problem, method, options, memory_limit))
+        child = self._send((problem, method, options, memory_limit, kind))
         log.info("job sent to solve process %d", child.proc.pid)
         healthy = False
         try:

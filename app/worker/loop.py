@@ -199,9 +199,9 @@ class Worker:
         try:
             if claim.uploads is not None and not claim.problem:
                 running.problem = self._import(running)
-            ended: api.Result | Exception = self.solves.solve(
+            ended: api.Result | api.Calibration | Exception = self.solves.solve(
                 running.problem, claim.method, options, on_iteration=self._on_iteration, check=self._check,
-                memory_limit=int(memory) if memory else None)
+                memory_limit=int(memory) if memory else None, kind=claim.kind)
         except Exception as exc:  # noqa: BLE001 - every end is the job's, the worker lives on
             if isinstance(exc, ChildError):
                 log.error("worker %s: job %s raised: %s", self.id, claim.id, exc)

@@ -92,7 +92,7 @@ def job_end(ended: api.Result | Exception, stop: Stop | None, limit: float | Non
     failure = _failure(ended, memory)
     if failure is not None:
         return JobEnd(Action.finish, JobStatus.failed, failure)
-    result = ended if isinstance(ended, api.Result) else None
+    result = ended if isinstance(ended, api.SOLUTIONS) else None
     if result is not None and result.status is api.SolveStatus.CONVERGED:
         return JobEnd(Action.finish, JobStatus.succeeded, None, result)
     if stop is Stop.shutdown:
@@ -113,7 +113,7 @@ def job_end(ended: api.Result | Exception, stop: Stop | None, limit: float | Non
 
 def _failure(ended: api.Result | Exception, memory: str) -> str | None:
     """The error of an end that fails the job whatever the worker's stop was; None for any other end."""
-    if isinstance(ended, (api.Result, Killed, Crashed)):
+    if isinstance(ended, (*api.SOLUTIONS, Killed, Crashed)):
         return None
     if isinstance(ended, api.ProblemError):
         return f"invalid problem: {ended.field}: {ended.reason}"

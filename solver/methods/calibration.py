@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model.calibration import CalibrationRequest, Estimate
+from ..model.calibration import ESTIMABLE, CalibrationRequest, Estimate
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
@@ -28,10 +28,6 @@ from .collocated import CollocatedNlp, Globals, assemble, transcribe_trial
 from .dynamic import initial_guess, start_options, static_guess_settings, trial_result, variable_bounds
 from .static import StaticSolution, static_optimization
 from .tracking import tracking_at
-
-#: The result's parameter names and the problem schema's keys of the muscle parameters.
-SCHEMA_KEYS = {"optimal_fiber_length": "optimal_fiber_length", "tendon_slack_length": "tendon_slack_length",
-               "tendon_stiffness": "tendon_stiffness"}
 
 
 @dataclass(frozen=True)
@@ -126,7 +122,7 @@ class Calibration:
         for muscle in self.request.trials[0].muscles:
             entry = dataclasses.asdict(muscle)
             for parameter, value in estimated.get(muscle.name, {}).items():
-                entry[SCHEMA_KEYS[parameter]] = value["value"]
+                entry[parameter] = value["value"]
             out.append(entry)
         return out
 
@@ -221,7 +217,7 @@ def _decode(request: CalibrationRequest, nlp: CollocatedNlp, index: GlobalIndex,
 def calibrated_problem(problem: dict[str, Any], calibration: dict[str, Any]) -> dict[str, Any]:
     """A problem of the subject with the calibrated muscles substituted (by name; other muscles kept)."""
     by_name = {m["name"]: m for m in calibration.get("muscles", [])}
-    muscles = [{**m, **{k: v for k, v in by_name.get(m["name"], {}).items() if k in SCHEMA_KEYS}}
+    muscles = [{**m, **{k: v for k, v in by_name.get(m["name"], {}).items() if k in ESTIMABLE}}
                for m in problem["muscles"]]
     return {**problem, "muscles": muscles}
 
