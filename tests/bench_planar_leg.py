@@ -21,11 +21,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from shared_data import shared_path  # noqa: E402
 from solver.methods import planar_leg  # noqa: E402
-from solver.model.settings import settings_for  # noqa: E402
 from solver.methods.planar_leg.optimize import build_problem  # noqa: E402
 from solver.model.problem import GaitData  # noqa: E402
+from solver.model.settings import settings_for  # noqa: E402
+
+from shared_data import shared_path  # noqa: E402
 
 DATA = shared_path("gait10dof18musc_legraise_r.json")
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")

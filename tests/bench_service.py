@@ -32,9 +32,10 @@ import uuid  # noqa: E402
 from sqlalchemy import create_engine, make_url, text  # noqa: E402
 
 from app.store.models import FINISHED  # noqa: E402
+from solver import api  # noqa: E402
+
 from harness import ServiceProcess, wait_for  # noqa: E402
 from shared_data import shared_path  # noqa: E402
-from solver import api  # noqa: E402
 
 WALK_R = shared_path("gait10dof18musc_walk_r.json")
 SMALL = api.example(n_frames=21, muscles=3)

@@ -21,8 +21,9 @@ import time
 
 import numpy as np
 
-from shared_data import shared_path
 from solver import api
+
+from shared_data import shared_path
 
 DATASETS = (("gait10dof18musc_walk_r", {}), ("gait10dof18musc_walk_both", {}),
             ("gait2392_walk_r", {"passive_fiber_forces": False}),

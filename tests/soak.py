@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import signal
-import os
 import sys
 import tempfile
 import threading
@@ -21,9 +21,9 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).parent))
-from harness import ServiceProcess  # noqa: E402
-
 from solver import api  # noqa: E402
+
+from harness import ServiceProcess  # noqa: E402
 
 TERMINAL = {"succeeded", "failed", "cancelled"}
 

@@ -8,6 +8,7 @@ import sys
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 
 from app.config import Settings
 from app.http.main import create_app
@@ -15,7 +16,6 @@ from app.store.db import make_engine
 from app.store.keys import KeyStore, token_hash
 from app.store.models import ApiKey
 from app.store.queue import Queue
-from sqlalchemy import select
 from solver import api
 
 PROBLEM = api.example(n_frames=21, muscles=3)

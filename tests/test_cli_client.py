@@ -15,6 +15,7 @@ from app.cli import build_parser
 from app.store.db import make_engine
 from app.store.keys import KeyStore
 from app.store.migrate import upgrade
+
 from harness import ServiceProcess, free_port
 
 pytestmark = pytest.mark.slow

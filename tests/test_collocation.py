@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from solver.numerics.collocation import HermiteSimpson, Radau, Trapezoidal, SCHEMES, lagrange_derivative_matrix
+from solver.numerics.collocation import SCHEMES, HermiteSimpson, Radau, Trapezoidal, lagrange_derivative_matrix
 
 
 def exact(t: np.ndarray) -> np.ndarray:

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from solver import methods
-from solver.methods import dynamic
-from solver.model.settings import DYNAMIC_FORMULATIONS
-from solver.methods.static import static_optimization
 from solver.examples.two_dof import make_problem
+from solver.methods import dynamic
+from solver.methods.static import static_optimization
+from solver.model.settings import DYNAMIC_FORMULATIONS
 
 
 def _generic(problem: dynamic.DynamicProblem):

@@ -11,12 +11,12 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import interp1d
 
 from solver import api
+from solver.examples.two_dof import make_problem
 from solver.model import muscle as mm
 from solver.model.formulations import FiberLengthExplicit, TendonForceExplicit, TiledMuscles
 from solver.model.muscle_set import MuscleSet
-from solver.model.settings import DYNAMIC_FORMULATIONS
 from solver.model.problem import GaitData
-from solver.examples.two_dof import make_problem
+from solver.model.settings import DYNAMIC_FORMULATIONS
 
 N_FRAMES = 41
 MESH = N_FRAMES - 1  # mesh nodes on the data frames: torque checks need no interpolation

@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared_data import SHARED_DATA, load_shared
 from solver import api
 from solver.model.plausibility import check_plausibility, rigid_fiber_lengths
+
+from shared_data import SHARED_DATA, load_shared
 
 LEG = api.example("synthetic-leg")
 SOLVABLE = [m for m in api.METHODS if m != "parameter-optimization"]  # that one needs a planar_leg block

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from solver import methods
+from solver.examples.two_dof import make_problem
+from solver.methods.static import static_optimization
 from solver.model.settings import settings_for
 from solver.numerics.frame_qp import solve_frame_qps
 from solver.numerics.splines import uniform_mesh
-from solver.methods.static import static_optimization
-from solver.examples.two_dof import make_problem
 
 
 def _random_frames(seed: int, n_frames: int = 50, n_dofs: int = 3, n_muscles: int = 12, demand: float = 1.0):

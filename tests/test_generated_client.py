@@ -13,8 +13,9 @@ import httpx
 import pytest
 
 from app.http.schemas import ResultOut
-from harness import ServiceProcess, wait_for
 from solver import api
+
+from harness import ServiceProcess, wait_for
 
 GENERATOR = shutil.which("openapi-python-client") or str(Path(sys.executable).with_name("openapi-python-client"))
 needs_generator = pytest.mark.skipif(not Path(GENERATOR).exists(),

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from solver import api
-from solver.numerics.groups import independent_groups
-from solver.model.problem import GaitData
 from solver.examples.two_dof import make_problem
+from solver.model.problem import GaitData
+from solver.numerics.groups import independent_groups
 
 OPTIONS = {"mesh_intervals": 30, "tolerance": 1e-8}
 

@@ -15,8 +15,9 @@ from app.config import Settings
 from app.store.db import make_engine
 from app.store.models import FINISHED
 from app.store.queue import Queue
-from harness import WorkerProcess, wait_for
 from solver import api
+
+from harness import WorkerProcess, wait_for
 
 pytestmark = pytest.mark.slow
 

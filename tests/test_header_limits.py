@@ -11,8 +11,9 @@ from typing import Iterator
 import httpx
 import pytest
 
-from harness import ServiceProcess
 from solver import api
+
+from harness import ServiceProcess
 
 LIMIT = 64 * 1024  # the defaults: MRS_MAX_HEADER_BYTES, MRS_MAX_HEADERS
 MAX_HEADERS = 100

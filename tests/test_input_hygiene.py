@@ -14,8 +14,8 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.db import make_engine
 from app.store.keys import KeyStore
-from app.store.queue import Queue
 from app.store.models import utcnow
+from app.store.queue import Queue
 from solver import api
 
 PROBLEM = api.example(n_frames=21, muscles=3)

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from solver.io import opensim as oi
-from solver.model.problem import ProblemError
 from solver.io.sto import write_sto
+from solver.model.problem import ProblemError
 
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
                                    reason="OpenSim's Python package is not installed (pip install '.[opensim]')")

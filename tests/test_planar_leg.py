@@ -9,15 +9,16 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from shared_data import load_shared, needs_shared_data
-from solver.model import muscle as mm
+from solver.examples.two_dof import make_problem
 from solver.methods import planar_leg
-from solver.model.muscle_set import MuscleSet
-from solver.model.settings import settings_for
 from solver.methods.planar_leg.data import node_data
 from solver.methods.planar_leg.nlp import ParameterNLP, derivative_matrix
+from solver.model import muscle as mm
+from solver.model.muscle_set import MuscleSet
 from solver.model.problem import GaitData, ProblemError
-from solver.examples.two_dof import make_problem
+from solver.model.settings import settings_for
+
+from shared_data import load_shared, needs_shared_data
 
 LEG_RAISE = "gait10dof18musc_legraise_r.json"
 COSTS = ("mechanical-energy", "activations-squared", "forces-squared")
@@ -184,8 +185,8 @@ def test_mechanical_energy_objective_is_the_smoothed_integral_of_muscle_power(so
 
 def test_exact_energy_minimizer_is_not_unique_and_the_smoothed_one_lies_in_its_set(data):
     """The paper's question has a simple answer for the energy cost: the minimizer is a set, not a point."""
-    from solver.methods.planar_leg.optimize import build_problem
     from solver.methods.planar_leg.optima import energy_optimum_summary
+    from solver.methods.planar_leg.optimize import build_problem
 
     chosen = settings(nodes=13, tolerance=TIGHT)
     result = planar_leg.solve(data, chosen)

@@ -6,11 +6,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from shared_data import load_shared, needs_shared_data
 from solver.methods.planar_leg.data import node_data
 from solver.methods.planar_leg.model import GeneralizedModel, LegGeometry, Segment, joint_to_generalized, leg_geometry
 from solver.methods.planar_leg.natural import NaturalModel
 from solver.model.problem import GaitData
+
+from shared_data import load_shared, needs_shared_data
 
 LEG_RAISE = "gait10dof18musc_legraise_r.json"
 

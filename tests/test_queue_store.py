@@ -13,11 +13,12 @@ from sqlalchemy.exc import IntegrityError
 
 from app.store import models as models_module
 from app.store import queue as queue_module
-from app.store.jsontype import CompressedJSON, encode
 from app.store.db import make_engine
-from app.store.models import Base, Job, JobStatus, Maintenance, one_of, utcnow
+from app.store.jsontype import CompressedJSON, encode
 from app.store.migrate import current_revision, upgrade
+from app.store.models import Base, Job, JobStatus, Maintenance, one_of, utcnow
 from app.store.queue import Queue
+
 from harness import wait_for
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}

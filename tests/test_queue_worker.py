@@ -16,8 +16,9 @@ from app.config import Settings
 from app.store.db import make_engine
 from app.store.models import FINISHED, JobStatus
 from app.store.queue import Queue
-from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
 from solver import api
+
+from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
 
 pytestmark = pytest.mark.slow
 

@@ -16,6 +16,7 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.models import JobStatus
 from solver import api
+
 from shared_data import load_shared
 
 

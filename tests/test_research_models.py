@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared_data import load_shared, needs_shared_data
 from solver import api
+
+from shared_data import load_shared, needs_shared_data
 
 pytestmark = needs_shared_data
 NO_PASSIVE = {"passive_fiber_forces": False}

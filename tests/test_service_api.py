@@ -6,15 +6,17 @@ import copy
 import csv
 import io
 import json
+
 import pytest
 from fastapi.testclient import TestClient
 
 from app.config import Settings
-from app.store.db import make_engine
 from app.http.main import create_app
+from app.store.db import make_engine
 from app.store.queue import Queue
-from shared_data import load_shared, needs_shared_data
 from solver import api
+
+from shared_data import load_shared, needs_shared_data
 
 SHARED_FILES = ("gait10dof18musc_walk_r.json", "gait10dof18musc_walk_both.json", "gait10dof18musc_legraise_r.json")
 PROBLEM = api.example(n_frames=21, muscles=3)

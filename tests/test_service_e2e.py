@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from app.store.models import FINISHED
-from harness import CANCELLABLE_JOB, ServiceProcess, wait_for
 from solver import api
+
+from harness import CANCELLABLE_JOB, ServiceProcess, wait_for
 
 pytestmark = pytest.mark.slow
 

@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from app.store.models import FINISHED
-from harness import ServiceProcess, wait_for
-from shared_data import SHARED_DATA, load_shared
 from solver import api
 from solver.io.opensim import run_fresh_python
+
+from harness import ServiceProcess, wait_for
+from shared_data import SHARED_DATA, load_shared
 
 pytestmark = pytest.mark.slow
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,

@@ -13,8 +13,8 @@ import tomllib
 from pathlib import Path
 
 from app.cli import build_parser
-from solver import api
 from app.http.main import create_app
+from solver import api
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKERFILE = (ROOT / "Dockerfile").read_text()

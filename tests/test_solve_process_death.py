@@ -18,8 +18,9 @@ from app.store.db import make_engine
 from app.store.models import FINISHED
 from app.store.queue import Queue
 from app.worker import child
-from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
 from solver import api
+
+from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
 
 pytestmark = pytest.mark.slow
 

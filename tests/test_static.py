@@ -8,8 +8,8 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import lsq_linear
 
 from solver import api
-from solver.model import muscle as mm
 from solver.examples.two_dof import make_problem
+from solver.model import muscle as mm
 
 
 @pytest.fixture(scope="module")

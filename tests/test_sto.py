@@ -16,10 +16,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from shared_data import SHARED_DATA
 from solver.io.opensim import load_opensim, run_fresh_python
-from solver.model.problem import ProblemError
 from solver.io.sto import read_header, read_sto, result_tables, write_result_sto, write_sto
+from solver.model.problem import ProblemError
+
+from shared_data import SHARED_DATA
 
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
                                    reason="OpenSim's Python package is not installed (pip install '.[opensim]')")
