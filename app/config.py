@@ -31,8 +31,8 @@ class Settings(BaseSettings):
     sweep_seconds: float = Field(2.0, gt=0, description="interval of the expired-lease sweep")
     progress_seconds: float = Field(0.25, gt=0, description="least interval of progress writes/cancel checks")
     max_time_limit: float | None = Field(None, gt=0, description="cap on a job's max_wall_time (s); none: no cap")
-    shutdown_grace_seconds: float = Field(5.0, ge=0,
-                                          description="on SIGTERM a worker lets its job run this long, then hands it back")
+    shutdown_grace_seconds: float = Field(
+        5.0, ge=0, description="on SIGTERM a worker lets its job run this long, then hands it back")
     worker_seen_seconds: float = Field(60.0, gt=0, description="/health lists workers seen within this window")
     compress_min_bytes: int = Field(4096, ge=0, description="JSON blobs at least this large are zlib-compressed")
     max_job_memory: ByteSize | None = Field(ByteSize(8 * 1024**3), description="address-space limit of one solve "

@@ -21,7 +21,8 @@ class BodySizeLimit:
     async def _refuse(self, send: Send, size: str) -> None:
         body = json.dumps({"detail": [{
             "loc": ["body"], "type": "body_too_large", "field": "body",
-            "msg": f"request body is {size} bytes; the limit is {self.max_bytes} bytes (MRS_MAX_BODY_BYTES)"}]}).encode()
+            "msg": f"request body is {size} bytes; the limit is {self.max_bytes} bytes (MRS_MAX_BODY_BYTES)",
+        }]}).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})

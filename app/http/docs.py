@@ -10,7 +10,7 @@ VENDOR = "/static/vendor"
 
 
 def install(app: FastAPI) -> None:
-    """Serve the interactive docs from ``/static/vendor`` (the app is created with ``docs_url=None, redoc_url=None``)."""
+    """Serve /docs and /redoc from ``/static/vendor`` (the app is made with ``docs_url=None, redoc_url=None``)."""
 
     @app.get("/docs", include_in_schema=False)
     async def swagger_ui() -> HTMLResponse:

@@ -108,9 +108,11 @@ PROBLEM_JSON_SCHEMA: dict[str, Any] = {
                                 "description": "{channel: muscle or [muscles]}: the problem's muscle(s) each channel "
                                                "drives; a muscle is driven by at most one channel"},
                     "source": {"type": "string", "description": "where the EMG came from"}}},
-        "ultrasound": {"type": "object", "required": ["time", "muscles", "fiber_lengths"], "additionalProperties": False,
+        "ultrasound": {"type": "object", "required": ["time", "muscles", "fiber_lengths"],
+                       "additionalProperties": False,
                        "description": "fiber lengths measured by ultrasound. With the option ultrasound_weight a "
-                                      "dynamic solve tracks them; every result reports each muscle's fit (RMS in mm, r)",
+                                      "dynamic solve tracks them; every result reports each muscle's fit "
+                                      "(RMS in mm, r)",
                        "properties": {
                            "time": {**_NUMBER_LIST, "description": "[K] s, strictly increasing"},
                            "muscles": {**_NAMES, "minItems": 1, "uniqueItems": True,
@@ -371,7 +373,8 @@ class ErrorResponse(BaseModel):
     """Every error answer: a list of field errors (422) or one sentence (404, 409, 501, ...)."""
 
     model_config = ConfigDict(json_schema_extra={"examples": [
-        {"detail": [{"loc": ["body", "problem", "muscles", 2, "optimal_fiber_length"], "msg": "must be positive, got -0.1",
+        {"detail": [{"loc": ["body", "problem", "muscles", 2, "optimal_fiber_length"],
+                     "msg": "must be positive, got -0.1",
                      "type": "problem_error", "field": "problem.muscles[2].optimal_fiber_length"}]},
         {"detail": "job 3f2c0e6ad8a54cf1a8e1b0d0c1a2b3c4 is running; no result yet"}]})
 

@@ -1,4 +1,7 @@
-"""SQLAlchemy tables and the job statuses. The jobs table is the queue; the schema is created only by the Alembic migrations."""
+"""SQLAlchemy tables and the job statuses.
+
+The jobs table is the queue; the schema is created only by the Alembic migrations.
+"""
 
 from __future__ import annotations
 

@@ -140,8 +140,8 @@ class Queue:
     def result_json(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, bytes | None]:
         """The job row and its result's JSON text (None when there is no result)."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS, type_coerce(Job.result, CompressedJSON(parse=False)).label("result"))
-                               .where(*_mine(job_id, scope))).mappings().first()
+            result_text = type_coerce(Job.result, CompressedJSON(parse=False)).label("result")
+            row = conn.execute(select(*JOB_COLUMNS, result_text).where(*_mine(job_id, scope))).mappings().first()
         if row is None:
             return None, None
         data = dict(row)
@@ -161,7 +161,8 @@ class Queue:
         with self.engine.connect() as conn:
             active = conn.execute(select(func.count()).select_from(Job).where(
                 Job.owner == owner, Job.status.in_(UNFINISHED))).scalar_one()
-            stored = conn.execute(select(func.coalesce(func.sum(Job.stored_bytes), 0)).where(Job.owner == owner)).scalar_one()
+            stored = conn.execute(select(func.coalesce(func.sum(Job.stored_bytes), 0))
+                                  .where(Job.owner == owner)).scalar_one()
         return int(active), int(stored)
 
     def delete_finished_before(self, cutoff: datetime | ColumnElement[datetime]) -> int:
@@ -199,7 +200,8 @@ class Queue:
         with self.engine.begin() as conn:
             row = conn.execute(
                 update(Job).where(*_mine(job_id, scope), Job.status == JobStatus.queued)
-                .values(status=JobStatus.cancelled, cancel_requested=True, finished_at=now, error="cancelled before it started")
+                .values(status=JobStatus.cancelled, cancel_requested=True, finished_at=now,
+                        error="cancelled before it started")
                 .returning(*JOB_COLUMNS)).mappings().first()
         if row:
             return "cancelled", dict(row)
@@ -248,7 +250,8 @@ class Queue:
                      problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads)
 
     def _held(self, claim_id: str, worker_id: str, attempt: int):  # noqa: ANN202 - SQL expression list
-        return (Job.id == claim_id, Job.worker_id == worker_id, Job.attempts == attempt, Job.status == JobStatus.running)
+        return (Job.id == claim_id, Job.worker_id == worker_id, Job.attempts == attempt,
+                Job.status == JobStatus.running)
 
     def touch(self, claim: Claim, worker_id: str, lease_seconds: float,
               progress: dict[str, Any] | None = None) -> bool | None:
@@ -288,8 +291,8 @@ class Queue:
         """Hand a job back to the queue (worker shutting down); the attempt does not count."""
         with self.engine.begin() as conn:
             row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt))
-                               .values(status=JobStatus.queued, attempts=Job.attempts - 1, worker_id=None, started_at=None,
-                                       lease_expires_at=None, heartbeat_at=None, progress=None)
+                               .values(status=JobStatus.queued, attempts=Job.attempts - 1, worker_id=None,
+                                       started_at=None, lease_expires_at=None, heartbeat_at=None, progress=None)
                                .returning(Job.id)).first()
         return row is not None
 
@@ -363,6 +366,7 @@ class Queue:
     def recent_workers(self, within_seconds: float) -> list[dict[str, Any]]:
         since = self.db_now(-within_seconds)
         with self.engine.connect() as conn:
-            rows = conn.execute(select(*Worker.__table__.c).where(Worker.heartbeat_at >= since, Worker.stopped_at.is_(None))
+            rows = conn.execute(select(*Worker.__table__.c)
+                                .where(Worker.heartbeat_at >= since, Worker.stopped_at.is_(None))
                                 .order_by(Worker.id)).mappings().all()
         return [dict(r) for r in rows]

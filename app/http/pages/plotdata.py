@@ -12,7 +12,7 @@ DIGITS = 5  # significant digits sent to the browser (plots, not analysis: the J
 
 
 def _series(arr: np.ndarray | None) -> list[list[float | None]] | None:
-    """Column-major lists (one per muscle or dof), rounded to ``DIGITS`` significant digits of each column, NaN as null."""
+    """Column-major lists (one per muscle or dof), each column rounded to ``DIGITS`` significant digits, NaN as null."""
     if arr is None:
         return None
     finite = np.isfinite(arr)

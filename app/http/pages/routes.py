@@ -1,4 +1,7 @@
-"""The /ui/ pages: jobs list, submit form, one job (report, live progress, plots). HTML for people, JSON stays the API's."""
+"""The /ui/ pages: jobs list, submit form, one job (report, live progress, plots).
+
+HTML for people; JSON stays the API's.
+"""
 
 from __future__ import annotations
 
@@ -65,7 +68,8 @@ def ui_home() -> RedirectResponse:
 
 
 @router.get("/jobs", response_class=HTMLResponse, response_model=None)
-def jobs_page(request: Request, queue: QueueDep, caller: CallerDep, status: Annotated[list[JobStatus] | None, Query()] = None,
+def jobs_page(request: Request, queue: QueueDep, caller: CallerDep,
+              status: Annotated[list[JobStatus] | None, Query()] = None,
               page: int = 1) -> HTMLResponse | RedirectResponse:
     """Jobs newest first, filtered by status, paged; refreshes itself while jobs run. A page out of range
     (a stale link, an edited URL) redirects to the nearest page that exists."""

@@ -47,13 +47,15 @@ def _not_found(job_id: str) -> HTTPException:
              responses={**_422, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE}, summary="Submit a solve")
 def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
-    row = submission.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts, owner=caller.key_id)
+    row = submission.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts,
+                            owner=caller.key_id)
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
 
 
 @router.get("", response_model=JobList, summary="List jobs")
-def list_jobs(queue: QueueDep, caller: CallerDep, status: StatusFilter = None, limit: Limit = 50, offset: Offset = 0) -> JobList:
+def list_jobs(queue: QueueDep, caller: CallerDep, status: StatusFilter = None, limit: Limit = 50,
+              offset: Offset = 0) -> JobList:
     """Jobs newest first, optionally only those with the given statuses."""
     rows, total = queue.list(status or (), limit=limit, offset=offset, scope=caller.scope)
     return JobList.page(rows, total, limit, offset)
@@ -69,8 +71,8 @@ def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
 
 
 @router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409, **_422}, summary="Job result")
-def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json", table: ResultTable = None,
-               at: SampledAt = "grid") -> Response:
+def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json",
+               table: ResultTable = None, at: SampledAt = "grid") -> Response:
     """The result (also for failed and cancelled jobs that kept one); 409 while queued or running."""
     row, text = queue.result_json(job_id, caller.scope)
     if row is None:
