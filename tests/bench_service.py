@@ -28,7 +28,9 @@ import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import uuid  # noqa: E402
+from functools import partial  # noqa: E402
 
+import httpx  # noqa: E402
 from sqlalchemy import create_engine, make_url, text  # noqa: E402
 
 from app.store.models import FINISHED  # noqa: E402
@@ -129,10 +131,11 @@ def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> No
         cpu = cpu_seconds(service.pid)
         get, wall = _load(service.url, "GET", lambda i: f"/jobs/{ids[i % len(ids)]}", None, 50, requests)
         get_rate, get_cpu = len(get) / wall, cpu_seconds(service.pid) - cpu
-    for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu), ("GET /jobs/{id}", get, get_rate, get_cpu)):
-        print(f"  {label:<10} {name:<15} 50 clients, {len(values)} requests: median {1e3 * statistics.median(values):6.1f} ms, "
-              f"p99 {1e3 * pct(values, 99):6.1f} ms, {rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request",
-              flush=True)
+    for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu),
+                                    ("GET /jobs/{id}", get, get_rate, get_cpu)):
+        print(f"  {label:<10} {name:<15} 50 clients, {len(values)} requests: "
+              f"median {1e3 * statistics.median(values):6.1f} ms, p99 {1e3 * pct(values, 99):6.1f} ms, "
+              f"{rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request", flush=True)
 
 
 def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> None:
@@ -160,6 +163,12 @@ def _seconds(a: str, b: str) -> float:
     return (datetime.fromisoformat(b) - datetime.fromisoformat(a)).total_seconds()
 
 
+def _job_if_finished(client: httpx.Client, job_id: str) -> dict | None:
+    """The job's row once it has finished, else None (a ``wait_for`` predicate)."""
+    job = client.get(f"/jobs/{job_id}").json()
+    return job if job["status"] in FINISHED else None
+
+
 def bench_overhead(tmp: Path, repeats: int) -> None:
     if not WALK_R.exists():
         print(f"  skipped: {WALK_R} not found")
@@ -185,8 +194,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                     direct.append(elapsed)
                 start = time.perf_counter()
                 job_id = client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
-                job = wait_for(lambda: (j := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and j,
-                               600, 0.05, "the solve")
+                job = wait_for(partial(_job_if_finished, client, job_id), 600, 0.05, "the solve")
                 fetched = client.get(f"/jobs/{job_id}/result").json()
                 elapsed = time.perf_counter() - start
                 assert job["status"] == "succeeded" and fetched["converged"]

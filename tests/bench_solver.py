@@ -37,7 +37,8 @@ def row(name: str, problem: dict, method: str, options: dict) -> api.Result:
     result = api.solve(problem, method, options)
     s = result.stats
     print(f"{name:26s} {len(problem['muscles']):3d} {method:22s} {result.settings['mesh_intervals']:4d} "
-          f"{s.total_seconds:8.3f} {s.solve_seconds:8.3f} {s.iterations:5d} {s.solve_seconds / max(s.iterations, 1):7.3f} "
+          f"{s.total_seconds:8.3f} {s.solve_seconds:8.3f} {s.iterations:5d} "
+          f"{s.solve_seconds / max(s.iterations, 1):7.3f} "
           f"{result.objective:10.6f} {result.status.value}", flush=True)
     return result
 

@@ -46,7 +46,8 @@ def client_loop(url: str, until: float, latencies: list[float], accepted: dict[s
             try:
                 method = rng.choice(["static", "static", "static", "fiber-length-implicit"])
                 options = {"mesh_intervals": 30} if method != "static" else {}
-                response = call(client, "POST", "/jobs", json={"problem": problem, "method": method, "options": options})
+                job = {"problem": problem, "method": method, "options": options}
+                response = call(client, "POST", "/jobs", json=job)
                 if response.status_code != 202:
                     raise RuntimeError(f"POST {response.status_code}: {response.text[:200]}")
                 job_id = response.json()["id"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 import signal
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -97,7 +98,7 @@ def test_a_solve_process_that_ended_normally_serves_the_next_jobs(queue: Queue, 
     ids = [_submit(queue, SMALL, "static", {}) for _ in range(3)]
     proc = worker()
     for job_id in ids:
-        assert wait_for(lambda: _finished(queue, job_id), 60, 0.05)["status"] == "succeeded"
+        assert wait_for(partial(_finished, queue, job_id), 60, 0.05)["status"] == "succeeded"
     pids = re.findall(r"job sent to solve process (\d+)", proc.log())
     assert len(pids) == 3 and len(set(pids)) == 1
 

@@ -62,7 +62,8 @@ def test_non_finite_numbers_in_free_form_parts_are_refused(client: TestClient, k
 
 
 def test_non_finite_and_huge_numbers_in_the_data_are_refused(client: TestClient) -> None:
-    angles = json.dumps(PROBLEM)[:-1] + ', "joint_angles": ' + json.dumps([[0.0, 0.0]] * 21).replace("0.0", "1e309", 1) + "}"
+    overflowing = json.dumps([[0.0, 0.0]] * 21).replace("0.0", "1e309", 1)
+    angles = json.dumps(PROBLEM)[:-1] + ', "joint_angles": ' + overflowing + "}"
     assert _field(_raw(client, angles)) == "problem.joint_angles[0][0]"
     torques = json.dumps(PROBLEM).replace('"joint_torques": [[', '"joint_torques": [[' + "9" * 400 + ", ", 1)
     assert _field(_raw(client, torques)).startswith("problem.joint_torques[0]")

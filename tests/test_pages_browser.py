@@ -102,7 +102,8 @@ def test_submit_through_the_form_then_the_job_page_shows_the_report_and_every_pl
     # every .sto table, on the collocation grid and at the problem's frames, downloads
     links = page.eval_on_selector_all("#sto-downloads a.sto, #frames-downloads a", "as => as.map(a => a.href)")
     tables = len(api.RESULT_TABLES)  # on the grid and at the frames; JSON and both CSVs at the frames too
-    assert len([h for h in links if "format=sto" in h]) == 2 * tables and sum("at=frames" in h for h in links) == tables + 3
+    assert len([h for h in links if "format=sto" in h]) == 2 * tables
+    assert sum("at=frames" in h for h in links) == tables + 3
     statuses = page.evaluate("hrefs => Promise.all(hrefs.map(h => fetch(h).then(r => r.status)))", links)
     assert statuses == [200] * len(links)
 
@@ -264,7 +265,8 @@ def test_page_load_of_86_muscles_by_400_points(service: ServiceProcess, page: "s
         page.goto(f"{service.url}/ui/jobs/{job['id']}")
         plots = _plots_drawn(page)
         assert plots and all(p["ink"] > 0 for p in plots)
-        timing = page.evaluate("({drawn: window.plotsDrawnAt, html: performance.getEntriesByType('navigation')[0].responseEnd})")
+        timing = page.evaluate("({drawn: window.plotsDrawnAt, "
+                               "html: performance.getEntriesByType('navigation')[0].responseEnd})")
         figures.append((attempt, timing["drawn"], timing["html"], len(plots)))
     for attempt, drawn, html, count in figures:
         print(f"\npage load, {label}, 86 muscles x 400 points, {attempt}: {count} plots drawn {drawn:.0f} ms after "

@@ -44,6 +44,11 @@ def _edit(result: dict, key: str, fn) -> dict:
     return out
 
 
+def _second_muscle_at(value: float):
+    """An ``_edit`` function that sets the second muscle's column to ``value`` at every point."""
+    return lambda a: np.column_stack([a[:, :1], np.full(len(a), value), a[:, 2:]])
+
+
 def test_a_converged_dynamic_solution_passes_the_physics_checks(problem: dict, dynamic: dict) -> None:
     report = _report(dynamic, problem)
     json.dumps(report)  # plain data
@@ -83,7 +88,8 @@ def test_a_weak_model_needs_large_reserves_and_saturates(problem: dict) -> None:
 def test_reserves_moved_from_muscles_are_graded_by_their_share(problem: dict, dynamic: dict) -> None:
     tau = np.array(dynamic["muscle_torques"]) + np.array(dynamic["reserve_torques"])
     for fraction, verdict in ((0.02, "ok"), (0.1, "warn"), (0.3, "fail")):
-        result = dict(dynamic, reserve_torques=(fraction * tau).tolist(), muscle_torques=((1 - fraction) * tau).tolist())
+        result = dict(dynamic, reserve_torques=(fraction * tau).tolist(),
+                      muscle_torques=((1 - fraction) * tau).tolist())
         report = _report(result, problem, compare_static=False)
         assert _verdict(report, "reserve_share") == verdict
         assert _verdict(report, "torque_balance") == "ok"  # still balanced
@@ -100,9 +106,9 @@ def test_saturated_fibers_out_of_range_and_at_vmax_are_named(problem: dict, dyna
     name = dynamic["muscles"][1]
     lopt = problem["muscles"][1]["optimal_fiber_length"]
     vmax = problem["muscles"][1]["max_contraction_velocity"]
-    result = _edit(dynamic, "activations", lambda a: np.column_stack([a[:, :1], np.full(len(a), 0.99), a[:, 2:]]))
-    result = _edit(result, "fiber_lengths", lambda a: np.column_stack([a[:, :1], np.full(len(a), 1.7 * lopt), a[:, 2:]]))
-    result = _edit(result, "fiber_velocities", lambda a: np.column_stack([a[:, :1], np.full(len(a), -vmax * lopt), a[:, 2:]]))
+    result = _edit(dynamic, "activations", _second_muscle_at(0.99))
+    result = _edit(result, "fiber_lengths", _second_muscle_at(1.7 * lopt))
+    result = _edit(result, "fiber_velocities", _second_muscle_at(-vmax * lopt))
     report = _report(result, problem, compare_static=False)
     assert _verdict(report, "saturated_muscles") == "fail"
     assert list(_checks(report, "saturated_muscles")[0]["details"]["muscles"]) == [name]

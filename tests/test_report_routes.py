@@ -1,4 +1,7 @@
-"""GET /jobs/{id}/report, /problem and the /ui/ pages through the app on a real SQLite file (jobs finished by the queue)."""
+"""GET /jobs/{id}/report, /problem and the /ui/ pages through the app on a real SQLite file.
+
+The jobs are finished by the queue, as a worker would finish them.
+"""
 
 from __future__ import annotations
 

@@ -310,7 +310,8 @@ def test_the_problem_schema_takes_its_keys_and_limits_from_the_solver(client: Te
     muscles = problem["properties"]["muscles"]
     assert muscles["maxItems"] == api.LIMITS.max_muscles
     assert set(muscles["items"]["properties"]) == set(api.MUSCLE_REQUIRED_KEYS) | set(api.MUSCLE_OPTIONAL_KEYS)
-    assert {k: muscles["items"]["properties"][k]["default"] for k in api.MUSCLE_OPTIONAL_KEYS} == api.MUSCLE_OPTIONAL_KEYS
+    defaults = {k: muscles["items"]["properties"][k]["default"] for k in api.MUSCLE_OPTIONAL_KEYS}
+    assert defaults == api.MUSCLE_OPTIONAL_KEYS
     statuses = spec["components"]["schemas"]["JobStatus"]["enum"]
     assert statuses == ["queued", "running", "succeeded", "failed", "cancelled"]
 

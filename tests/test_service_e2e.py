@@ -149,10 +149,12 @@ def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
     for stop_signal in (signal.SIGTERM, signal.SIGKILL):  # a clean stop, then a crash
         service = ServiceProcess(url, log, workers=1).start()
         with service.client() as client:
-            ids.append(client.post("/jobs", json=LONG).json()["id"])
+            long_id = client.post("/jobs", json=LONG).json()["id"]
+            ids.append(long_id)
             ids += [client.post("/jobs", json={"problem": small, "method": "static"}).json()["id"]
                     for _ in range(4)]
-            wait_for(lambda: client.get(f"/jobs/{ids[-5]}").json()["status"] == "running", 60, 0.05, "running")
+            wait_for(lambda long_id=long_id: client.get(f"/jobs/{long_id}").json()["status"] == "running",
+                     60, 0.05, "running")
         service.stop(stop_signal, timeout=60)
         assert not service.alive()
     service = ServiceProcess(url, log, workers=1).start()

@@ -50,7 +50,8 @@ def test_dockerfile_is_slim_python_311_non_root_with_a_volume_and_a_healthcheck(
     for copied in _instruction("COPY"):
         for source in copied.split()[:-1]:
             assert (ROOT / source).exists(), source
-    assert 'pip install ".${EXTRAS:+[$EXTRAS]}"' in DOCKERFILE and "ARG EXTRAS=opensim" in DOCKERFILE  # opensim by default
+    assert 'pip install ".${EXTRAS:+[$EXTRAS]}"' in DOCKERFILE
+    assert "ARG EXTRAS=opensim" in DOCKERFILE  # the OpenSim importer is installed by default
 
 
 def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
@@ -105,8 +106,8 @@ def test_every_mrs_command_sets_single_threaded_blas_before_numpy_loads(tmp_path
 
 def test_migrations_are_packaged_and_run_from_any_directory(tmp_path: Path) -> None:
     patterns = PYPROJECT["tool"]["setuptools"]["package-data"]["migrations"]
-    needed = [p.relative_to(ROOT / "migrations").as_posix()
-              for p in (ROOT / "migrations").rglob("*") if p.suffix in (".py", ".mako") and "__pycache__" not in p.parts]
+    needed = [p.relative_to(ROOT / "migrations").as_posix() for p in (ROOT / "migrations").rglob("*")
+              if p.suffix in (".py", ".mako") and "__pycache__" not in p.parts]
     for name in needed:
         if "/" in name and name.endswith(".py") or name.endswith(".mako"):
             assert any(fnmatch.fnmatch(name, pattern) for pattern in patterns), name

@@ -82,8 +82,9 @@ def test_a_muscle_parameter_replaced(index: int, key: str, value) -> None:
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.sampled_from(api.METHODS), st.dictionaries(st.sampled_from(["mesh_intervals", "tolerance", "tendon",
-                                                                      "max_wall_time", "nodes", "x"]), JSON, max_size=3))
+@given(st.sampled_from(api.METHODS),
+       st.dictionaries(st.sampled_from(["mesh_intervals", "tolerance", "tendon", "max_wall_time", "nodes", "x"]),
+                       JSON, max_size=3))
 def test_random_options(method: str, options) -> None:
     _check(PROBLEM, method, options)
 
