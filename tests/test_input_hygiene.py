@@ -1,5 +1,6 @@
-"""Every input that once gave a 500 (or a silent acceptance) is a 422 naming the field, a 404 or a 429;
-on SQLite and PostgreSQL, in-process. Also admission control by size, quotas and retention."""
+"""Malformed, non-finite, oversized and out-of-range inputs are a 422 naming the field, a 404 or a 429, never a
+500 or a silent acceptance; on SQLite and PostgreSQL, in-process. Also admission control by size, quotas and
+retention."""
 
 from __future__ import annotations
 

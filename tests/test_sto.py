@@ -72,7 +72,7 @@ def test_computed_times_are_written_cleanly_and_read_back(tmp_path: Path):
     time = np.cumsum([0.0] + [0.001] * 19)  # a grid summed step by step: 0.011000000000000003, ...
     assert repr(float(time[11])) == "0.011000000000000003"
     time = np.concatenate([time, [0.1 + 0.2, 1234.5678901234567, 1e-5]])
-    time[11] = 0.1 * 0.11  # 0.011000000000000001, as a resampled frame time once was
+    time[11] = 0.1 * 0.11  # 0.011000000000000001: a rounding tail such as resampling leaves on frame times
     path = tmp_path / "times.sto"
     write_sto(path, time, {"a": np.arange(time.size) + 0.1}, name="times")
     rows = [line.split("\t") for line in path.read_text().splitlines()[7:]]
