@@ -28,15 +28,12 @@ import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import uuid  # noqa: E402
-from functools import partial  # noqa: E402
 
-import httpx  # noqa: E402
 from sqlalchemy import create_engine, make_url, text  # noqa: E402
 
-from app.store.models import FINISHED  # noqa: E402
 from solver import api  # noqa: E402
 
-from harness import ServiceProcess, wait_for  # noqa: E402
+from harness import ServiceProcess, cpu_seconds, finished_job, wait_for  # noqa: E402
 from shared_data import shared_path  # noqa: E402
 
 WALK_R = shared_path("gait10dof18musc_walk_r.json")
@@ -113,12 +110,6 @@ def _load(url: str, method: str, path_of, body: bytes | None, clients: int, tota
     return latencies, elapsed
 
 
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> None:
     with ServiceProcess(database_url, tmp / f"latency-{label}.log", workers=0, env=BENCH_ENV) as service:
         body = json.dumps({"problem": SMALL, "method": "static"}).encode()
@@ -143,7 +134,7 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
             warm = client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"]
-            wait_for(lambda: client.get(f"/jobs/{warm}").json()["status"] in FINISHED, 60, 0.05)
+            finished_job(client, warm, 60, 0.05)
             body = json.dumps({"problem": SMALL, "method": "static"}).encode()
             start = time.perf_counter()
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
@@ -161,12 +152,6 @@ def _seconds(a: str, b: str) -> float:
     from datetime import datetime
 
     return (datetime.fromisoformat(b) - datetime.fromisoformat(a)).total_seconds()
-
-
-def _job_if_finished(client: httpx.Client, job_id: str) -> dict | None:
-    """The job's row once it has finished, else None (a ``wait_for`` predicate)."""
-    job = client.get(f"/jobs/{job_id}").json()
-    return job if job["status"] in FINISHED else None
 
 
 def bench_overhead(tmp: Path, repeats: int) -> None:
@@ -194,7 +179,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                     direct.append(elapsed)
                 start = time.perf_counter()
                 job_id = client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
-                job = wait_for(partial(_job_if_finished, client, job_id), 600, 0.05, "the solve")
+                job = finished_job(client, job_id, 600, 0.05)
                 fetched = client.get(f"/jobs/{job_id}/result").json()
                 elapsed = time.perf_counter() - start
                 assert job["status"] == "succeeded" and fetched["converged"]

@@ -1,17 +1,24 @@
 """Shared fixtures: real SQLite files in tmp_path and, when MRS_TEST_POSTGRES_URL is set, a fresh schema
-of the real PostgreSQL server per test; both built by the Alembic migrations (``blank_db_url``: not yet)."""
+of the real PostgreSQL server per test; both built by the Alembic migrations (``blank_db_url``: not yet).
+On them, the queue and real `mrs worker` processes (``queue``, ``workers``, ``worker``): a module that overrides
+``db_url`` runs these on its database alone."""
 
 from __future__ import annotations
 
 import os
+import signal
 import uuid
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import pytest
 from sqlalchemy import create_engine, make_url, text
 
+from app.store.db import make_engine
 from app.store.migrate import upgrade
+from app.store.queue import Queue
+
+from harness import WorkerProcess
 
 POSTGRES_URL = os.environ.get("MRS_TEST_POSTGRES_URL")
 
@@ -64,3 +71,32 @@ def blank_db_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str
         yield _blank_sqlite(tmp_path)
     else:
         yield from _blank_postgres()
+
+
+@pytest.fixture
+def queue(db_url: str) -> Iterator[Queue]:
+    """The queue on ``db_url``, as the API and the workers use it."""
+    engine = make_engine(db_url)
+    yield Queue(engine)
+    engine.dispose()
+
+
+@pytest.fixture
+def workers(db_url: str, tmp_path: Path) -> Iterator[Callable[..., list[WorkerProcess]]]:
+    """Start workers on ``db_url`` with ``workers(n, **env)``; all are stopped at the end of the test."""
+    started: list[WorkerProcess] = []
+
+    def start(n: int = 1, **env: str) -> list[WorkerProcess]:
+        new = [WorkerProcess(db_url, tmp_path / f"worker{len(started) + i}.log", env=env).start() for i in range(n)]
+        started.extend(new)
+        return new
+
+    yield start
+    for proc in started:
+        proc.stop(signal.SIGKILL if proc.alive() else signal.SIGTERM, timeout=10)
+
+
+@pytest.fixture
+def worker(workers: Callable[..., list[WorkerProcess]]) -> Callable[..., WorkerProcess]:
+    """Start one worker with ``worker(**env)`` (stopped at the end of the test, as ``workers`` does)."""
+    return lambda **env: workers(1, **env)[0]

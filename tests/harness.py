@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -13,6 +14,7 @@ from typing import Any, Callable
 
 import httpx
 
+from app.store.models import FINISHED
 from solver import api
 
 #: Short leases and quick polling so failure tests finish in seconds.
@@ -26,11 +28,20 @@ FAST_ENV = {
 }
 
 
-#: A job that runs for about 20 s (124 IPOPT iterations of ~0.15 s on 2 cores, first one after ~0.7 s), so a
-#: cancel sent once it shows progress always lands before it converges. Solves got faster over 2026 and
-#: a few-second job once converged before a cancel reached it; this one is far from that edge.
+#: A few muscles at a few frames, solved statically: the job that should simply succeed, quickly.
+SMALL_JOB = {"problem": api.example(n_frames=21, muscles=3), "method": "static", "options": {}}
+#: A dynamic solve of a few seconds over a couple of dozen iterations: long enough to be caught running, killed
+#: or timed out, short enough to be the retry that succeeds. Cancels use the longer CANCELLABLE_JOB.
+MEDIUM_JOB = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
+              "options": {"mesh_intervals": 2400, "transcription": "trapezoidal"}}
+#: A job that needs several times MEDIUM_JOB's iterations (a constant initial guess on the same fine mesh), so a
+#: cancel sent once it shows progress lands well before it converges.
 CANCELLABLE_JOB = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-explicit",
                    "options": {"mesh_intervals": 2400, "transcription": "trapezoidal", "initial_guess": "constant"}}
+#: A job whose IPOPT set-up alone lasts longer than any of the tests' waits (a Hermite-Simpson mesh twice as fine
+#: as MEDIUM_JOB's): a stop while it shows no progress lands in set-up, before any iteration or callback.
+SETUP_BOUND_JOB = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
+                   "options": {"mesh_intervals": 5000, "transcription": "hermite-simpson"}}
 
 
 def free_port() -> int:
@@ -139,3 +150,24 @@ class WorkerProcess(_Process):
         args = [sys.executable, "-m", "app.cli", "worker", "--concurrency", str(concurrency),
                 "--database-url", database_url]
         super().__init__(args, log_path, {**FAST_ENV, **(env or {})})
+
+    def solve_pids(self) -> list[int]:
+        """The pids of the solve processes this worker sent its jobs to so far, in order (from its log)."""
+        return [int(pid) for pid in re.findall(r"job sent to solve process (\d+)", self.log())]
+
+    def solve_pid(self, nth: int = 1) -> int:
+        """The pid of the solve process this worker sent its ``nth`` job to, waiting up to 60 s for that job."""
+        return wait_for(lambda: len(pids := self.solve_pids()) >= nth and pids[nth - 1], 60, 0.02,
+                        "the solve process")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User plus system CPU time of process ``pid``, not of its children (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def finished_job(client: httpx.Client, job_id: str, timeout: float, interval: float = 0.1) -> dict:
+    """Poll ``GET /jobs/{job_id}`` until the job has finished; its row."""
+    return wait_for(lambda: (job := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and job,
+                    timeout, interval, f"job {job_id}")

@@ -24,13 +24,6 @@ from harness import wait_for
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
 
-@pytest.fixture
-def queue(db_url: str) -> Queue:
-    engine = make_engine(db_url)
-    yield Queue(engine)
-    engine.dispose()
-
-
 def _enqueue(queue: Queue, n: int = 1, **kwargs) -> list[str]:
     return [queue.enqueue({"i": i}, "static", {}, SUMMARY, **kwargs)["id"] for i in range(n)]
 

@@ -11,61 +11,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import submission
-from app.config import Settings
-from app.store.db import make_engine
-from app.store.models import FINISHED, JobStatus
+from app.store.models import JobStatus
 from app.store.queue import Queue
 from solver import api
 
-from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
+from harness import CANCELLABLE_JOB, MEDIUM_JOB, SMALL_JOB, WorkerProcess, wait_for
+from queue_jobs import finished, submit
 
 pytestmark = pytest.mark.slow
-
-SMALL = api.example(n_frames=21, muscles=3)
-#: A dynamic solve of a few seconds (about 2.5 s and 20 iterations on 2 cores in 2026-12, the first one after
-#: ~0.7 s), long enough to be caught running, killed or timed out; cancels use the longer CANCELLABLE_JOB.
-MEDIUM = api.example(n_frames=401, muscles=6)
-MEDIUM_OPTIONS = {"mesh_intervals": 2400, "transcription": "trapezoidal"}
-
-
-@pytest.fixture
-def queue(db_url: str) -> Queue:
-    engine = make_engine(db_url)
-    yield Queue(engine)
-    engine.dispose()
-
-
-@pytest.fixture
-def workers(db_url: str, tmp_path: Path):
-    """Start workers with ``workers(n, **env)``; all are stopped at the end of the test."""
-    started: list[WorkerProcess] = []
-
-    def start(n: int = 1, **env: str) -> list[WorkerProcess]:
-        new = [WorkerProcess(db_url, tmp_path / f"worker{len(started) + i}.log", env=env).start() for i in range(n)]
-        started.extend(new)
-        return new
-
-    yield start
-    for w in started:
-        w.stop(signal.SIGKILL if w.alive() else signal.SIGTERM, timeout=10)
-
-
-def _enqueue(queue: Queue, problem: dict, method: str = "static", options: dict | None = None,
-             max_attempts: int | None = None) -> str:
-    """Submitted as the API submits (validated, summarized, queued)."""
-    return submission.submit(queue, Settings(), problem, method, options, max_attempts)["id"]
-
-
-def _finished(queue: Queue, job_id: str):
-    row = queue.get(job_id)
-    return row if row["status"] in FINISHED else None
 
 
 def test_several_workers_run_each_of_many_jobs_exactly_once(queue: Queue, workers) -> None:
     workers(3)
     wait_for(lambda: len(queue.recent_workers(30)) == 3, 60, 0.1, "3 workers")
-    ids = [_enqueue(queue, SMALL) for _ in range(30)]
+    ids = [submit(queue, SMALL_JOB) for _ in range(30)]
     wait_for(lambda: queue.counts()["succeeded"] == len(ids), 120, 0.2, "all jobs to succeed")
     rows = [queue.get(i) for i in ids]
     assert all(r["status"] == "succeeded" and r["attempts"] == 1 and r["error"] is None for r in rows)
@@ -77,62 +36,62 @@ def test_several_workers_run_each_of_many_jobs_exactly_once(queue: Queue, worker
 
 
 def test_job_of_a_worker_killed_mid_solve_is_retried_by_another(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    job_id = submit(queue, MEDIUM_JOB)
     (first,) = workers(1)
     running = wait_for(lambda: (r := queue.get(job_id))["progress"] and r, 60, 0.02, "IPOPT iterations")
     first.send(signal.SIGKILL)
     first.proc.wait(timeout=10)
     assert queue.get(job_id)["status"] == "running"  # nobody has noticed yet
     (second,) = workers(1)
-    row = wait_for(lambda: _finished(queue, job_id), 120, 0.2, "the retry")
+    row = wait_for(lambda: finished(queue, job_id), 120, 0.2, "the retry")
     assert row["status"] == "succeeded", row["error"]
     assert row["attempts"] == 2 and row["worker_id"] != running["worker_id"]
     assert str(second.pid) in row["worker_id"]
 
 
 def test_job_whose_workers_keep_dying_fails_after_max_attempts(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS, max_attempts=1)
+    job_id = submit(queue, MEDIUM_JOB, max_attempts=1)
     (first,) = workers(1)
     wait_for(lambda: queue.get(job_id)["status"] == "running", 60, 0.05, "the claim")
     first.send(signal.SIGKILL)
     workers(1)
-    row = wait_for(lambda: _finished(queue, job_id), 60, 0.2, "the sweep")
+    row = wait_for(lambda: finished(queue, job_id), 60, 0.2, "the sweep")
     assert row["status"] == "failed" and "lease expired" in row["error"] and row["attempts"] == 1
 
 
 def test_cancel_of_a_running_job_stops_the_solve(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, CANCELLABLE_JOB["problem"], CANCELLABLE_JOB["method"], CANCELLABLE_JOB["options"])
-    behind = _enqueue(queue, SMALL)
+    job_id = submit(queue, CANCELLABLE_JOB)
+    behind = submit(queue, SMALL_JOB)
     (worker,) = workers(1)
     wait_for(lambda: queue.get(job_id)["progress"], 60, 0.05, "IPOPT iterations")
     assert queue.cancel(job_id)[0] == "requested"
-    row = wait_for(lambda: _finished(queue, job_id), 120, 0.05, "the cancellation")
+    row = wait_for(lambda: finished(queue, job_id), 120, 0.05, "the cancellation")
     assert row["status"] == "cancelled" and row["error"] == "cancelled while running" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
     result = json.loads(text)  # the last iterate of a solve the callback stopped, not of one that ran out
     assert result["status"] == "stopped" and result["solver_status"] == "User_Requested_Stop"
     assert not result["converged"] and result["stats"]["iterations"] >= row["progress"]["iteration"]
-    assert wait_for(lambda: _finished(queue, behind), 60, 0.1)["status"] == "succeeded"  # the worker carried on
+    assert wait_for(lambda: finished(queue, behind), 60, 0.1)["status"] == "succeeded"  # the worker carried on
     assert f"job {job_id} cancelled" in worker.log() and f"job {behind} succeeded" in worker.log()
 
 
 def test_time_limit_ends_a_long_solve_as_failed_and_keeps_its_result(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", {**MEDIUM_OPTIONS, "max_wall_time": 0.5})
+    job_id = submit(queue, MEDIUM_JOB, {"max_wall_time": 0.5})
     workers(1)
-    row = wait_for(lambda: _finished(queue, job_id), 60, 0.1, "the time limit")
+    row = wait_for(lambda: finished(queue, job_id), 60, 0.1, "the time limit")
     assert row["status"] == "failed" and row["error"] == "time limit of 0.5 s exceeded"
     assert row["attempts"] == 1  # the last iterate is kept when IPOPT stopped itself; a killed set-up has none
 
 
 def test_sigterm_hands_the_running_job_back_and_the_worker_exits_cleanly(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    job_id = submit(queue, MEDIUM_JOB)
     (worker,) = workers(1, MRS_SHUTDOWN_GRACE_SECONDS="0")
     wait_for(lambda: queue.get(job_id)["status"] == "running", 60, 0.05, "the claim")
     assert worker.stop(signal.SIGTERM, timeout=30) == 0
     row = queue.get(job_id)
     assert row["status"] == "queued" and row["attempts"] == 0 and row["worker_id"] is None
     workers(1)
-    assert wait_for(lambda: _finished(queue, job_id), 120, 0.2)["status"] == "succeeded"
+    assert wait_for(lambda: finished(queue, job_id), 120, 0.2)["status"] == "succeeded"
 
 
 def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm(queue: Queue, db_url: str,
@@ -140,8 +99,8 @@ def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm
     pool = WorkerProcess(db_url, tmp_path / "pool.log", concurrency=2).start()
     try:
         seen = wait_for(lambda: len(w := queue.recent_workers(30)) == 2 and w, 60, 0.1, "2 workers")
-        ids = [_enqueue(queue, SMALL) for _ in range(6)]
-        wait_for(lambda: all(_finished(queue, i) for i in ids), 60, 0.1, "the jobs")
+        ids = [submit(queue, SMALL_JOB) for _ in range(6)]
+        wait_for(lambda: all(finished(queue, i) for i in ids), 60, 0.1, "the jobs")
     finally:
         assert pool.stop(signal.SIGTERM, timeout=30) == 0
     assert {w["pid"] for w in seen} != {pool.pid}
@@ -152,10 +111,10 @@ def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm
 
 
 def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease(queue: Queue, workers) -> None:
-    job_id = _enqueue(queue, MEDIUM, "fiber-length-implicit", MEDIUM_OPTIONS)
+    job_id = submit(queue, MEDIUM_JOB)
     # Progress writes (which also renew the lease) are switched off; a second worker sweeps expired leases.
     workers(2, MRS_LEASE_SECONDS="0.4", MRS_HEARTBEAT_SECONDS="0.1", MRS_PROGRESS_SECONDS="1000")
-    row = wait_for(lambda: _finished(queue, job_id), 120, 0.1, "the solve")
+    row = wait_for(lambda: finished(queue, job_id), 120, 0.1, "the solve")
     assert row["status"] == "succeeded" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
     assert json.loads(text)["stats"]["total_seconds"] > 1.2  # three times the 0.4 s lease

@@ -14,23 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.store.models import FINISHED
 from solver import api
 
-from harness import CANCELLABLE_JOB, ServiceProcess, wait_for
+from harness import CANCELLABLE_JOB, MEDIUM_JOB, SMALL_JOB, ServiceProcess, finished_job, wait_for
 
 pytestmark = pytest.mark.slow
 
 #: A dynamic solve of a few seconds (long enough to be caught running).
-LONG = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
-        "options": {"mesh_intervals": 2400, "transcription": "trapezoidal"}}  # ~2.5 s, 20 iterations
-
-
-def _wait(client, job_id: str, timeout: float = 120.0) -> dict:
-    return wait_for(lambda: (job := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and job,
-                    timeout, 0.1, f"job {job_id}")
-
-
 def _torque_balance(problem: dict, result: dict) -> float:
     """Largest |sum_m r F + reserve - tau| over the result's time points, with the data interpolated there."""
     t_data = np.asarray(problem["time"])
@@ -81,7 +71,7 @@ def test_served_static_and_dynamic_jobs_succeed_with_consistent_muscle_states(se
                                              "options": {"mesh_intervals": 40}})
         assert static.status_code == dynamic.status_code == 202
         for response, frames in ((static, 61), (dynamic, None)):
-            job = _wait(client, response.json()["id"])
+            job = finished_job(client, response.json()["id"], 120)
             assert job["status"] == "succeeded", job["error"]
             assert job["attempts"] == 1 and job["started_at"] and job["finished_at"] and job["progress"]
             result = client.get(f"/jobs/{job['id']}/result").json()
@@ -104,7 +94,8 @@ def test_serve_on_postgresql_runs_a_job(postgres_url: str, tmp_path: Path) -> No
     problem = api.example(n_frames=21, muscles=3)
     with ServiceProcess(postgres_url, tmp_path / "serve-pg.log", workers=1) as service, service.client() as client:
         assert client.get("/health").json()["database"] == "postgresql"
-        job = _wait(client, client.post("/jobs", json={"problem": problem, "method": "static"}).json()["id"])
+        job_id = client.post("/jobs", json={"problem": problem, "method": "static"}).json()["id"]
+        job = finished_job(client, job_id, 120)
         assert job["status"] == "succeeded"
         _check_physics(problem, client.get(f"/jobs/{job['id']}/result").json(), 21)
 
@@ -114,7 +105,7 @@ def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> 
         job_id = client.post("/jobs", json=CANCELLABLE_JOB).json()["id"]
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.05, "IPOPT iterations")
         assert client.post(f"/jobs/{job_id}/cancel").json()["cancel_requested"]
-        job = _wait(client, job_id, 120)
+        job = finished_job(client, job_id, 120)
         assert job["status"] == "cancelled" and job["error"] == "cancelled while running"
         result = client.get(f"/jobs/{job_id}/result").json()
         assert result["status"] == "stopped" and result["solver_status"] == "User_Requested_Stop"
@@ -122,13 +113,13 @@ def test_cancel_through_the_api_stops_a_running_job(service: ServiceProcess) -> 
 
 def test_serve_restarts_a_killed_worker_and_its_job_is_retried(service: ServiceProcess) -> None:
     with service.client() as client:
-        job_id = client.post("/jobs", json=LONG).json()["id"]
+        job_id = client.post("/jobs", json=MEDIUM_JOB).json()["id"]
         wait_for(lambda: client.get(f"/jobs/{job_id}").json()["progress"], 60, 0.02, "IPOPT iterations")
         (worker,) = client.get("/health").json()["workers"]
         assert worker["current_job_id"] == job_id and worker["pid"] != service.pid
         assert b"OPENBLAS_NUM_THREADS=1" in Path(f"/proc/{worker['pid']}/environ").read_bytes().split(b"\0")
         os.kill(worker["pid"], signal.SIGKILL)  # the solver runs in that process, not in the API
-        job = _wait(client, job_id, 120)
+        job = finished_job(client, job_id, 120)
         assert job["status"] == "succeeded" and job["attempts"] == 2
         pids = {w["pid"] for w in client.get("/health").json()["workers"]}
         assert len(pids - {worker["pid"]}) == 1  # the supervisor started a replacement
@@ -143,15 +134,14 @@ def test_demo_command_prints_a_summary_of_a_real_result(service: ServiceProcess)
 
 def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'restart.db'}"
-    small = api.example(n_frames=21, muscles=3)
     log = tmp_path / "serve.log"
     ids: list[str] = []
     for stop_signal in (signal.SIGTERM, signal.SIGKILL):  # a clean stop, then a crash
         service = ServiceProcess(url, log, workers=1).start()
         with service.client() as client:
-            long_id = client.post("/jobs", json=LONG).json()["id"]
+            long_id = client.post("/jobs", json=MEDIUM_JOB).json()["id"]
             ids.append(long_id)
-            ids += [client.post("/jobs", json={"problem": small, "method": "static"}).json()["id"]
+            ids += [client.post("/jobs", json=SMALL_JOB).json()["id"]
                     for _ in range(4)]
             wait_for(lambda long_id=long_id: client.get(f"/jobs/{long_id}").json()["status"] == "running",
                      60, 0.05, "running")
@@ -162,7 +152,7 @@ def test_restart_of_the_service_loses_no_job(tmp_path: Path) -> None:
         with service.client() as client:
             listed = client.get("/jobs", params={"limit": 100}).json()
             assert listed["total"] == len(ids) and {j["id"] for j in listed["items"]} == set(ids)
-            jobs = [_wait(client, job_id, 180) for job_id in ids]
+            jobs = [finished_job(client, job_id, 180) for job_id in ids]
         assert [j["status"] for j in jobs] == ["succeeded"] * len(ids), [j["error"] for j in jobs]
     finally:
         service.stop(timeout=30)

@@ -13,11 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.store.models import FINISHED
 from solver import api
 from solver.io.opensim import run_fresh_python
 
-from harness import ServiceProcess, wait_for
+from harness import ServiceProcess, finished_job
 from shared_data import SHARED_DATA, load_shared
 
 pytestmark = pytest.mark.slow
@@ -37,17 +36,12 @@ def service(tmp_path_factory: pytest.TempPathFactory):
         yield running
 
 
-def _finished(client, job_id: str, timeout: float = 300.0) -> dict:
-    return wait_for(lambda: (job := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and job,
-                    timeout, 0.1, f"job {job_id}")
-
-
 @pytest.fixture(scope="module")
 def dynamic_job(service) -> str:
     with service.client() as client:
         job = client.post("/jobs", json={"problem": LEG, "method": "tendon-force-implicit",
                                          "options": {"mesh_intervals": 60}}).json()
-        assert _finished(client, job["id"])["status"] == "succeeded"
+        assert finished_job(client, job["id"], 300)["status"] == "succeeded"
     return job["id"]
 
 
@@ -158,7 +152,7 @@ def test_import_job_imports_in_the_worker_then_solves(service):
         response = client.post("/jobs/import", files=_upload(GAIT10),
                                data={"method": "static", "side": "r", "options": "{}", "start": start, "end": end})
         assert response.status_code == 202, response.text
-        job = _finished(client, response.json()["id"])
+        job = finished_job(client, response.json()["id"], 300)
         assert job["status"] == "succeeded", job["error"]
         assert job["problem"] == {"name": "subject01_walk_IK", "frames": len(reference["time"]), "dofs": 3,
                                   "muscles": len(reference["muscles"])}
@@ -176,7 +170,7 @@ def test_import_errors_fail_the_job_with_the_importers_reason(service, tmp_path)
     with service.client() as client:
         response = client.post("/jobs/import", files=_upload(GAIT10),
                                data={"method": "static", "dofs": "hip_flexion_r,knee_angel_r"})
-        job = _finished(client, response.json()["id"])
+        job = finished_job(client, response.json()["id"], 300)
         problem = client.get(f"/jobs/{job['id']}/problem")
     assert job["status"] == "failed" and job["error"].startswith("import failed: dofs: ")
     assert "knee_angel_r" in job["error"] and "/tmp" not in job["error"]

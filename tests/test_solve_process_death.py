@@ -5,32 +5,19 @@ without spinning. Real `mrs worker` processes on SQLite and PostgreSQL."""
 from __future__ import annotations
 
 import os
-import re
 import signal
 import time
-from pathlib import Path
 
 import pytest
 
-from app import submission
-from app.config import Settings
-from app.store.db import make_engine
-from app.store.models import FINISHED
 from app.store.queue import Queue
 from app.worker import child
-from solver import api
 
-from harness import CANCELLABLE_JOB, WorkerProcess, wait_for
+from harness import CANCELLABLE_JOB, MEDIUM_JOB, SETUP_BOUND_JOB, SMALL_JOB, cpu_seconds, wait_for
+from queue_jobs import finished, submit
 
 pytestmark = pytest.mark.slow
 
-#: IPOPT's set-up of this job takes over a minute on 2 cores: a kill while it shows no progress lands in set-up.
-SETUP_BOUND = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
-               "options": {"mesh_intervals": 5000, "transcription": "hermite-simpson"}}
-#: About 2.5 s and 20 iterations: short enough to be the retry that succeeds.
-MEDIUM = {"problem": api.example(n_frames=401, muscles=6), "method": "fiber-length-implicit",
-          "options": {"mesh_intervals": 2400, "transcription": "trapezoidal"}}
-SMALL = {"problem": api.example(n_frames=21, muscles=3), "method": "static", "options": {}}
 #: What the job's error says about each death.
 CAUSES = {signal.SIGKILL: "the solve process was killed by signal 9 (SIGKILL: out of memory?)",
           signal.SIGSEGV: "the solve process died of signal 11 (SIGSEGV: a crash in native code)"}
@@ -40,56 +27,11 @@ IDLE_ENV = {"MRS_POLL_SECONDS": "0.1"}
 DUE_SECONDS = 5.0
 
 
-@pytest.fixture
-def queue(db_url: str) -> Queue:
-    engine = make_engine(db_url)
-    yield Queue(engine)
-    engine.dispose()
-
-
-@pytest.fixture
-def worker(db_url: str, tmp_path: Path):
-    started: list[WorkerProcess] = []
-
-    def start() -> WorkerProcess:
-        proc = WorkerProcess(db_url, tmp_path / f"worker{len(started)}.log", env=IDLE_ENV).start()
-        started.append(proc)
-        return proc
-
-    yield start
-    for proc in started:
-        proc.stop(signal.SIGKILL if proc.alive() else signal.SIGTERM, timeout=10)
-
-
-def _enqueue(queue: Queue, job: dict, max_attempts: int | None = None) -> str:
-    return submission.submit(queue, Settings(), job["problem"], job["method"], job["options"], max_attempts)["id"]
-
-
-def _finished(queue: Queue, job_id: str):
-    row = queue.get(job_id)
-    return row if row["status"] in FINISHED else None
-
-
-def _solve_pids(proc: WorkerProcess) -> list[int]:
-    return [int(pid) for pid in re.findall(r"job sent to solve process (\d+)", proc.log())]
-
-
-def _solve_pid(proc: WorkerProcess, nth: int = 1) -> int:
-    """The pid of the solve process the worker sent its ``nth`` job to (from its log)."""
-    return wait_for(lambda: len(pids := _solve_pids(proc)) >= nth and pids[nth - 1], 60, 0.02, "the solve process")
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User plus system CPU time of process ``pid`` (not of its children)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def _assert_idle(pid: int, seconds: float = 2.0) -> None:
     """The worker uses under 10% of one core while it waits for work."""
-    cpu, wall = _cpu_seconds(pid), time.monotonic()
+    cpu, wall = cpu_seconds(pid), time.monotonic()
     time.sleep(seconds)
-    used, elapsed = _cpu_seconds(pid) - cpu, time.monotonic() - wall
+    used, elapsed = cpu_seconds(pid) - cpu, time.monotonic() - wall
     assert used < 0.1 * elapsed, f"an idle worker used {used:.2f} s of CPU in {elapsed:.2f} s"
 
 
@@ -97,36 +39,36 @@ def _assert_idle(pid: int, seconds: float = 2.0) -> None:
 @pytest.mark.parametrize("phase", ["set-up", "iterating"])
 def test_a_dead_solve_process_fails_its_job_on_the_last_attempt_and_the_worker_goes_on(
         queue: Queue, worker, phase: str, signum: signal.Signals) -> None:
-    job_id = _enqueue(queue, SETUP_BOUND if phase == "set-up" else CANCELLABLE_JOB, max_attempts=1)
-    behind = _enqueue(queue, SMALL)
-    proc = worker()
-    pid = _solve_pid(proc)
+    job_id = submit(queue, SETUP_BOUND_JOB if phase == "set-up" else CANCELLABLE_JOB, max_attempts=1)
+    behind = submit(queue, SMALL_JOB)
+    proc = worker(**IDLE_ENV)
+    pid = proc.solve_pid()
     if phase == "set-up":
         wait_for(lambda: queue.get(job_id)["status"] == "running", 30, 0.02, "the claim")
         assert queue.get(job_id)["progress"] is None
     else:
         wait_for(lambda: queue.get(job_id)["progress"], 60, 0.02, "IPOPT iterations")
     os.kill(pid, signum)
-    row = wait_for(lambda: _finished(queue, job_id), DUE_SECONDS, 0.05, "the job to end")
+    row = wait_for(lambda: finished(queue, job_id), DUE_SECONDS, 0.05, "the job to end")
     assert row["status"] == "failed" and row["attempts"] == 1 and not row["has_result"]
     assert row["error"] == f"{CAUSES[signum]}; the job crashed on its last attempt (1 of 1)"
     assert (row["progress"] is None) == (phase == "set-up")  # the last iteration reported stays on a failed job
-    assert wait_for(lambda: _finished(queue, behind), 60, 0.05, "the next job")["status"] == "succeeded"
-    assert _solve_pid(proc, 2) != pid  # a fresh solve process
+    assert wait_for(lambda: finished(queue, behind), 60, 0.05, "the next job")["status"] == "succeeded"
+    assert proc.solve_pid(2) != pid  # a fresh solve process
     _assert_idle(proc.pid)
     assert proc.alive()
 
 
 def test_a_crash_costs_an_attempt_and_the_job_is_retried_to_success(queue: Queue, worker) -> None:
-    job_id = _enqueue(queue, MEDIUM, max_attempts=2)
-    proc = worker()
-    os.kill(_solve_pid(proc), signal.SIGKILL)  # as soon as the job is sent: in set-up
+    job_id = submit(queue, MEDIUM_JOB, max_attempts=2)
+    proc = worker(**IDLE_ENV)
+    os.kill(proc.solve_pid(), signal.SIGKILL)  # as soon as the job is sent: in set-up
     row = wait_for(lambda: (r := queue.get(job_id))["error"] and r, DUE_SECONDS, 0.02, "the crash to be recorded")
     assert row["error"] == f"{CAUSES[signal.SIGKILL]}; the job crashed on attempt 1 of 2 and was re-queued"
     assert row["status"] in ("queued", "running")  # the worker may have claimed it again already
-    row = wait_for(lambda: _finished(queue, job_id), 60, 0.05, "the retry")
+    row = wait_for(lambda: finished(queue, job_id), 60, 0.05, "the retry")
     assert row["status"] == "succeeded" and row["attempts"] == 2 and row["error"] is None
-    assert len(set(_solve_pids(proc))) == 2
+    assert len(set(proc.solve_pids())) == 2
     _assert_idle(proc.pid)
 
 
