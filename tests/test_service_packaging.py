@@ -60,8 +60,9 @@ def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
     assert "pip install -e '.[test,opensim]' && python -m pytest -q" in quick  # the same install as CI's
     ci = (ROOT / ".ci" / "run").read_text()
     assert "pip install --quiet -e '.[test,opensim]'" in ci  # CI also runs the OpenSim tests
-    assert [line.strip() for line in ci.splitlines() if "pytest" in line and not line.startswith("#")] == [
-        "python -m pytest -q"]
+    steps = [line.strip() for line in ci.splitlines() if line.strip() and not line.startswith("#")]
+    assert steps[-1] == "python -m pytest -q" and [s for s in steps if "pytest" in s] == [steps[-1]]
+    assert "ruff check ." in steps[:-1]  # lint before the tests
 
 
 def test_cli_has_every_command_and_the_solver_flags() -> None:
