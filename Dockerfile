@@ -16,11 +16,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     MRS_DATABASE_URL=sqlite:////data/mrs.db
 
 WORKDIR /opt/mrs
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY app ./app
 COPY solver ./solver
 COPY migrations ./migrations
-RUN pip install ".${EXTRAS:+[$EXTRAS]}" \
+RUN pip install -c constraints.txt ".${EXTRAS:+[$EXTRAS]}" \
     && useradd --system --create-home --uid 10001 mrs \
     && mkdir -p /data \
     && chown mrs:mrs /data

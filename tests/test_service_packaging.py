@@ -12,6 +12,9 @@ import sys
 import tomllib
 from pathlib import Path
 
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
+
 from app.cli import build_parser
 from app.http.main import create_app
 from solver import api
@@ -50,7 +53,8 @@ def test_dockerfile_is_slim_python_311_non_root_with_a_volume_and_a_healthcheck(
     for copied in _instruction("COPY"):
         for source in copied.split()[:-1]:
             assert (ROOT / source).exists(), source
-    assert 'pip install ".${EXTRAS:+[$EXTRAS]}"' in DOCKERFILE
+    assert 'pip install -c constraints.txt ".${EXTRAS:+[$EXTRAS]}"' in DOCKERFILE  # the pins CI tests with
+    assert any("constraints.txt" in copied.split()[:-1] for copied in _instruction("COPY"))
     assert "ARG EXTRAS=opensim" in DOCKERFILE  # the OpenSim importer is installed by default
 
 
@@ -59,10 +63,26 @@ def test_readme_quick_start_and_ci_run_the_same_test_command() -> None:
     assert "pip install -e '.[test]' && mrs serve" in quick
     assert "pip install -e '.[test,opensim]' && python -m pytest -q" in quick  # the same install as CI's
     ci = (ROOT / ".ci" / "run").read_text()
-    assert "pip install --quiet -e '.[test,opensim]'" in ci  # CI also runs the OpenSim tests
+    assert "pip install --quiet -c constraints.txt -e '.[test,opensim]'" in ci  # CI also runs the OpenSim tests
     steps = [line.strip() for line in ci.splitlines() if line.strip() and not line.startswith("#")]
     assert steps[-1] == "python -m pytest -q" and [s for s in steps if "pytest" in s] == [steps[-1]]
     assert "ruff check ." in steps[:-1]  # lint before the tests
+
+
+def test_constraints_pin_every_dependency_within_the_pyproject_ranges() -> None:
+    lines = (ROOT / "constraints.txt").read_text().splitlines()
+    assert lines[0].startswith("# ") and "pip freeze --exclude-editable" in lines[0]  # how to regenerate
+    pins = dict(line.split("==") for line in lines[1:])
+    pins = {canonicalize_name(name): version for name, version in pins.items()}
+    project = PYPROJECT["project"]
+    needed = project["dependencies"] + [r for extra in project["optional-dependencies"].values() for r in extra]
+    for text in needed:
+        requirement = Requirement(text)
+        if requirement.marker is not None and not requirement.marker.evaluate():
+            continue
+        version = pins.get(canonicalize_name(requirement.name))
+        assert version is not None, f"{requirement.name} is not pinned in constraints.txt"
+        assert requirement.specifier.contains(version, prereleases=True), f"{requirement.name}=={version}: {text}"
 
 
 def test_cli_has_every_command_and_the_solver_flags() -> None:
