@@ -31,10 +31,10 @@ import uuid  # noqa: E402
 
 from sqlalchemy import create_engine, make_url, text  # noqa: E402
 
-from app.store.models import FINISHED  # noqa: E402
-from harness import ServiceProcess, wait_for  # noqa: E402
-from shared_data import shared_path  # noqa: E402
 from solver import api  # noqa: E402
+
+from harness import ServiceProcess, cpu_seconds, finished_job, wait_for  # noqa: E402
+from shared_data import shared_path  # noqa: E402
 
 WALK_R = shared_path("gait10dof18musc_walk_r.json")
 SMALL = api.example(n_frames=21, muscles=3)
@@ -110,12 +110,6 @@ def _load(url: str, method: str, path_of, body: bytes | None, clients: int, tota
     return latencies, elapsed
 
 
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> None:
     with ServiceProcess(database_url, tmp / f"latency-{label}.log", workers=0, env=BENCH_ENV) as service:
         body = json.dumps({"problem": SMALL, "method": "static"}).encode()
@@ -128,10 +122,11 @@ def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> No
         cpu = cpu_seconds(service.pid)
         get, wall = _load(service.url, "GET", lambda i: f"/jobs/{ids[i % len(ids)]}", None, 50, requests)
         get_rate, get_cpu = len(get) / wall, cpu_seconds(service.pid) - cpu
-    for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu), ("GET /jobs/{id}", get, get_rate, get_cpu)):
-        print(f"  {label:<10} {name:<15} 50 clients, {len(values)} requests: median {1e3 * statistics.median(values):6.1f} ms, "
-              f"p99 {1e3 * pct(values, 99):6.1f} ms, {rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request",
-              flush=True)
+    for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu),
+                                    ("GET /jobs/{id}", get, get_rate, get_cpu)):
+        print(f"  {label:<10} {name:<15} 50 clients, {len(values)} requests: "
+              f"median {1e3 * statistics.median(values):6.1f} ms, p99 {1e3 * pct(values, 99):6.1f} ms, "
+              f"{rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request", flush=True)
 
 
 def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> None:
@@ -139,7 +134,7 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
             warm = client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"]
-            wait_for(lambda: client.get(f"/jobs/{warm}").json()["status"] in FINISHED, 60, 0.05)
+            finished_job(client, warm, 60, 0.05)
             body = json.dumps({"problem": SMALL, "method": "static"}).encode()
             start = time.perf_counter()
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
@@ -184,8 +179,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                     direct.append(elapsed)
                 start = time.perf_counter()
                 job_id = client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
-                job = wait_for(lambda: (j := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and j,
-                               600, 0.05, "the solve")
+                job = finished_job(client, job_id, 600, 0.05)
                 fetched = client.get(f"/jobs/{job_id}/result").json()
                 elapsed = time.perf_counter() - start
                 assert job["status"] == "succeeded" and fetched["converged"]

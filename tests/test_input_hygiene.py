@@ -1,5 +1,6 @@
-"""Every input that once gave a 500 (or a silent acceptance) is a 422 naming the field, a 404 or a 429;
-on SQLite and PostgreSQL, in-process. Also admission control by size, quotas and retention."""
+"""Malformed, non-finite, oversized and out-of-range inputs are a 422 naming the field, a 404 or a 429, never a
+500 or a silent acceptance; on SQLite and PostgreSQL, in-process. Also admission control by size, quotas and
+retention."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.db import make_engine
 from app.store.keys import KeyStore
-from app.store.queue import Queue
 from app.store.models import utcnow
+from app.store.queue import Queue
 from solver import api
 
 PROBLEM = api.example(n_frames=21, muscles=3)
@@ -62,7 +63,8 @@ def test_non_finite_numbers_in_free_form_parts_are_refused(client: TestClient, k
 
 
 def test_non_finite_and_huge_numbers_in_the_data_are_refused(client: TestClient) -> None:
-    angles = json.dumps(PROBLEM)[:-1] + ', "joint_angles": ' + json.dumps([[0.0, 0.0]] * 21).replace("0.0", "1e309", 1) + "}"
+    overflowing = json.dumps([[0.0, 0.0]] * 21).replace("0.0", "1e309", 1)
+    angles = json.dumps(PROBLEM)[:-1] + ', "joint_angles": ' + overflowing + "}"
     assert _field(_raw(client, angles)) == "problem.joint_angles[0][0]"
     torques = json.dumps(PROBLEM).replace('"joint_torques": [[', '"joint_torques": [[' + "9" * 400 + ", ", 1)
     assert _field(_raw(client, torques)).startswith("problem.joint_torques[0]")

@@ -1,4 +1,7 @@
-"""GET /jobs/{id}/report, /problem and the /ui/ pages through the app on a real SQLite file (jobs finished by the queue)."""
+"""GET /jobs/{id}/report, /problem and the /ui/ pages through the app on a real SQLite file.
+
+The jobs are finished by the queue, as a worker would finish them.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ from app.config import Settings
 from app.http.main import create_app
 from app.store.models import JobStatus
 from solver import api
+
 from shared_data import load_shared
 
 

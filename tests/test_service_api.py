@@ -6,15 +6,17 @@ import copy
 import csv
 import io
 import json
+
 import pytest
 from fastapi.testclient import TestClient
 
 from app.config import Settings
-from app.store.db import make_engine
 from app.http.main import create_app
+from app.store.db import make_engine
 from app.store.queue import Queue
-from shared_data import load_shared, needs_shared_data
 from solver import api
+
+from shared_data import load_shared, needs_shared_data
 
 SHARED_FILES = ("gait10dof18musc_walk_r.json", "gait10dof18musc_walk_both.json", "gait10dof18musc_legraise_r.json")
 PROBLEM = api.example(n_frames=21, muscles=3)
@@ -309,7 +311,8 @@ def test_the_problem_schema_takes_its_keys_and_limits_from_the_solver(client: Te
     muscles = problem["properties"]["muscles"]
     assert muscles["maxItems"] == api.LIMITS.max_muscles
     assert set(muscles["items"]["properties"]) == set(api.MUSCLE_REQUIRED_KEYS) | set(api.MUSCLE_OPTIONAL_KEYS)
-    assert {k: muscles["items"]["properties"][k]["default"] for k in api.MUSCLE_OPTIONAL_KEYS} == api.MUSCLE_OPTIONAL_KEYS
+    defaults = {k: muscles["items"]["properties"][k]["default"] for k in api.MUSCLE_OPTIONAL_KEYS}
+    assert defaults == api.MUSCLE_OPTIONAL_KEYS
     statuses = spec["components"]["schemas"]["JobStatus"]["enum"]
     assert statuses == ["queued", "running", "succeeded", "failed", "cancelled"]
 

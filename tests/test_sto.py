@@ -16,10 +16,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from shared_data import SHARED_DATA
 from solver.io.opensim import load_opensim, run_fresh_python
-from solver.model.problem import ProblemError
 from solver.io.sto import read_header, read_sto, result_tables, write_result_sto, write_sto
+from solver.model.problem import ProblemError
+
+from shared_data import SHARED_DATA
 
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
                                    reason="OpenSim's Python package is not installed (pip install '.[opensim]')")
@@ -71,7 +72,7 @@ def test_computed_times_are_written_cleanly_and_read_back(tmp_path: Path):
     time = np.cumsum([0.0] + [0.001] * 19)  # a grid summed step by step: 0.011000000000000003, ...
     assert repr(float(time[11])) == "0.011000000000000003"
     time = np.concatenate([time, [0.1 + 0.2, 1234.5678901234567, 1e-5]])
-    time[11] = 0.1 * 0.11  # 0.011000000000000001, as a resampled frame time once was
+    time[11] = 0.1 * 0.11  # 0.011000000000000001: a rounding tail such as resampling leaves on frame times
     path = tmp_path / "times.sto"
     write_sto(path, time, {"a": np.arange(time.size) + 0.1}, name="times")
     rows = [line.split("\t") for line in path.read_text().splitlines()[7:]]
