@@ -112,9 +112,8 @@ def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[st
     request_checks.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
     checked = api.settings_for(method, options)
-    if choices.get("emg_map") and not files.get("emg"):
-        raise api.ProblemError("emg_map", "needs the emg file")
-    api.parse_emg_mapping(choices.get("emg_map") or [])
+    api.check_map(choices.get("emg_map") or [], choices.get("us_map") or [], bool(files.get("emg")),
+                  bool(files.get("ultrasound")))
     uploads = {"files": {role: text for role, (_name, text) in files.items()},
                "names": {role: name for role, (name, _text) in files.items()},
                "choices": {k: v for k, v in choices.items() if v is not None}}

@@ -132,15 +132,20 @@ def test_mrs_import_reproduces_the_shared_walking_problem_then_solves(tmp_path: 
     files = ["--model", str(OPENSIM / "Models/Gait10dof18musc/subject01.osim"),
              "--ik", str(base / "IK/subject01_walk_IK.mot"), "--id", str(base / "ID/Results/subject01_walk_ID.sto")]
     emg = tmp_path / "emg.mot"
-    api.write_sto(emg, [start, end], {"SOL": [0.1, 0.2], "TA": [0.3, 0.1]})
+    api.write_sto(emg, [start, end], {"SOL": [0.1, 0.2], "TA": [0.3, 0.1], "GAS": [0.2, 0.2]})
+    us = tmp_path / "us.sto"
+    api.write_sto(us, [start, end], {"soleus_r": [41.0, 43.5]})
     out = tmp_path / "walk.json"
     done = _mrs("import", *files, "--side", "r", "--start", str(start), "--end", str(end), "--emg", str(emg),
-                "--emg-map", "SOL=soleus_r", "TA=tib_ant_r", "-o", str(out))
+                "--emg-map", "SOL=soleus_r", "TA=tib_ant_r", "GAS=gastroc_r+vasti_r", "--us", str(us),
+                "--us-unit", "mm", "-o", str(out))
     assert done.returncode == 0, done.stderr
     problem = json.loads(out.read_text())
     assert problem["dofs"] == reference["dofs"] and len(problem["time"]) == len(reference["time"])
     assert np.allclose(problem["moment_arms"], reference["moment_arms"], rtol=1e-6, atol=1e-9)
-    assert problem["emg"]["muscles"] == {"SOL": "soleus_r", "TA": "tib_ant_r"}
+    assert problem["emg"]["muscles"] == {"SOL": "soleus_r", "TA": "tib_ant_r", "GAS": ["gastroc_r", "vasti_r"]}
+    assert problem["ultrasound"]["muscles"] == ["soleus_r"]
+    assert np.allclose(problem["ultrasound"]["fiber_lengths"], [[0.041], [0.0435]])
     sto = tmp_path / "sto"
     solved = _mrs("solve", str(out), "--method", "static", "--sto-dir", str(sto), "-o", str(tmp_path / "r.json"))
     assert solved.returncode == 0, solved.stderr

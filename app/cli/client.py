@@ -99,13 +99,15 @@ def _post(client: httpx.Client, args: argparse.Namespace, options: dict[str, Any
                                           "options": options})
     form: dict[str, str] = {"method": args.method, "options": json.dumps(options)}
     form.update({k: str(getattr(args, k)) for k in IMPORT_FIELDS if getattr(args, k) is not None})
-    for key in ("dofs", "muscles", "emg_map"):
+    if getattr(args, "us", None):
+        form["us_unit"] = args.us_unit
+    for key in ("dofs", "muscles", "emg_map", "us_map"):
         if getattr(args, key):
             form[key] = ",".join(getattr(args, key))
     with ExitStack() as stack:
         files = {}
-        for role in ("model", "ik", "id", "emg"):
-            path = getattr(args, role)
+        for role, flag in (("model", "model"), ("ik", "ik"), ("id", "id"), ("emg", "emg"), ("ultrasound", "us")):
+            path = getattr(args, flag, None)
             if path:
                 try:
                     files[role] = (Path(path).name, stack.enter_context(open(path, "rb")))

@@ -59,26 +59,30 @@ def import_arguments(parser: argparse.ArgumentParser, required: bool = True) -> 
                         help="muscles (default: every muscle with a moment arm over 0.1 mm about a chosen dof)")
     parser.add_argument("--emg", default=None, help="EMG envelopes (.mot/.sto), one column per channel")
     parser.add_argument("--emg-map", nargs="+", default=[], metavar="CHANNEL=MUSCLE",
-                        help="the muscle each EMG channel measures (default: columns named as muscles)")
+                        help="the muscle each EMG channel measures, CHANNEL=M1+M2 for several (default: columns "
+                             "named as muscles)")
+    parser.add_argument("--us", default=None, help="ultrasound fiber lengths (.mot/.sto), one column per muscle")
+    parser.add_argument("--us-map", nargs="+", default=[], metavar="COLUMN=MUSCLE",
+                        help="the muscle each fiber-length column measures (default: columns named as muscles)")
+    parser.add_argument("--us-unit", choices=("m", "mm", "cm"), default="m", help="unit of the fiber lengths (m)")
 
 
 def import_problem(args: argparse.Namespace) -> dict[str, Any]:
-    """The problem from the OpenSim files of the arguments, with its emg block; raises ProblemError."""
+    """The problem from the OpenSim files of the arguments, with its emg and ultrasound blocks; raises
+    ProblemError."""
     from solver import api
 
     if not api.opensim_available():
         raise api.ProblemError("model", "importing OpenSim files needs the optional extra: pip install '.[opensim]'")
-    mapping = api.parse_emg_mapping(args.emg_map)
-    if mapping and not args.emg:
-        raise api.ProblemError("emg_map", "needs --emg (the EMG file)")
+    api.check_map(args.emg_map, args.us_map, bool(args.emg), bool(args.us))
     try:
         side = args.side or (None if args.dofs else "r")
         problem = api.import_opensim(args.model, args.ik, args.id, dofs=args.dofs, side=side, start=args.start,
                                      end=args.end, muscles=args.muscles, name=getattr(args, "name", None))
     except api.OpenSimUnavailableError as exc:
         raise api.ProblemError("model", str(exc)) from None
-    if args.emg:
-        problem["emg"] = api.emg_block(args.emg, [m["name"] for m in problem["muscles"]], mapping)
+    if args.emg or args.us:
+        api.attach_measurements(problem, args.emg, args.emg_map, args.us, args.us_map, args.us_unit)
         api.validate(problem, "static")
     return problem
 

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 from solver import api
 
 #: The roles of the uploaded files and the name each gets when the client sent none.
-DEFAULT_NAMES = {"model": "model.osim", "ik": "ik.mot", "id": "id.sto", "emg": "emg.mot"}
+DEFAULT_NAMES = {"model": "model.osim", "ik": "ik.mot", "id": "id.sto", "emg": "emg.mot", "ultrasound": "us.sto"}
 
 
 def _write(folder: Path, role: str, name: str | None, text: str) -> Path:
@@ -33,10 +33,8 @@ def _import(folder: Path, uploads: Mapping[str, Any]) -> dict[str, Any]:
     problem = api.import_opensim(paths["model"], paths["ik"], paths["id"], dofs=choices.get("dofs"), side=side,
                                  start=choices.get("start"), end=choices.get("end"), muscles=choices.get("muscles"),
                                  name=choices.get("name") or paths["ik"].stem)
-    if "emg" in paths:
-        mapping = api.parse_emg_mapping(choices.get("emg_map") or [])
-        problem["emg"] = api.emg_block(paths["emg"], [m["name"] for m in problem["muscles"]], mapping)
-    return problem
+    return api.attach_measurements(problem, paths.get("emg"), choices.get("emg_map") or [], paths.get("ultrasound"),
+                                   choices.get("us_map") or [], choices.get("us_unit") or "m")
 
 
 def import_uploads(uploads: Mapping[str, Any]) -> dict[str, Any]:

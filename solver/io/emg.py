@@ -13,18 +13,21 @@ from ..model.problem import ProblemError
 from .sto import read_sto
 
 
-def parse_mapping(items: Sequence[str]) -> dict[str, str]:
-    """``CHANNEL=MUSCLE`` strings as a dict (ProblemError on ``emg_map`` for a malformed one)."""
-    mapping: dict[str, str] = {}
+def parse_mapping(items: Sequence[str], field: str = "emg_map") -> dict[str, str | list[str]]:
+    """``CHANNEL=MUSCLE`` strings as a dict; ``CHANNEL=M1+M2`` drives several muscles with one channel (as
+    MRS's EMG_MuscleCopies). ProblemError on ``field`` for a malformed one."""
+    mapping: dict[str, str | list[str]] = {}
     for item in items:
         channel, sep, muscle = item.partition("=")
-        if not sep or not channel.strip() or not muscle.strip():
-            raise ProblemError("emg_map", f"{item!r}: expected CHANNEL=MUSCLE")
-        mapping[channel.strip()] = muscle.strip()
+        muscles = [m.strip() for m in muscle.split("+")]
+        if not sep or not channel.strip() or not all(muscles):
+            raise ProblemError(field, f"{item!r}: expected CHANNEL=MUSCLE (or CHANNEL=MUSCLE+MUSCLE)")
+        mapping[channel.strip()] = muscles[0] if len(muscles) == 1 else muscles
     return mapping
 
 
-def emg_block(path: str | Path, muscles: Sequence[str], mapping: Mapping[str, str] | None = None) -> dict[str, Any]:
+def emg_block(path: str | Path, muscles: Sequence[str], mapping: Mapping[str, str | list[str]] | None = None
+              ) -> dict[str, Any]:
     """The ``emg`` block of a file: the mapped channels, or without a mapping every column named as a muscle."""
     labels, time, values, _header = read_sto(path)
     if mapping:

@@ -60,12 +60,17 @@ def create_import_job(
     method: Annotated[str, Form(description=f"one of {', '.join(api.METHODS)}")],
     options: Annotated[str, Form(description="method options as JSON text")] = "{}",
     emg: OptionalUpload = None,
+    ultrasound: OptionalUpload = None,
     side: Annotated[Literal["r", "l", "both"] | None, Form(description="leg(s) for the default dofs")] = None,
     dofs: Names = None,
     start: Annotated[float | None, Form(description="first time (s)")] = None,
     end: Annotated[float | None, Form(description="last time (s)")] = None,
     muscles: Names = None,
-    emg_map: Annotated[str | None, Form(description="CHANNEL=MUSCLE pairs, comma-separated")] = None,
+    emg_map: Annotated[str | None, Form(description="CHANNEL=MUSCLE pairs, comma-separated (CHANNEL=M1+M2: one "
+                                                    "channel for several muscles)")] = None,
+    us_map: Annotated[str | None, Form(description="COLUMN=MUSCLE pairs of the ultrasound file, comma-separated")
+                      ] = None,
+    us_unit: Annotated[Literal["m", "mm", "cm"], Form(description="unit of the ultrasound fiber lengths")] = "m",
     name: Annotated[str | None, Form(description="the problem's name (default: the IK file's stem)")] = None,
     max_attempts: Annotated[int | None, Form(ge=1, le=100)] = None,
 ) -> JobOut | JSONResponse:
@@ -76,13 +81,15 @@ def create_import_job(
                                                     "is not installed (pip install '.[opensim]'); GET /methods "
                                                     "says opensim_import: false")
     try:
-        for field, text in (("name", name), ("dofs", dofs), ("muscles", muscles), ("emg_map", emg_map)):
+        for field, text in (("name", name), ("dofs", dofs), ("muscles", muscles), ("emg_map", emg_map),
+                            ("us_map", us_map)):
             if text is not None:
                 request_checks.check_text(text, field, name=field == "name")
         files = {role: _text(role, upload) for role, upload in
-                 (("model", model), ("ik", ik), ("id", id), ("emg", emg)) if upload is not None}
+                 (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound))
+                 if upload is not None}
         choices = {"side": side, "dofs": _names(dofs), "start": start, "end": end, "muscles": _names(muscles),
-                   "emg_map": _names(emg_map), "name": name}
+                   "emg_map": _names(emg_map), "us_map": _names(us_map), "us_unit": us_unit, "name": name}
         row = submission.submit_import(queue, settings, files, choices, method, _options(options), max_attempts,
                                  owner=caller.key_id)
     except api.ProblemError as exc:
