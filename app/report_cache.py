@@ -41,6 +41,24 @@ def cached_verdict(row: dict[str, Any]) -> str | None:
     return report["verdict"] if report else None
 
 
+def calibration_report(stored: dict[str, Any]) -> dict[str, Any]:
+    """A calibration's report: how it ended and every trial's own report (made by the worker), worst verdict first."""
+    converged = stored.get("status") == "converged"
+    ending = {"name": "calibration_converged", "subject": None, "value": stored.get("solver_status"),
+              "threshold": None, "verdict": "ok" if converged else "fail",
+              "sentence": "The calibration converged." if converged else
+              f"The calibration did not converge ({stored.get('message') or stored.get('solver_status')}): its "
+              "parameters are not an optimum."}
+    trials = []
+    for trial, result in zip(stored.get("trials") or [], stored.get("results") or []):
+        report = result.get("report") or api.trust_report(api.Result.from_dict(result), None, compare_static=False)
+        trials.append({"name": trial.get("name"), **report})
+    verdicts = [ending["verdict"], *(t["verdict"] for t in trials)]
+    verdict = max(verdicts, key=("ok", "warn", "fail").index)
+    return {"kind": "calibration", "verdict": verdict, "counts": {v: verdicts.count(v) for v in ("ok", "warn", "fail")},
+            "method": stored.get("method"), "checks": [ending], "trials": trials}
+
+
 def job_report(queue: Queue, job_id: str, scope: str | None = None
                ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
     """The job row and its report; the report is None while the job is queued or running (row None: no such job)."""
@@ -56,8 +74,11 @@ def job_report(queue: Queue, job_id: str, scope: str | None = None
         stored = json.loads(text)
     # The worker stores the report with the result; older jobs get one here, without the static
     # comparison (which would run the solver in the API process).
-    report = stored.get("report") or api.trust_report(api.Result.from_dict(stored), problem_data(queue, job_id),
-                                                      compare_static=False)
+    if row.get("kind") == "calibration":
+        report = calibration_report(stored)
+    else:
+        report = stored.get("report") or api.trust_report(api.Result.from_dict(stored), problem_data(queue, job_id),
+                                                          compare_static=False)
     report["job_id"] = job_id
     with _lock:
         _cache[_key(row)] = report

@@ -53,7 +53,8 @@ __all__ = [
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
-    "trust_report", "validate", "write_result_sto", "write_sto", "parse_calibration", "calibrate",
+    "trust_report", "validate", "write_result_sto", "write_sto", "parse_calibration", "calibrate", "calibrated_problem",
+    "attach_measurements", "check_map", "ultrasound_block",
 ]
 
 
@@ -126,6 +127,13 @@ def calibrate(request: Mapping[str, Any] | CalibrationRequest, on_iteration: Pro
     return run(checked, on_iteration)
 
 
+def calibrated_problem(problem: Mapping[str, Any], calibration: Mapping[str, Any]) -> dict[str, Any]:
+    """A problem of the subject with a calibration's muscles (its JSON ``muscles``) substituted by name."""
+    from .methods.calibration import calibrated_problem as substitute
+
+    return substitute(dict(problem), dict(calibration))
+
+
 def estimate_size(data: GaitData, settings: MethodSettings) -> int:
     """Estimated NLP variables plus constraint rows of a validated problem (from :func:`validate`)."""
     from .methods.nlp_size import estimate_size as size
@@ -154,11 +162,13 @@ def format_study(study_result: Mapping[str, Any]) -> str:
 from .examples import EXAMPLES, example  # noqa: E402
 from .io.emg import emg_block  # noqa: E402
 from .io.emg import parse_mapping as parse_emg_mapping  # noqa: E402
+from .io.measurement_files import attach_measurements, check_map  # noqa: E402
 
 # --- OpenSim files in and out (solver/io/opensim.py runs OpenSim in a fresh interpreter) -------------
 from .io.opensim import OpenSimUnavailableError  # noqa: E402
 from .io.opensim import import_problem as import_opensim  # noqa: E402
 from .io.sto import RESULT_TABLES, read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+from .io.ultrasound import ultrasound_block  # noqa: E402
 
 
 def at_frames(result: Result, frames: Any) -> Result:

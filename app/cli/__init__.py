@@ -1,6 +1,6 @@
 """The ``mrs`` command: ``serve``, ``worker``, ``migrate`` (the service, in service.py), ``solve``,
-``study`` (the solver on a file, in solve.py), ``example``, ``import`` (problem files, in data.py),
-``submit`` and ``demo`` (clients of a running service, in client.py) and ``keys`` (keys.py)."""
+``study`` (the solver on a file, in solve.py), ``calibrate`` (calibrate.py), ``example``, ``import`` (problem
+files, in data.py), ``submit`` and ``demo`` (clients of a running service, in client.py) and ``keys`` (keys.py)."""
 
 from __future__ import annotations
 
@@ -25,12 +25,13 @@ def add_method_argument(parser: argparse.ArgumentParser, required: bool = False,
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every ``mrs`` command (each sets ``func``, the function that runs it)."""
-    from . import client, data, keys, service, solve
+    from . import calibrate, client, data, keys, service, solve
 
     parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
     sub = parser.add_subparsers(dest="command", required=True)
     service.register(sub)
     solve.register(sub)
+    calibrate.register(sub)
     data.register(sub)
     client.register(sub)
     keys.register(sub)

@@ -20,30 +20,52 @@ def _attachment(name: str) -> dict[str, str]:
 
 
 def result_view(job_id: str, result: dict[str, Any], queue: Queue, format: str, table: str | None,
-                at: str) -> Response:
+                at: str, trial: int | None = None) -> Response:
     """The response of GET /jobs/{id}/result for anything but the stored JSON itself (422 naming the query
     parameter when the result cannot be given so)."""
     try:
-        return _view(job_id, result, queue, format, table, at)
+        solution, data = _solution(job_id, result, queue, format, at, trial)
+        return _view(job_id, solution, data, format, table, at, "" if trial is None else f"-trial{trial}")
     except api.ProblemError as exc:
-        parameter = "table" if exc.field == "table" else "at" if at == "frames" else "format"
+        parameter = exc.field if exc.field in ("table", "trial") else "at" if at == "frames" else "format"
         return JSONResponse(status_code=422, content={"detail": [{
             "loc": ["query", parameter], "msg": f"{exc.field}: {exc.reason}" if exc.field != parameter else exc.reason,
             "type": "problem_error", "field": parameter}]})
 
 
-def _view(job_id: str, result: dict[str, Any], queue: Queue, format: str, table: str | None, at: str) -> Response:
+def _solution(job_id: str, result: dict[str, Any], queue: Queue, format: str, at: str, trial: int | None
+              ) -> tuple[api.Result, api.GaitData | None]:
+    """The solution to show and, when the view needs it, its problem (a calibration's trial with its
+    calibrated muscles)."""
+    needs_data = at == "frames" or format == "sto"
+    if result.get("kind") != "calibration":
+        if trial is not None:
+            raise api.ProblemError("trial", "is only for calibration jobs")
+        return api.Result.from_dict(result), problem_data(queue, job_id) if needs_data else None
+    results = result.get("results") or []
+    if trial is None:
+        raise api.ProblemError("trial", f"a calibration job has {len(results)} trial solutions; give trial=0.."
+                                        f"{len(results) - 1} for {format} or at=frames")
+    if trial >= len(results):
+        raise api.ProblemError("trial", f"is {trial}, but the calibration has {len(results)} trials")
+    data = None
+    if needs_data:
+        request = queue.problem(job_id)[1] or {}
+        data = api.GaitData.from_dict(api.calibrated_problem(request["trials"][trial], result))
+    return api.Result.from_dict(results[trial]), data
+
+
+def _view(job_id: str, solution: api.Result, data: api.GaitData | None, format: str, table: str | None, at: str,
+          label: str = "") -> Response:
     allowed = CSV_TABLES if format == "csv" else STO_TABLES if format == "sto" else (None,)
     if table not in (None, *allowed):
         raise api.ProblemError("table", f"{table!r} is not a {format} table; choose one of "
                                         f"{', '.join(t for t in allowed if t)}")
-    solution = api.Result.from_dict(result)
-    data = problem_data(queue, job_id) if at == "frames" or format == "sto" else None
     if at == "frames":
         if data is None:
             raise api.ProblemError("problem.time", "is needed to resample a result at the problem's frames")
         solution = api.at_frames(solution, data.time)
-    suffix = "" if at == "grid" else "-frames"
+    suffix = label + ("" if at == "grid" else "-frames")
     if format == "csv":
         table = table or "muscles"
         return PlainTextResponse(result_csv(solution, table), media_type="text/csv",

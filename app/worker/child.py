@@ -156,7 +156,7 @@ def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, A
         if kind == "calibration":  # the stored request, with the job's time limit
             limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
             request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
-            conn.send(("result", api.calibrate(request, on_iteration=on_iteration)))
+            conn.send(("result", with_reports(api.calibrate(request, on_iteration=on_iteration))))
             return
         data, settings = api.validate(problem, method, options)
         conn.send(("result", with_report(api.solve_checked(data, settings, on_iteration=on_iteration), data)))
@@ -175,6 +175,13 @@ def with_report(result: api.Result, data: api.GaitData) -> api.Result:
         log.error("trust report failed\n%s", traceback.format_exc())
         return result
     return dataclasses.replace(result, extra={**result.extra, "report": report})
+
+
+def with_reports(calibration: api.Calibration) -> api.Calibration:
+    """The calibration with every trial's trust report, made with the calibrated muscles."""
+    results = tuple(with_report(result, data) for result, data in zip(calibration.results,
+                                                                       calibration.calibrated_trials()))
+    return dataclasses.replace(calibration, results=results)
 
 
 #: What :meth:`_SolveProcess.receive` returns once the pipe is at its end or the child has exited.

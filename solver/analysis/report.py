@@ -31,6 +31,8 @@ THRESHOLDS: dict[str, Any] = {
     "negative_tendon_force": (1e-3, 1e-2),  # most negative force / Fmax below minus these: warn, fail
     "edge_seconds": 0.05,                # the first and last 50 ms are edge effects
     "static_agreement": (0.25, 0.5),     # RMS(F - F_static) / RMS(F_static), away from the edges: warn, fail
+    "emg_correlation": (0.5, 0.0),       # mean r of e with EMG below: warn; a muscle's r below: named (warn)
+    "ultrasound_rms_mm": (5.0, 15.0),    # RMS(model - measured fiber length), mm: warn, fail
 }
 
 
@@ -265,6 +267,57 @@ def _static_agreement(d: _Data, static: Result | None) -> list[dict[str, Any]]:
                    per_muscle={d.muscles[i]: round(float(per_muscle[i]), 4) for i in order})]
 
 
+def _emg(result: Result) -> list[dict[str, Any]]:
+    """How the excitations follow the measured EMG (r per mapped muscle), tracked or not."""
+    fit = result.extra.get("emg_fit")
+    if not isinstance(fit, dict) or not fit:
+        return []
+    low, opposite = THRESHOLDS["emg_correlation"]
+    r = {name: float(v["r"]) for name, v in fit.items() if isinstance(v, dict) and _finite(v.get("r"))}
+    if not r:
+        return []
+    mean = float(np.mean(list(r.values())))
+    against = {n: round(v, 3) for n, v in sorted(r.items(), key=lambda x: x[1]) if v < opposite}
+    sentence = f"The excitations follow the measured EMG at r = {mean:.2f} on average over {len(r)} muscle(s)"
+    if against:
+        names = ", ".join(f"{n} r = {v:.2f}" for n, v in list(against.items())[:5])
+        sentence += f"; {len(against)} run against it ({names})"
+    sentence += "." if mean >= low and not against else (
+        "; track it (emg_weight) or check the channel-to-muscle mapping and the EMG's processing.")
+    verdict = "warn" if mean < low or against else "ok"
+    return [_check("emg_agreement", round(mean, 4), [low, opposite], verdict, sentence, per_muscle={
+        n: round(v, 4) for n, v in r.items()})]
+
+
+def _ultrasound(result: Result) -> list[dict[str, Any]]:
+    """How the model's fiber lengths agree with the measured ones (RMS in mm per measured muscle)."""
+    fit = result.extra.get("ultrasound_fit")
+    if not isinstance(fit, dict) or not fit:
+        return []
+    warn, fail = THRESHOLDS["ultrasound_rms_mm"]
+    out = []
+    for name, values in fit.items():
+        if not isinstance(values, dict) or not _finite(values.get("rms_mm")):
+            continue
+        rms, r = float(values["rms_mm"]), values.get("r")
+        shift = values.get("mean_difference_mm")
+        sentence = f"The model's {name} fiber length differs from the measured one by {rms:.1f} mm RMS"
+        if _finite(shift):
+            sentence += f" ({'longer' if shift > 0 else 'shorter'} by {abs(shift):.1f} mm on average"
+            sentence += f", r = {r:.2f} in shape)" if _finite(r) else ")"
+        verdict = _grade(rms, warn, fail)
+        sentence += "." if verdict == "ok" else (
+            "; its generic parameters may not fit this subject: calibrate them (POST /calibrations) "
+            "or track the measurement (ultrasound_weight).")
+        out.append(_check("ultrasound_agreement", round(rms, 3), [warn, fail], verdict, sentence, name,
+                          r=r, mean_difference_mm=shift))
+    return out
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
+
+
 def build_report(result: Result, data: GaitData | None, id_torques: np.ndarray | None = None,
                  static: Result | None = None, compare_static: bool = False) -> dict[str, Any]:
     """The checks of one result and the overall verdict (the worst), as plain data.
@@ -276,7 +329,7 @@ def build_report(result: Result, data: GaitData | None, id_torques: np.ndarray |
     checks = [_convergence(result)]
     if d.k:
         checks += (_torque_balance(d) + _reserve_share(d) + _saturation(d) + _fibers(d) + _passive(result, d)
-                   + _negative_force(d) + _edges(d))
+                   + _negative_force(d) + _edges(d) + _emg(result) + _ultrasound(result))
         if compare_static and result.method in DYNAMIC_FORMULATIONS:
             checks += _static_agreement(d, static)
     verdict = worst([c["verdict"] for c in checks])

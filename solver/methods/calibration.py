@@ -99,6 +99,8 @@ class Calibration:
     emg_scales: dict[str, float]
     results: tuple[Result, ...]
     stats: dict[str, Any]
+    #: Per trial, the generic and calibrated fits without data terms (see :mod:`.calibration_check`), if asked.
+    validation: list[dict[str, Any]] | None = None
 
     @property
     def converged(self) -> bool:
@@ -114,6 +116,11 @@ class Calibration:
                 out.setdefault(muscle, {})[parameter] = {"value": nominal * scale, "scale": scale,
                                                          "model_value": nominal}
         return out
+
+    def calibrated_trials(self) -> list[GaitData]:
+        """The trials with the calibrated muscles (what each result was solved with)."""
+        parameters = self.parameters()
+        return [with_parameters(data, parameters) for data in self.request.trials]
 
     def calibrated_muscles(self) -> list[dict[str, Any]]:
         """The subject's complete muscle list in the problem schema, estimated values substituted."""
@@ -141,7 +148,8 @@ class Calibration:
             "estimate": {e.parameter: {"groups": [list(g) for g in e.groups], "bounds": list(e.bounds)}
                          for e in self.request.estimates},
             "trials": trials, "results": [r.to_dict() for r in self.results], "stats": self.stats,
-            "settings": self.request.settings.to_dict()})
+            "settings": self.request.settings.to_dict(), "validation": self.validation,
+            "warnings": list(self.request.warnings)})
 
 
 def _static_guesses(request: CalibrationRequest, nlp: CollocatedNlp) -> list[StaticSolution]:
@@ -194,7 +202,15 @@ def calibrate(request: CalibrationRequest, on_iteration: ProgressCallback | None
     outcome = solve_nlp(nlp.x, nlp.objective / nlp.objective_scale, nlp.constraints, x0, low, high, nlp.lbg, nlp.ubg,
                         settings, on_iteration, objective_scale=nlp.objective_scale,
                         ipopt_extra=start_options(settings.initial_guess), nlpsol_extra=nlp.derivatives.options())
-    return _decode(request, nlp, index, outcome, statics, started)
+    calibration = _decode(request, nlp, index, outcome, statics, started)
+    if request.validate and calibration.converged:
+        from .calibration_check import validate
+
+        held_out = request.validation_trials or None
+        checks = validate(calibration, held_out, on_iteration=on_iteration)
+        stats = {**calibration.stats, "total_seconds": time.perf_counter() - started}
+        calibration = dataclasses.replace(calibration, validation=checks, stats=stats)
+    return calibration
 
 
 def _decode(request: CalibrationRequest, nlp: CollocatedNlp, index: GlobalIndex, outcome: IpoptOutcome,
@@ -212,6 +228,13 @@ def _decode(request: CalibrationRequest, nlp: CollocatedNlp, index: GlobalIndex,
     return Calibration(request, outcome.status, outcome.ipopt_status, outcome.message,
                        outcome.f * nlp.objective_scale, scales, {m: float(q[i]) for m, i in index.emg.items()},
                        results, stats)
+
+
+def with_parameters(data: GaitData, parameters: dict[str, dict[str, dict[str, float]]]) -> GaitData:
+    """The trial with the calibrated values (muscle -> parameter -> {value, ...}) substituted by name."""
+    muscles = tuple(dataclasses.replace(m, **{p: v["value"] for p, v in parameters.get(m.name, {}).items()})
+                    for m in data.muscles)
+    return dataclasses.replace(data, muscles=muscles, warnings=None)
 
 
 def calibrated_problem(problem: dict[str, Any], calibration: dict[str, Any]) -> dict[str, Any]:

@@ -9,18 +9,20 @@ JSON (the same for ``mrs calibrate`` and ``POST /calibrations``)::
                   "tendon_stiffness": {"muscles": [...], "bounds": [0.2, 1.2]}},
      "couple": {"optimal_fiber_length": [["med_gas_l", "lat_gas_l"]]},
      "track": {"ultrasound": {"weight": 1.0}, "emg": {"weight": 0.1, "band": null}},
-     "options": {...}, "name": "subject 4"}
+     "options": {...}, "name": "subject 4", "validate": true}
 
 The bounds are scale factors of the model's own value; muscles coupled for a parameter share one scale
 factor. Every trial holds the same muscles (by name, with the same parameters: one subject's model); their
 dofs and frames may differ. ``options`` are the dynamic method's; the tracking weights come from ``track``.
+``validate`` (false by default) asks for each trial to be solved again without data terms, generic and
+calibrated (true: the calibration's own trials; a list: those other trials of the subject, a fair test).
 """
 
 from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from .errors import ProblemError
 from .plausibility import checked
@@ -60,6 +62,9 @@ class CalibrationRequest:
     name: str = ""
     #: What the request asks for that the trials cannot give (tracking a measurement no trial has).
     warnings: tuple[str, ...] = ()
+    #: Whether to validate (see :mod:`solver.methods.calibration_check`), and on which other trials (none: its own).
+    validate: bool = False
+    validation_trials: tuple[GaitData, ...] = ()
 
     @property
     def muscle_names(self) -> list[str]:
@@ -81,27 +86,40 @@ def _check_keys(raw: Any) -> Mapping[str, Any]:
     return raw
 
 
-def _trial(raw: Any, index: int) -> GaitData:
+def _trial(raw: Any, index: int, path: str = "trials") -> GaitData:
     """One trial, checked like any problem; its errors named ``trials[i].<field>``."""
     try:
         return checked(GaitData.from_dict(raw))
     except ProblemError as exc:
-        raise ProblemError(f"trials[{index}].{exc.field}", exc.reason) from None
+        raise ProblemError(f"{path}[{index}].{exc.field}", exc.reason) from None
 
 
-def _same_subject(trials: list[GaitData]) -> None:
-    """Every trial holds the first trial's muscles, with the same parameters."""
-    first = {m.name: m for m in trials[0].muscles}
-    for i, trial in enumerate(trials[1:], start=1):
+def _validation(raw: Any, first: GaitData) -> tuple[bool, tuple[GaitData, ...]]:
+    """``validate``: false (default), true (the calibration's trials) or a list of other trials of the subject."""
+    if raw is None or isinstance(raw, bool):
+        return bool(raw), ()
+    if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_TRIALS:
+        raise ProblemError("validate", f"must be true, false, or a list of 1 to {MAX_TRIALS} problems of the subject "
+                                       "(trials the calibration does not see)")
+    trials = [_trial(t, i, "validate") for i, t in enumerate(raw)]
+    same_subject(first, trials, "validate", offset=0)
+    return True, tuple(trials)
+
+
+def same_subject(first: GaitData, others: Sequence[GaitData], path: str = "trials", offset: int = 1) -> None:
+    """Every trial of ``others`` holds the muscles of ``first``, with the same parameters (one subject's model);
+    errors name ``{path}[i + offset].muscles``."""
+    reference = {m.name: m for m in first.muscles}
+    for i, trial in enumerate(others, start=offset):
         names = {m.name: m for m in trial.muscles}
-        missing, extra = sorted(set(first) - set(names)), sorted(set(names) - set(first))
+        missing, extra = sorted(set(reference) - set(names)), sorted(set(names) - set(reference))
         if missing or extra:
             what = f"lacks {missing[0]!r}" if missing else f"has {extra[0]!r}, which trials[0] has not"
-            raise ProblemError(f"trials[{i}].muscles", f"every trial must hold the same muscles: it {what}")
+            raise ProblemError(f"{path}[{i}].muscles", f"every trial must hold the same muscles: it {what}")
         for name, muscle in names.items():
-            if muscle != first[name]:
-                raise ProblemError(f"trials[{i}].muscles", f"muscle {name!r} has other parameters than in trials[0]; "
-                                                           "the trials must be one subject's model")
+            if muscle != reference[name]:
+                raise ProblemError(f"{path}[{i}].muscles", f"muscle {name!r} has other parameters than in "
+                                                           "trials[0]; the trials must be one subject's model")
 
 
 def _estimates(raw: Any, couple: Any, muscles: list[str]) -> tuple[Estimate, ...]:
@@ -194,7 +212,7 @@ def parse_calibration(raw: Any) -> CalibrationRequest:
     if not isinstance(trials_raw, list) or not 1 <= len(trials_raw) <= MAX_TRIALS:
         raise ProblemError("trials", f"must be a list of 1 to {MAX_TRIALS} problems")
     trials = [_trial(t, i) for i, t in enumerate(trials_raw)]
-    _same_subject(trials)
+    same_subject(trials[0], trials[1:])
     options = raw.get("options") or {}
     if not isinstance(options, dict):
         raise ProblemError("options", "must be an object of the method's options")
@@ -208,7 +226,9 @@ def parse_calibration(raw: Any) -> CalibrationRequest:
     estimates = _estimates(raw["estimate"], raw.get("couple"), trials[0].muscle_names)
     names = tuple(t.name or f"trial {i + 1}" for i, t in enumerate(trials))
     name = raw.get("name") if isinstance(raw.get("name"), str) else ""
-    return CalibrationRequest(tuple(trials), names, method, settings, estimates, name, tuple(warnings))
+    validate, held_out = _validation(raw.get("validate"), trials[0])
+    return CalibrationRequest(tuple(trials), names, method, settings, estimates, name, tuple(warnings), validate,
+                              held_out)
 
 
 def _default_mesh(trials: list[GaitData]) -> int:

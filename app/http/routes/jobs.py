@@ -37,6 +37,9 @@ ResultTable = Annotated[Literal[CSV_TABLES + STO_TABLES] | None, Query(
 SampledAt = Annotated[Literal["grid", "frames"], Query(
     description="grid: the solver's points (a dynamic method's collocation grid); frames: resampled at the "
                 "problem's own frames")]
+TrialIndex = Annotated[int | None, Query(ge=0, le=99, description=(
+    "a calibration job: the trial (0-based) whose solution to give, with its calibrated muscles; without it "
+    "the JSON is the whole calibration"))]
 
 
 def _not_found(job_id: str) -> HTTPException:
@@ -72,17 +75,19 @@ def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
 
 @router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409, **_422}, summary="Job result")
 def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json",
-               table: ResultTable = None, at: SampledAt = "grid") -> Response:
-    """The result (also for failed and cancelled jobs that kept one); 409 while queued or running."""
+               table: ResultTable = None, at: SampledAt = "grid", trial: TrialIndex = None) -> Response:
+    """The result (also for failed and cancelled jobs that kept one); 409 while queued or running.
+
+    A calibration job's result is the calibration; ``trial`` selects one trial's solution (every format)."""
     row, text = queue.result_json(job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
     if text is None:
         why = "; no result yet" if row["status"] in UNFINISHED else " and has no result"
         raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}{why}")
-    if format == "json" and at == "grid":
+    if format == "json" and at == "grid" and trial is None:
         return Response(content=text, media_type="application/json")
-    return result_view(job_id, json.loads(text), queue, format, table, at)
+    return result_view(job_id, json.loads(text), queue, format, table, at, trial)
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses={**_404, **_409}, summary="Cancel a job")
