@@ -77,16 +77,18 @@ def submit_calibration(queue: Queue, settings: Settings, request: dict[str, Any]
     Raises ``api.ProblemError`` (``trials[i].<field>`` inside a trial) before queueing."""
     if not isinstance(request, dict):
         raise api.ProblemError("request", "must be a JSON object with trials, method and estimate")
-    trials = request.get("trials")
-    for i, trial in enumerate(trials if isinstance(trials, list) else []):
-        try:
-            request_checks.check_problem(trial)
-        except api.ProblemError as exc:
-            raise api.ProblemError(f"trials[{i}].{exc.field}", exc.reason) from None
-    request_checks.check_value({k: v for k, v in request.items() if k != "trials"}, "")
+    for key in ("trials", "validate"):
+        trials = request.get(key)
+        for i, trial in enumerate(trials if isinstance(trials, list) else []):
+            try:
+                request_checks.check_problem(trial)
+            except api.ProblemError as exc:
+                raise api.ProblemError(f"{key}[{i}].{exc.field}", exc.reason) from None
+    request_checks.check_value({k: v for k, v in request.items() if k not in ("trials", "validate")}, "")
     check_time_limit(request.get("options") or {}, settings.max_time_limit)
     checked = api.parse_calibration(request)
     size = sum(api.estimate_size(trial, checked.settings) for trial in checked.trials)
+    size = max([size, *(api.estimate_size(trial, checked.settings) for trial in checked.validation_trials)])
     if size > settings.max_job_variables:
         raise api.ProblemError("trials", f"make a problem of about {size:,} NLP variables and constraint rows; the "
                                          f"limit of this service is {settings.max_job_variables:,} "

@@ -60,4 +60,4 @@ def test_a_bad_ultrasound_file_names_the_flag(tmp_path: Path, kwargs, field, wor
 def test_a_map_without_its_file_is_refused() -> None:
     with pytest.raises(api.ProblemError) as error:
         api.check_map([], ["probe=vasti"], has_emg=False, has_us=False)
-    assert error.value.field == "us_map" and "--us" in error.value.reason
+    assert error.value.field == "us_map" and "ultrasound file" in error.value.reason

@@ -271,3 +271,29 @@ def test_page_load_of_86_muscles_by_400_points(service: ServiceProcess, page: "s
     for attempt, drawn, html, count in figures:
         print(f"\npage load, {label}, 86 muscles x 400 points, {attempt}: {count} plots drawn {drawn:.0f} ms after "
               f"navigation start (HTML and report in {html:.0f} ms)")
+
+
+def test_a_calibration_job_page_shows_the_parameters_the_validation_and_a_trial_with_its_overlays(
+        service: ServiceProcess, page: "sync_api.Page") -> None:
+    from solver.examples import subject
+
+    request = {**subject.make_request(n_frames=31), "validate": True}
+    with service.client() as client:
+        job = client.post("/calibrations", json=request).json()
+    page.goto(f"{service.url}/ui/jobs/{job['id']}?trial=1")
+    page.wait_for_function("document.getElementById('job-status').textContent === 'succeeded'", timeout=240_000)
+    page.wait_for_selector("#parameters")
+    rows = page.eval_on_selector_all("#parameters tbody tr", "rs => rs.map(r => r.innerText.split('\\t'))")
+    assert len(rows) == 6 and {r[0] for r in rows} == set(subject.TRUE_SCALES)
+    assert len(page.query_selector_all("#validation tbody tr")) == 2
+    assert "mm RMS" in page.inner_text("#validation")
+    assert page.inner_text("#trial-verdict") in ("ok", "warn")
+    plots = _plots_drawn(page)
+    assert all(p["drawn"] > 0 and p["ink"] > 0 for p in plots)
+    status = page.inner_text("#plots-status")
+    assert "s·EMG overlaid" in status and "ultrasound overlaid" in status
+    assert any("ultrasound" in p["title"] for p in plots)
+    links = page.eval_on_selector_all("#sto-downloads a.sto", "as => as.map(a => a.href)")
+    assert links and all("trial=1" in h for h in links)
+    statuses = page.evaluate("hrefs => Promise.all(hrefs.map(h => fetch(h).then(r => r.status)))", links)
+    assert statuses == [200] * len(links)

@@ -72,18 +72,29 @@ def test_unknown_jobs_are_404_and_docs_use_the_package_assets(client: TestClient
 
 
 def test_plot_data_overlays_emg_from_the_problems_emg_block() -> None:
-    """The EMG channels mapped to muscles are sampled at the result's times; unmapped muscles get none."""
+    """The EMG channels mapped to muscles are sampled at the result's times and scaled by the result's scales;
+    the ultrasound fiber lengths over lMopt; unmapped muscles get none."""
     from app.http.pages.plotdata import plot_data
     from solver import api
 
     problem = api.example()
-    result = api.solve(problem, "static")
-    names = result.muscles
-    problem["emg"] = {"time": problem["time"], "channels": ["CH1"],
-                      "values": [[0.5 * i / len(problem["time"])] for i in range(len(problem["time"]))],
+    names = [m["name"] for m in problem["muscles"]]
+    values = [0.5 * i / len(problem["time"]) for i in range(len(problem["time"]))]
+    problem["emg"] = {"time": problem["time"], "channels": ["CH1"], "values": [[v] for v in values],
                       "muscles": {"CH1": names[1]}}
-    emg = plot_data(result, api.validate(problem, "static")[0], None)["emg"]
-    assert emg[0] is None and emg[1] is not None and len(emg[1]) == len(result.time)
+    problem["ultrasound"] = {"time": problem["time"], "muscles": [names[2]],
+                             "fiber_lengths": [[0.1 + 0.001 * i] for i in range(len(problem["time"]))]}
+    result = api.solve(problem, "static")
+    plots = plot_data(result, api.validate(problem, "static")[0], None)
+    emg, scale = plots["emg"], result.extra["emg_scales"][names[1]]
+    assert emg[0] is None and plots["emg_scales"] == {names[1]: scale} and 0 < scale != 1
+    expected = scale * np.interp(result.time, problem["time"], values)
+    np.testing.assert_allclose(emg[1], expected, rtol=0, atol=1e-4 * expected.max())  # 5 digits of the peak
+    lopt = problem["muscles"][2]["optimal_fiber_length"]
+    measured = plots["ultrasound"]
+    assert measured[0] is None and measured[1] is None
+    np.testing.assert_allclose(measured[2], np.interp(result.time, problem["time"], 0.1 + 0.001 * np.arange(
+        len(problem["time"]))) / lopt, rtol=1e-4)
 
 
 def _links(page: str, section: str) -> list[str]:

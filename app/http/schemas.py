@@ -431,5 +431,9 @@ class CalibrationCreate(BaseModel):
                                                            '{"weight": w}}: how measured EMG and fiber lengths enter')
     options: dict[str, Any] = Field(default_factory=dict, description="the method's options (GET /methods)")
     name: str | None = Field(None, description="the subject or study, shown in listings")
+    validate_: bool | list[dict[str, Any]] | None = Field(
+        None, alias="validate", description="true: solve every trial again without data terms, generic and "
+        "calibrated, and report both fits; a list of other trials of the subject (problems): validate on those "
+        "(a fair validation uses trials the calibration did not see)", json_schema_extra={"items": PROBLEM_JSON_SCHEMA})
     max_attempts: int | None = Field(None, ge=1, le=100,
                                      description="claims allowed before a job whose workers keep dying fails")

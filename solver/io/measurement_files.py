@@ -28,8 +28,8 @@ def attach_measurements(problem: dict[str, Any], emg: str | Path | None = None, 
 def check_map(emg_map: Sequence[str], us_map: Sequence[str], has_emg: bool, has_us: bool) -> None:
     """The mappings parse and come with their files (ProblemError naming the flag)."""
     if emg_map and not has_emg:
-        raise ProblemError("emg_map", "needs the EMG file (--emg)")
+        raise ProblemError("emg_map", "needs the emg file (mrs import --emg, the emg upload)")
     if us_map and not has_us:
-        raise ProblemError("us_map", "needs the ultrasound file (--us)")
+        raise ProblemError("us_map", "needs the ultrasound file (mrs import --us, the ultrasound upload)")
     parse_mapping(emg_map)
     parse_mapping(us_map, "us_map")

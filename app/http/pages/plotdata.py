@@ -1,4 +1,5 @@
-"""The job page's plot series: muscles grouped by the dofs they cross, forces, normalized fiber states, torques, EMG."""
+"""The job page's plot series: muscles grouped by the dofs they cross, forces, normalized fiber states, torques,
+and the measurements: s·EMG over the excitations, ultrasound fiber lengths over the model's."""
 
 from __future__ import annotations
 
@@ -45,27 +46,35 @@ def _groups(data: api.GaitData | None, dofs: list[str], muscles: list[str]) -> l
     return [g for g in groups if g["muscles"]]
 
 
-def _emg(data: api.GaitData | None, time: np.ndarray, muscles: list[str]) -> list[list[float | None] | None] | None:
-    """EMG per muscle at the result's times, from the problem's ``emg`` block (see the README):
-    {time, channels, values[sample][channel], muscles: {channel: muscle}}."""
-    block = data.extra.get("emg") if data is not None else None
-    if not isinstance(block, dict):
-        return None
-    try:
-        t = np.asarray(block["time"], dtype=float)
-        names = [block["muscles"].get(channel) for channel in block["channels"]]
-        values = np.asarray(block["values"], dtype=float)
-    except (KeyError, TypeError, ValueError, AttributeError):
-        return None
-    if values.shape != (t.size, len(names)) or t.size < 2:
-        return None
-    out = []
-    for m in muscles:
-        if m in names:
-            col = np.interp(time, t, values[:, names.index(m)], left=np.nan, right=np.nan)
-            out.append(_series(col[:, None])[0])
-        else:
+def _emg(result: api.Result, data: api.GaitData | None) -> tuple[list[Any] | None, dict[str, float] | None]:
+    """s·EMG per muscle at the result's times (None for a muscle without EMG), and the scales s: the EMG as the
+    solve saw it (normalized and delayed as its settings say), scaled by the result's ``emg_scales``."""
+    if data is None or data.emg is None:
+        return None, None
+    settings = result.settings
+    known = [m for m in result.muscles if m in data.muscle_names]
+    measured = data.emg.at(known, result.time, bool(settings.get("emg_normalize", False)),
+                           float(settings.get("emg_delay") or 0.0))
+    scales = {m: float(v) for m, v in (result.extra.get("emg_scales") or {}).items()}
+    out: list[Any] = []
+    for m in result.muscles:
+        column = measured[:, known.index(m)] if m in known else None
+        if column is None or not np.isfinite(column).any():
             out.append(None)
+            continue
+        out.append(_series((scales.get(m, 1.0) * column)[:, None])[0])
+    if all(v is None for v in out):
+        return None, None
+    return out, {m: scales.get(m, 1.0) for m, v in zip(result.muscles, out) if v is not None}
+
+
+def _ultrasound(result: api.Result, data: api.GaitData | None, lopt: np.ndarray) -> list[Any] | None:
+    """The measured fiber length per muscle at the result's times over lMopt (None for an unmeasured muscle)."""
+    if data is None or data.ultrasound is None:
+        return None
+    measured = data.ultrasound.at(list(result.muscles), result.time) / lopt
+    out = [_series(measured[:, [j]])[0] if np.isfinite(measured[:, j]).any() else None
+           for j in range(len(result.muscles))]
     return out if any(v is not None for v in out) else None
 
 
@@ -79,6 +88,7 @@ def plot_data(result: api.Result, data: api.GaitData | None, id_torques: list[li
     reserves, muscle_torques = result.reserve_torques, result.muscle_torques
     tau = None if id_torques is None else api.as_array(id_torques, (time.size, len(dofs)))
     error = None if tau is None or reserves is None or muscle_torques is None else muscle_torques + reserves - tau
+    emg, emg_scales = _emg(result, data)
     return {
         "time": _series(time[:, None])[0] if time.size else [],
         "dofs": dofs,
@@ -86,7 +96,9 @@ def plot_data(result: api.Result, data: api.GaitData | None, id_torques: list[li
         "groups": _groups(data, dofs, muscles),
         "excitations": _series(result.excitations),
         "activations": _series(result.activations),
-        "emg": _emg(data, time, muscles),
+        "emg": emg,
+        "emg_scales": emg_scales,
+        "ultrasound": _ultrasound(result, data, lopt),
         "tendon_forces": _series(result.tendon_forces),
         "passive_forces": _series(result.passive_forces),
         "norm_fiber_lengths": _series(None if lengths is None else lengths / lopt),

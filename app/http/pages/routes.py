@@ -93,29 +93,59 @@ def submit_page(request: Request) -> HTMLResponse:
                                                                "opensim": api.opensim_available()})
 
 
+TrialQuery = Annotated[int, Query(ge=0, le=99)]
+
+
 @router.get("/jobs/{job_id}", response_class=HTMLResponse)
-def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep) -> HTMLResponse:
-    """One job: its trust report, live progress while it runs, plots once it ends, downloads."""
+def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep, trial: TrialQuery = 0
+             ) -> HTMLResponse:
+    """One job: its trust report, live progress while it runs, plots once it ends, downloads. A calibration
+    job shows its parameters, fits and validation, and one trial (``?trial=i``) at a time."""
     row = _job_or_404(queue, job_id, caller.scope)
-    report = None
+    report = calibration = None
     if row["status"] not in UNFINISHED:
         row, report = job_report(queue, job_id, caller.scope)
+    if row.get("kind") == "calibration" and row.get("has_result"):
+        calibration = calibration_view(json.loads(queue.result_json(job_id, caller.scope)[1] or b"{}"), trial)
     return TEMPLATES.TemplateResponse(request, "job.html", {
         "job": _view(row), "report": report, "sto_tables": sto_tables(row["method"]),
-        "dynamic": row["method"] in api.DYNAMIC_FORMULATIONS})
+        "dynamic": row["method"] in api.DYNAMIC_FORMULATIONS, "calibration": calibration,
+        "trial_report": (report or {}).get("trials", [None] * (trial + 1))[trial] if calibration else None})
+
+
+def calibration_view(stored: dict[str, Any], trial: int) -> dict[str, Any]:
+    """What the page shows of a calibration: parameters, per-trial fits, validation, the chosen trial."""
+    trials = stored.get("trials") or []
+    if not 0 <= trial < len(trials):
+        raise HTTPException(status_code=404, detail=f"the calibration has {len(trials)} trials; no trial {trial}")
+    rows = [{"muscle": muscle, "parameter": name, **value}
+            for muscle, values in (stored.get("parameters") or {}).items() for name, value in values.items()]
+    return {"parameters": rows, "trials": trials, "trial": trial, "validation": stored.get("validation") or [],
+            "stats": stored.get("stats") or {}, "emg_scales": stored.get("emg_scales") or {},
+            "warnings": stored.get("warnings") or []}
 
 
 @router.get("/jobs/{job_id}/plots.json")
-def job_plots(job_id: str, queue: QueueDep, caller: CallerDep) -> JSONResponse:
-    """The series the job page draws (muscles grouped by dof, normalized fiber states, torques)."""
+def job_plots(job_id: str, queue: QueueDep, caller: CallerDep, trial: TrialQuery = 0) -> JSONResponse:
+    """The series the job page draws (muscles grouped by dof, normalized fiber states, torques, measurements);
+    a calibration's ``trial`` with its calibrated muscles."""
     row, text = queue.result_json(job_id, caller.scope)
     if row is None:
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
     if text is None:
         raise HTTPException(status_code=409, detail=f"job {job_id} has no result")
     _, report = job_report(queue, job_id, caller.scope)
-    result = api.Result.from_dict(json.loads(text))
-    return JSONResponse(plot_data(result, problem_data(queue, job_id), (report or {}).get("id_torques")))
+    stored = json.loads(text)
+    if row.get("kind") != "calibration":
+        result = api.Result.from_dict(stored)
+        return JSONResponse(plot_data(result, problem_data(queue, job_id), (report or {}).get("id_torques")))
+    results = stored.get("results") or []
+    if trial >= len(results):
+        raise HTTPException(status_code=404, detail=f"the calibration has {len(results)} trials; no trial {trial}")
+    request = queue.problem(job_id)[1] or {}
+    data = api.GaitData.from_dict(api.calibrated_problem(request["trials"][trial], stored))
+    trial_report = ((report or {}).get("trials") or [{}] * len(results))[trial]
+    return JSONResponse(plot_data(api.Result.from_dict(results[trial]), data, trial_report.get("id_torques")))
 
 
 @router.post("/jobs/{job_id}/cancel", response_class=RedirectResponse)

@@ -34,7 +34,7 @@ NewCalibration = Annotated[CalibrationCreate, Body(openapi_examples={
 def create_calibration(calibration: NewCalibration, queue: QueueDep, settings: SettingsDep, caller: CallerDep,
                        response: Response) -> JobOut | JSONResponse:
     """Validate the trials, parameters and tracking, then queue the calibration (202 with its Location)."""
-    request = calibration.model_dump(exclude={"max_attempts"}, exclude_none=True)
+    request = calibration.model_dump(exclude={"max_attempts"}, exclude_none=True, by_alias=True)
     try:
         row = submission.submit_calibration(queue, settings, request, calibration.max_attempts, owner=caller.key_id)
     except api.ProblemError as exc:  # the fields are the request's own (no problem. prefix)

@@ -55,7 +55,8 @@
   const section = document.getElementById("plots");
   if (!section) return;
   const status = document.getElementById("plots-status");
-  fetch(`/ui/jobs/${section.dataset.job}/plots.json`, {credentials: "same-origin"}).then((r) => {
+  const trial = section.dataset.trial ? `?trial=${section.dataset.trial}` : "";
+  fetch(`/ui/jobs/${section.dataset.job}/plots.json${trial}`, {credentials: "same-origin"}).then((r) => {
     if (!r.ok) throw new Error(r.statusText);
     return r.json();
   }).then(draw).catch((e) => { status.textContent = `could not load the plots: ${e.message}`; });
@@ -85,7 +86,10 @@
         const series = [], data = [t];
         if (d.excitations) { series.push({label: "excitation", stroke: color(0), width: 1}); data.push(d.excitations[j]); }
         if (d.activations) { series.push({label: "activation", stroke: color(1), width: 1.5}); data.push(d.activations[j]); }
-        if (d.emg && d.emg[j]) { series.push({label: "EMG", stroke: "#888", dash: [4, 3], width: 1}); data.push(d.emg[j]); }
+        if (d.emg && d.emg[j]) {
+          const s = d.emg_scales[d.muscles[j]];
+          series.push({label: `${s.toPrecision(3)}·EMG`, stroke: "#888", dash: [4, 3], width: 1}); data.push(d.emg[j]);
+        }
         chart(small, d.muscles[j], 210, 130, series, data, {x: {time: false}, y: {range: [0, 1]}}); count++;
       }
       const row = document.createElement("div");
@@ -98,8 +102,11 @@
       }
       if (d.norm_fiber_lengths) {
         const [lo, hi] = d.bounds.fiber_length;
-        chart(row, "fiber length (lMopt)", wide, 220, [...lines(names), {label: "0.5 lMopt", stroke: "#000", dash: [6, 4]}, {label: "1.5 lMopt", stroke: "#000", dash: [6, 4]}],
-          [t, ...pick(d.norm_fiber_lengths), constant(t, lo), constant(t, hi)]); count++;
+        const measured = d.ultrasound ? group.muscles.map((j, i) => [j, i]).filter(([j]) => d.ultrasound[j]) : [];
+        const usLines = measured.map(([j, i]) => ({label: `${d.muscles[j]} ultrasound`, stroke: color(i), dash: [2, 3], width: 2}));
+        chart(row, measured.length ? "fiber length (lMopt), ultrasound dotted" : "fiber length (lMopt)", wide, 220,
+          [...lines(names), ...usLines, {label: "0.5 lMopt", stroke: "#000", dash: [6, 4]}, {label: "1.5 lMopt", stroke: "#000", dash: [6, 4]}],
+          [t, ...pick(d.norm_fiber_lengths), ...measured.map(([j]) => d.ultrasound[j]), constant(t, lo), constant(t, hi)]); count++;
       }
       if (d.norm_fiber_velocities) {
         const [lo, hi] = d.bounds.fiber_velocity;
@@ -116,7 +123,8 @@
         chart(row, `${group.dof}: torque-balance error (N*m)`, wide, 220, [{label: "muscles + reserve - ID", stroke: color(4)}], [t, d.torque_errors[k]]); count++;
       }
     }
-    status.textContent = `${count} plots, ${t.length} points${d.emg ? ", EMG overlaid" : ", no EMG in the problem"}.`;
+    const overlays = [d.emg ? "s·EMG overlaid" : "no EMG in the problem", d.ultrasound ? "ultrasound overlaid" : ""];
+    status.textContent = `${count} plots, ${t.length} points, ${overlays.filter(Boolean).join(", ")}.`;
     document.body.dataset.plots = String(count);
     window.plotsDrawnAt = performance.now();
   }
