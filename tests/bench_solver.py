@@ -10,6 +10,11 @@ with ``passive_fiber_forces: false`` on the gait2392 files (their generic passiv
 large reserves otherwise); on the both-legs files the legs are solved apart (``split_independent_groups``)
 and the iterations are their sum. Table 2: 50 to 800 intervals at 43 muscles. Then the fitted exponents
 of time against muscles and against intervals (log-log least squares). Reads ../shared/data.
+
+``--subject`` instead prints the subject-specific rows: on mrs_emgwalk_l (43 muscles, passive forces off)
+the generic solve beside EMG tracking (``emg_weight`` 100) and their time ratio; the calibration of the
+three ultrasound trials (the issue's request) with its parameters and fits; and the synthetic subject's
+two-trial calibration with its recovery errors.
 """
 
 from __future__ import annotations
@@ -60,6 +65,60 @@ def robustness(problems: dict[str, dict], methods: list[str]) -> None:
                       f"{result.stats.max_torque_error:10.2e}", flush=True)
 
 
+US_REQUEST = {
+    "method": "tendon-force-implicit",
+    "estimate": {"optimal_fiber_length": {"muscles": ["med_gas_l", "lat_gas_l"], "bounds": [0.7, 1.5]},
+                 "tendon_slack_length": {"muscles": ["med_gas_l", "lat_gas_l"], "bounds": [0.7, 1.5]},
+                 "tendon_stiffness": {"muscles": ["med_gas_l", "lat_gas_l", "soleus_l"], "bounds": [0.2, 1.2]}},
+    "couple": {"optimal_fiber_length": [["med_gas_l", "lat_gas_l"]],
+               "tendon_stiffness": [["med_gas_l", "lat_gas_l", "soleus_l"]]},
+    "track": {"ultrasound": {"weight": 1.0}, "emg": {"weight": 0.1}}, "options": {}}
+
+
+def _mean_r(result: api.Result) -> float:
+    return float(np.mean([fit["r"] for fit in result.extra["emg_fit"].values()]))
+
+
+def _calibration_rows(name: str, request: dict) -> api.Calibration:
+    """Calibrate once; print the time, iterations, parameters and each trial's fits."""
+    calibration = api.calibrate(request)
+    s = calibration.stats
+    print(f"{name}: {calibration.status.value}, {s['iterations']} iterations, {s['total_seconds']:.1f} s total "
+          f"({s['solve_seconds']:.1f} s in IPOPT), {s['n_trials']} trials, {s['n_variables']} variables", flush=True)
+    for muscle, values in calibration.parameters().items():
+        for parameter, value in values.items():
+            print(f"  {muscle:12s} {parameter:22s} scale {value['scale']:.4f}  {value['model_value']:.5g} -> "
+                  f"{value['value']:.5g}")
+    for trial_name, result in zip(calibration.request.trial_names, calibration.results):
+        fits = result.extra.get("ultrasound_fit") or {}
+        text = ", ".join(f"{m} {f['rms_mm']:.2f} mm RMS (r {f['r']:.2f})" for m, f in fits.items())
+        print(f"  trial {trial_name}: {text}")
+    return calibration
+
+
+def subject_rows() -> None:
+    """EMG tracking against the generic solve; the ultrasound and synthetic calibrations."""
+    from solver.examples import subject
+
+    problem = json.loads(shared_path("mrs_emgwalk_l.json").read_text())
+    print("EMG tracking: mrs_emgwalk_l (43 muscles, 14 channels), tendon-force-implicit, passive forces off")
+    print(HEADER)
+    generic = row("mrs_emgwalk_l generic", problem, "tendon-force-implicit", {"passive_fiber_forces": False})
+    tracked = row("mrs_emgwalk_l emg_weight 100", problem, "tendon-force-implicit",
+                  {"passive_fiber_forces": False, "emg_weight": 100.0})
+    print(f"EMG tracking / generic: {tracked.stats.total_seconds / generic.stats.total_seconds:.2f}x time, "
+          f"{tracked.stats.iterations / max(generic.stats.iterations, 1):.2f}x iterations; mean r "
+          f"{_mean_r(generic):.3f} -> {_mean_r(tracked):.3f}", flush=True)
+    trials = [json.loads(shared_path(f"mrs_ustrial{i}_l.json").read_text()) for i in (1, 2, 4)]
+    _calibration_rows("Ultrasound calibration, mrs_ustrial1/2/4_l (43 muscles, 5 dofs)",
+                      {**US_REQUEST, "trials": trials})
+    synthetic = _calibration_rows("Synthetic subject, 2 trials of 101 frames", subject.make_request())
+    for parameter, by_muscle in synthetic.scales.items():
+        errors = ", ".join(f"{m} {100 * (s / subject.TRUE_SCALES[m][parameter] - 1):+.3f}%"
+                           for m, s in by_muscle.items())
+        print(f"  recovery {parameter}: {errors}")
+
+
 def exponent(sizes: list[float], seconds: list[float]) -> float:
     """The slope of log(seconds) against log(size)."""
     return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
@@ -71,6 +130,7 @@ def main() -> int:
     parser.add_argument("--method", default="tendon-force-implicit")
     parser.add_argument("--transcription", default="radau")
     parser.add_argument("--robustness", action="store_true", help="every method from both guesses on gait2392")
+    parser.add_argument("--subject", action="store_true", help="EMG tracking and calibration rows (MRS subjects)")
     args = parser.parse_args()
     if not shared_path(DATASETS[0][0] + ".json").exists():
         print(f"skipped: {shared_path(DATASETS[0][0] + '.json')} not found", file=sys.stderr)
@@ -79,6 +139,9 @@ def main() -> int:
     api.solve(problems[DATASETS[0][0]], "static")  # load IPOPT once, outside the timings
     if args.robustness:
         robustness(problems, ["static", *api.DYNAMIC_FORMULATIONS])
+        return 0
+    if args.subject:
+        subject_rows()
         return 0
     base = {"transcription": args.transcription}
     print(f"Table 1: datasets, {args.method}, {args.transcription}, 200 intervals, default tolerance")

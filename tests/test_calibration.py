@@ -125,3 +125,11 @@ def test_trials_of_different_muscles_are_refused(request_raw) -> None:
     with pytest.raises(api.ProblemError) as error:
         parse_calibration(raw)
     assert error.value.field == "trials[1].muscles" and "same muscles" in error.value.reason
+
+
+def test_the_shipped_subject_examples_are_a_problem_with_measurements_and_a_calibration_request() -> None:
+    walk, _settings = api.validate(api.example("synthetic-subject-walk"), "static")
+    assert walk.emg is not None and walk.ultrasound is not None
+    request = parse_calibration(api.example("synthetic-subject-calibration"))
+    assert len(request.trials) == 2 and {e.parameter for e in request.estimates} == set(
+        subject.TRUE_SCALES["soleus_r"])

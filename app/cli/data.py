@@ -33,7 +33,7 @@ def cmd_example(args: argparse.Namespace) -> int:
     """`mrs example`: list the examples, or write one as a problem file."""
     if args.list or not args.name:
         for name, text in EXAMPLES.items():
-            print(f"{name:16s} {text}")
+            print(f"{name:30s} {text}")
         return 0 if args.list else EXIT_BAD_INPUT
     try:
         problem = example(args.name)
@@ -41,7 +41,10 @@ def cmd_example(args: argparse.Namespace) -> int:
         print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
         return EXIT_BAD_INPUT
     write_problem(problem, args.output)
-    print(f"wrote {args.output}: {describe(problem)}", file=sys.stderr)
+    what = describe(problem) if "trials" not in problem else (
+        f"a calibration request of {len(problem['trials'])} trials ({', '.join(problem['estimate'])}); "
+        f"run mrs calibrate {args.output}")
+    print(f"wrote {args.output}: {what}", file=sys.stderr)
     return 0
 
 

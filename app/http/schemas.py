@@ -164,6 +164,15 @@ JOB_CREATE_EXAMPLES: dict[str, dict[str, Any]] = {
                 "value": {"problem": EXAMPLE_PROBLEM, "method": "fiber-length-implicit",
                           "options": {"mesh_intervals": 50, "tendon": "compliant", "tolerance": 1e-6,
                                       "max_wall_time": 600}}},
+    "emg and ultrasound": {
+        "summary": "tracking measured EMG and an ultrasound fiber length",
+        "value": {"problem": {**EXAMPLE_PROBLEM,
+                              "emg": {"time": [0.0, 0.01, 0.02, 0.03], "channels": ["VL"],
+                                      "values": [[0.05], [0.06], [0.07], [0.06]], "muscles": {"VL": "vasti"}},
+                              "ultrasound": {"time": [0.0, 0.015, 0.03], "muscles": ["vasti"],
+                                             "fiber_lengths": [[0.088], [0.089], [0.09]]}},
+                  "method": "tendon-force-implicit",
+                  "options": {"mesh_intervals": 6, "emg_weight": 10.0, "ultrasound_weight": 1.0}}},
 }
 
 
