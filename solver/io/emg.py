@@ -26,21 +26,29 @@ def parse_mapping(items: Sequence[str], field: str = "emg_map") -> dict[str, str
     return mapping
 
 
+def mapped_columns(path: str | Path, labels: Sequence[str], muscles: Sequence[str], mapping: Mapping[str, Any] | None,
+                   flag: str, what: str) -> dict[str, Any]:
+    """column -> muscle(s) of a measurement file: the mapping (every column must exist), or without one every
+    column named as a muscle; ProblemError naming ``{flag}_map`` or ``flag``."""
+    name = Path(path).name
+    if mapping:
+        missing = [c for c in mapping if c not in labels]
+        if missing:
+            raise ProblemError(f"{flag}_map", f"{what} {missing[0]!r} is not a column of {name} "
+                                              f"(columns: {', '.join(labels)})")
+        return dict(mapping)
+    chosen = {label: label for label in labels if label in set(muscles)}
+    if not chosen:
+        raise ProblemError(flag, f"no column of {name} is named as a muscle of the problem; map each {what} with "
+                                 f"{what.upper()}=MUSCLE")
+    return chosen
+
+
 def emg_block(path: str | Path, muscles: Sequence[str], mapping: Mapping[str, str | list[str]] | None = None
               ) -> dict[str, Any]:
     """The ``emg`` block of a file: the mapped channels, or without a mapping every column named as a muscle."""
     labels, time, values, _header = read_sto(path)
-    if mapping:
-        missing = [c for c in mapping if c not in labels]
-        if missing:
-            raise ProblemError("emg_map", f"channel {missing[0]!r} is not a column of {Path(path).name} "
-                                          f"(columns: {', '.join(labels)})")
-        chosen = dict(mapping)
-    else:
-        chosen = {label: label for label in labels if label in set(muscles)}
-        if not chosen:
-            raise ProblemError("emg", f"no column of {Path(path).name} is named as a muscle of the problem; "
-                                      "map the channels with CHANNEL=MUSCLE")
+    chosen = mapped_columns(path, labels, muscles, mapping, "emg", "channel")
     columns = [labels.index(c) for c in chosen]
     return {"time": time.tolist(), "channels": list(chosen), "values": values[:, columns].tolist(),
             "muscles": chosen, "source": Path(path).name}

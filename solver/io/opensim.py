@@ -452,24 +452,37 @@ def run_fresh_python(arguments: Sequence[str], timeout: float | None = None) -> 
                           env={**os.environ, "PYTHONPATH": os.pathsep.join(paths)}, check=False)
 
 
-def _import_isolated(request: dict[str, Any], timeout: float | None) -> dict[str, Any]:
-    """The import in a fresh interpreter (``python -m solver.opensim_import``), its errors raised here."""
+def run_isolated(module: str, request: dict[str, Any], timeout: float | None, what: str) -> dict[str, Any]:
+    """``python -m module REQUEST.json OUTCOME.json`` in a fresh interpreter; the outcome, its errors raised here
+    (ProblemError, OpenSimUnavailableError; TimeoutError, RuntimeError when the process itself fails)."""
     with tempfile.TemporaryDirectory(prefix="mrs-opensim-") as folder:
         request_path, outcome_path = Path(folder, "request.json"), Path(folder, "outcome.json")
         request_path.write_text(json.dumps(request))
         try:
-            done = run_fresh_python(["-m", MODULE, str(request_path), str(outcome_path)], timeout)
+            done = run_fresh_python(["-m", module, str(request_path), str(outcome_path)], timeout)
         except subprocess.TimeoutExpired:
-            raise TimeoutError(f"the OpenSim import did not finish within {timeout:g} s") from None
+            raise TimeoutError(f"{what} did not finish within {timeout:g} s") from None
         if not outcome_path.exists():
-            raise RuntimeError(f"the OpenSim import process ended with code {done.returncode}: "
-                               f"{done.stderr.strip()[-2000:]}")
+            raise RuntimeError(f"{what} ended with code {done.returncode}: {done.stderr.strip()[-2000:]}")
         outcome = json.loads(outcome_path.read_text())
-    if "problem" in outcome:
-        return outcome["problem"]
-    if outcome["error"] == "ProblemError":
+    if outcome.get("error") == "ProblemError":
         raise ProblemError(outcome["field"], outcome["reason"])
-    raise OpenSimUnavailableError(outcome["message"])
+    if outcome.get("error"):
+        raise OpenSimUnavailableError(outcome["message"])
+    return outcome
+
+
+def answer(handler: Any, request_path: str, outcome_path: str) -> int:
+    """The fresh interpreter's side of :func:`run_isolated`: run ``handler(request)`` and write
+    ``{"value": ...}`` or the error as JSON."""
+    try:
+        outcome: dict[str, Any] = {"value": handler(json.loads(Path(request_path).read_text()))}
+    except ProblemError as exc:
+        outcome = {"error": "ProblemError", "field": exc.field, "reason": exc.reason}
+    except OpenSimUnavailableError as exc:
+        outcome = {"error": "OpenSimUnavailableError", "message": str(exc)}
+    Path(outcome_path).write_text(json.dumps(outcome))
+    return 0
 
 
 def import_problem(model: str | Path, ik: str | Path, id: str | Path, *,  # noqa: A002 (the ID file)
@@ -485,22 +498,12 @@ def import_problem(model: str | Path, ik: str | Path, id: str | Path, *,  # noqa
     process; ``timeout`` (s, None for none) bounds that process. ``isolate=False`` loads OpenSim here.
     """
     request = _request(model, ik, id, dofs, side, start, end, muscles, name)
-    return _import_isolated(request, timeout) if isolate else _import_here(request)
-
-
-def _child(request_path: str, outcome_path: str) -> int:
-    """The fresh interpreter's side: run one import request and write its problem or error as JSON."""
-    try:
-        outcome = {"problem": _import_here(json.loads(Path(request_path).read_text()))}
-    except ProblemError as exc:
-        outcome = {"error": "ProblemError", "field": exc.field, "reason": exc.reason}
-    except OpenSimUnavailableError as exc:
-        outcome = {"error": "OpenSimUnavailableError", "message": str(exc)}
-    Path(outcome_path).write_text(json.dumps(outcome))
-    return 0
+    if not isolate:
+        return _import_here(request)
+    return run_isolated(MODULE, request, timeout, "the OpenSim import")["value"]
 
 
 if __name__ == "__main__":
     if len(sys.argv) != 3:
         sys.exit(f"usage: python -m {MODULE} REQUEST.json OUTCOME.json (import_problem's fresh interpreter)")
-    sys.exit(_child(sys.argv[1], sys.argv[2]))
+    sys.exit(answer(_import_here, sys.argv[1], sys.argv[2]))

@@ -10,15 +10,12 @@ here from kT. OpenSim runs in a fresh interpreter (it cannot share a process wit
 
 from __future__ import annotations
 
-import json
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 from ..model.problem import ProblemError
-from .opensim import DEFAULT_TIMEOUT, OpenSimUnavailableError, load_opensim, run_fresh_python
+from .opensim import DEFAULT_TIMEOUT, answer, load_opensim, run_isolated
 
 MODULE = "solver.io.opensim_model"
 
@@ -50,21 +47,7 @@ def write_calibrated_model(model: str | Path, parameters: Mapping[str, Any], out
     ProblemError (field ``model``) when the model cannot be read or lacks a calibrated muscle."""
     request = {"model": str(Path(model).resolve()), "output": str(Path(output).resolve()),
                "changes": model_changes(parameters)}
-    with tempfile.TemporaryDirectory(prefix="mrs-osim-write-") as folder:
-        request_path, outcome_path = Path(folder, "request.json"), Path(folder, "outcome.json")
-        request_path.write_text(json.dumps(request))
-        try:
-            done = run_fresh_python(["-m", MODULE, str(request_path), str(outcome_path)], timeout)
-        except subprocess.TimeoutExpired:
-            raise TimeoutError(f"writing the calibrated model did not finish within {timeout:g} s") from None
-        if not outcome_path.exists():
-            raise RuntimeError(f"the OpenSim process ended with code {done.returncode}: {done.stderr.strip()[-2000:]}")
-        outcome = json.loads(outcome_path.read_text())
-    if outcome.get("error") == "ProblemError":
-        raise ProblemError(outcome["field"], outcome["reason"])
-    if outcome.get("error"):
-        raise OpenSimUnavailableError(outcome["message"])
-    return outcome["written"]
+    return run_isolated(MODULE, request, timeout, "writing the calibrated model")["value"]
 
 
 def _set_strain(osim: Any, muscle: Any, strain: float) -> str:
@@ -115,19 +98,7 @@ def _write_here(request: dict[str, Any]) -> dict[str, Any]:
     return written
 
 
-def _child(request_path: str, outcome_path: str) -> int:
-    """The fresh interpreter's side: write the model and report what was set, or the error, as JSON."""
-    try:
-        outcome: dict[str, Any] = {"written": _write_here(json.loads(Path(request_path).read_text()))}
-    except ProblemError as exc:
-        outcome = {"error": "ProblemError", "field": exc.field, "reason": exc.reason}
-    except OpenSimUnavailableError as exc:
-        outcome = {"error": "OpenSimUnavailableError", "message": str(exc)}
-    Path(outcome_path).write_text(json.dumps(outcome))
-    return 0
-
-
 if __name__ == "__main__":
     if len(sys.argv) != 3:
         sys.exit(f"usage: python -m {MODULE} REQUEST.json OUTCOME.json (write_calibrated_model's fresh interpreter)")
-    sys.exit(_child(sys.argv[1], sys.argv[2]))
+    sys.exit(answer(_write_here, sys.argv[1], sys.argv[2]))

@@ -12,6 +12,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..model.problem import ProblemError
+from .emg import mapped_columns
 from .sto import read_sto
 
 #: Metres per unit of a fiber-length file.
@@ -25,17 +26,7 @@ def ultrasound_block(path: str | Path, muscles: Sequence[str], mapping: Mapping[
         raise ProblemError("us_unit", f"must be one of {', '.join(UNITS)}, got {unit!r}")
     labels, time, values, _header = read_sto(path)
     name = Path(path).name
-    if mapping:
-        missing = [c for c in mapping if c not in labels]
-        if missing:
-            raise ProblemError("us_map", f"column {missing[0]!r} is not a column of {name} "
-                                         f"(columns: {', '.join(labels)})")
-        chosen = dict(mapping)
-    else:
-        chosen = {label: label for label in labels if label in set(muscles)}
-        if not chosen:
-            raise ProblemError("us", f"no column of {name} is named as a muscle of the problem; map the columns "
-                                     "with COLUMN=MUSCLE")
+    chosen = mapped_columns(path, labels, muscles, mapping, "us", "column")
     lengths = values[:, [labels.index(c) for c in chosen]] * UNITS[unit]
     finite = lengths[np.isfinite(lengths)]
     if finite.size and np.median(finite) > 0.5:
