@@ -35,8 +35,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(
 #: (Starlette's 405 names only the first route matching the path; routing, not this API's contract).
 CHECKS = ("not_a_server_error", "status_code_conformance", "response_schema_conformance",
           "content_type_conformance", "response_headers_conformance", "negative_data_rejection")
-#: Generated cases per operation and phase: about a minute and a half for all eleven operations on two cores.
+#: Generated cases per operation and phase: about three minutes for all twelve operations on two cores.
 EXAMPLES_PER_OPERATION = 200
+#: One schemathesis worker: with two threads, hypothesis parses lambda sources concurrently and CPython 3.11's
+#: ast module, whose recursion counter is shared by the interpreter, fails with "AST constructor recursion depth
+#: mismatch" (cpython gh-106905), a runtime error of the fuzzer rather than a finding about this API.
+FUZZ_WORKERS = 1
 #: A bound on the whole run, far above its usual length, so a hung request cannot stall CI.
 RUN_TIMEOUT_SECONDS = 900
 
@@ -53,7 +57,8 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceProcess
 def test_no_generated_request_gets_a_server_error_or_an_undocumented_answer(service: ServiceProcess,
                                                                              tmp_path: Path) -> None:
     args = [sys.executable, "-m", "schemathesis.cli", "run", f"{service.url}/openapi.json",
-            "--checks", ",".join(CHECKS), "--max-examples", str(EXAMPLES_PER_OPERATION), "--workers", "2",
+            "--checks", ",".join(CHECKS), "--max-examples", str(EXAMPLES_PER_OPERATION),
+            "--workers", str(FUZZ_WORKERS),
             "--request-timeout", "30", "--generation-database", "none", "--no-color",
             "--suppress-health-check", "all"]
     run = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=RUN_TIMEOUT_SECONDS)

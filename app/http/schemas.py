@@ -6,7 +6,7 @@ import math
 from datetime import datetime, timezone
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, create_model, field_validator
 
 from solver import api
 
@@ -365,9 +365,36 @@ ResultOut = create_model("ResultOut", __base__=_ResultFields, __doc__=(
     **{c.key: _column_field(c) for c in api.RESULT_COLUMNS})
 
 
+class CalibrationOut(BaseModel):
+    """A calibration job's result (``GET /jobs/{id}/result`` without ``trial``): the estimated parameters, the
+    calibrated muscles, each trial's fits and solution (``results``), the validation when asked for."""
+
+    model_config = ConfigDict(extra="allow")
+
+    kind: Literal["calibration"]
+    method: str
+    status: Literal["converged", "not_converged", "infeasible", "time_limit", "stopped", "error"]
+    converged: bool
+    message: str = ""
+    solver_status: str
+    objective: float | None
+    parameters: dict[str, dict[str, dict[str, float]]] = Field(
+        ..., description="{muscle: {parameter: {value, scale, model_value}}}")
+    muscles: list[dict[str, Any]] = Field(..., description="the complete calibrated muscle list (problem schema)")
+    emg_scales: dict[str, float]
+    trials: list[dict[str, Any]] = Field(..., description="per trial: name, status, fits, peak reserves")
+    results: list[ResultOut] = Field(..., description="each trial's solution, with the calibrated muscles")
+    stats: dict[str, Any]
+    validation: list[dict[str, Any]] | None = Field(None, description="per trial: generic and calibrated fits "
+                                                                      "without data terms (validate)")
+    warnings: list[str] = []
+
+
 #: The documented answers of GET /jobs/{id}/result.
 RESULT_RESPONSE: dict[int | str, dict[str, Any]] = {200: {
-    "model": ResultOut, "description": "the solver's result object (or CSV, or an OpenSim .sto table)", "content": {
+    "model": ResultOut | CalibrationOut,
+    "description": "the solver's result object, a calibration job's calibration (or CSV, or an OpenSim .sto "
+                   "table)", "content": {
         "application/json": {"example": ResultOut.model_config["json_schema_extra"]["examples"][0]},
         "text/csv": {"example": "time,muscle," + ",".join(c.header for c in api.RESULT_COLUMNS if c.over == "muscles")
                                 + "\n0.0,vasti,0.1,0.1,500.0,0.09,0.0,1.0\n"},
@@ -440,7 +467,7 @@ class CalibrationCreate(BaseModel):
                                                            '{"weight": w}}: how measured EMG and fiber lengths enter')
     options: dict[str, Any] = Field(default_factory=dict, description="the method's options (GET /methods)")
     name: str | None = Field(None, description="the subject or study, shown in listings")
-    validate_: bool | list[dict[str, Any]] | None = Field(
+    validate_: StrictBool | list[dict[str, Any]] | None = Field(
         None, alias="validate", description="true: solve every trial again without data terms, generic and "
         "calibrated, and report both fits; a list of other trials of the subject (problems): validate on those "
         "(a fair validation uses trials the calibration did not see)", json_schema_extra={"items": PROBLEM_JSON_SCHEMA})
