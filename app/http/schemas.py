@@ -322,7 +322,18 @@ class Methods(BaseModel):
 Matrix = list[list[float | None]]
 
 
-class _ResultFields(BaseModel):
+class _SolveEnd(BaseModel):
+    """How a solve ended: the fields a single result and a calibration share."""
+
+    method: str
+    status: Literal["converged", "not_converged", "infeasible", "time_limit", "stopped", "error"]
+    converged: bool
+    message: str = ""
+    solver_status: str
+    objective: float | None
+
+
+class _ResultFields(_SolveEnd):
     """The result's fields other than its per-point columns."""
 
     model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
@@ -335,12 +346,6 @@ class _ResultFields(BaseModel):
         "stats": {"iterations": 12, "solve_seconds": 0.02, "total_seconds": 0.05, "n_variables": 4,
                   "n_constraints": 2}, "settings": {}, "warnings": []}]})
 
-    method: str
-    status: Literal["converged", "not_converged", "infeasible", "time_limit", "stopped", "error"]
-    converged: bool
-    message: str = ""
-    solver_status: str
-    objective: float | None
     objective_unit: str = ""
     time: list[float] = Field(..., description="[points] s: the data frames (static) or the collocation points")
     dofs: list[str]
@@ -365,19 +370,13 @@ ResultOut = create_model("ResultOut", __base__=_ResultFields, __doc__=(
     **{c.key: _column_field(c) for c in api.RESULT_COLUMNS})
 
 
-class CalibrationOut(BaseModel):
+class CalibrationOut(_SolveEnd):
     """A calibration job's result (``GET /jobs/{id}/result`` without ``trial``): the estimated parameters, the
     calibrated muscles, each trial's fits and solution (``results``), the validation when asked for."""
 
     model_config = ConfigDict(extra="allow")
 
     kind: Literal["calibration"]
-    method: str
-    status: Literal["converged", "not_converged", "infeasible", "time_limit", "stopped", "error"]
-    converged: bool
-    message: str = ""
-    solver_status: str
-    objective: float | None
     parameters: dict[str, dict[str, dict[str, float]]] = Field(
         ..., description="{muscle: {parameter: {value, scale, model_value}}}")
     muscles: list[dict[str, Any]] = Field(..., description="the complete calibrated muscle list (problem schema)")
