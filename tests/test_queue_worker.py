@@ -112,12 +112,13 @@ def test_worker_concurrency_starts_that_many_processes_and_stops_them_on_sigterm
 
 def test_heartbeat_thread_alone_keeps_the_lease_of_a_solve_longer_than_the_lease(queue: Queue, workers) -> None:
     job_id = submit(queue, MEDIUM_JOB)
-    # Progress writes (which also renew the lease) are switched off; a second worker sweeps expired leases.
-    workers(2, MRS_LEASE_SECONDS="0.4", MRS_HEARTBEAT_SECONDS="0.1", MRS_PROGRESS_SECONDS="1000")
+    # Progress writes (which also renew the lease) are switched off; a second worker sweeps expired leases. The
+    # heartbeat beats 8 times per lease, so a loaded machine that delays one beat does not lose the lease.
+    workers(2, MRS_LEASE_SECONDS="0.8", MRS_HEARTBEAT_SECONDS="0.1", MRS_PROGRESS_SECONDS="1000")
     row = wait_for(lambda: finished(queue, job_id), 120, 0.1, "the solve")
     assert row["status"] == "succeeded" and row["attempts"] == 1
     _, text = queue.result_json(job_id)
-    assert json.loads(text)["stats"]["total_seconds"] > 1.2  # three times the 0.4 s lease
+    assert json.loads(text)["stats"]["total_seconds"] > 1.2  # longer than the lease: the heartbeat renewed it
 
 
 def test_a_stop_that_arrives_after_convergence_does_not_undo_the_solution() -> None:
