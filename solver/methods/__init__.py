@@ -19,7 +19,7 @@ from ..result import Result
 
 def preload() -> None:
     """Import every module a solve needs now (a solve process under a memory limit cannot map new libraries)."""
-    from ..analysis import references, report  # noqa: F401
+    from ..analysis import energy, references, report  # noqa: F401
     from ..io import resample  # noqa: F401
     from ..numerics import groups  # noqa: F401
     from . import dynamic, planar_leg, static  # noqa: F401
@@ -30,6 +30,9 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
     """A problem (shape and plausibility), a method and its options checked into typed data and settings."""
     settings = settings_for(method, options)
     data = checked(problem if isinstance(problem, GaitData) else GaitData.from_dict(problem))
+    from ..analysis.energy import check_muscle_names
+
+    check_muscle_names(settings, data.muscle_names)
     if isinstance(settings, PlanarLegSettings):
         from .planar_leg import check
 
@@ -38,10 +41,16 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
 
 
 def solve(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve checked data with checked settings; the plausibility warnings and the ``emg`` block are attached."""
+    """Solve checked data with checked settings; the plausibility warnings, the ``emg`` block and the
+    ``metabolics`` block (see :mod:`solver.analysis.energy`) are attached."""
+    from ..analysis.energy import metabolics_block
+
     data = checked(data)
     result = _dispatch(data, settings, on_iteration)
-    extra = {**result.extra, "emg": data.extra["emg"]} if "emg" in data.extra else result.extra
+    extra = {**result.extra, "emg": data.extra["emg"]} if "emg" in data.extra else dict(result.extra)
+    metabolics = metabolics_block(result, data, settings)
+    if metabolics is not None:
+        extra["metabolics"] = metabolics
     return dataclasses.replace(result, warnings=tuple(data.warnings or ()) + result.warnings, extra=extra)
 
 

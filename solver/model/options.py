@@ -16,8 +16,14 @@ from typing import Any, Mapping, TypeVar
 
 from .errors import ProblemError
 
-#: The kinds an option can have; ``optional-`` also admits None (JSON null).
-KINDS = ("int", "float", "bool", "choice", "optional-int", "optional-float")
+#: The kinds an option can have; ``optional-`` also admits None (JSON null). ``choice-list``: a list of its
+#: choices (``["none"]`` or ``[]`` for none; kept as a tuple); ``name-list``: a list of unique names (a tuple);
+#: ``name-map``: ``{name: number}`` within minimum and maximum (kept as sorted (name, value) pairs).
+KINDS = ("int", "float", "bool", "choice", "optional-int", "optional-float", "choice-list", "name-list", "name-map")
+#: Choice-list values that stand for the empty list.
+NONE_CHOICE = "none"
+#: At most this many entries in a list or map option.
+MAX_ENTRIES = 1000
 
 T = TypeVar("T")
 
@@ -35,7 +41,9 @@ class OptionSpec:
 
     def describe(self) -> dict[str, Any]:
         """The spec as plain data (``GET /methods``)."""
-        out: dict[str, Any] = {"default": self.default, "kind": self.kind}
+        default = (dict(self.default) if self.kind == "name-map" else list(self.default)
+                   if self.kind.endswith("-list") else self.default)
+        out: dict[str, Any] = {"default": default, "kind": self.kind}
         if self.choices:
             out["choices"] = list(self.choices)
         if self.minimum is not None:
@@ -61,10 +69,55 @@ def specs(cls: type) -> dict[str, OptionSpec]:
     return {name: declared[name] for name in dict.fromkeys(order)}
 
 
+def _check_list(field: str, spec: OptionSpec, value: Any) -> tuple[Any, ...]:
+    """A ``choice-list`` or ``name-list`` value as a tuple of unique strings."""
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, (list, tuple)) or len(value) > MAX_ENTRIES:
+        raise ProblemError(field, f"must be a list of names (at most {MAX_ENTRIES}), got {value!r}"[:300])
+    for i, item in enumerate(value):
+        if not isinstance(item, str) or not item.strip():
+            raise ProblemError(f"{field}[{i}]", "must be a non-empty string")
+        if spec.kind == "choice-list" and item not in spec.choices + (NONE_CHOICE,):
+            raise ProblemError(f"{field}[{i}]", f"must be one of {', '.join(spec.choices + (NONE_CHOICE,))}; "
+                                                f"got {item!r}")
+    if len(set(value)) != len(value):
+        raise ProblemError(field, "names an entry twice")
+    if spec.kind == "choice-list" and NONE_CHOICE in value:
+        if len(value) > 1:
+            raise ProblemError(field, f"{NONE_CHOICE!r} cannot be combined with other entries")
+        return ()
+    return tuple(value)
+
+
+def _check_map(field: str, spec: OptionSpec, value: Any) -> tuple[tuple[str, float], ...]:
+    """A ``name-map`` value as sorted (name, number) pairs, each number within the spec's bounds."""
+    if isinstance(value, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 for p in value):
+        value = dict(value)
+    if not isinstance(value, Mapping) or len(value) > MAX_ENTRIES:
+        raise ProblemError(field, f"must be an object {{name: number}} (at most {MAX_ENTRIES} entries)")
+    number_spec = dataclasses.replace(spec, kind="float")
+    pairs = []
+    for name, number in value.items():
+        if not isinstance(name, str) or not name.strip():
+            raise ProblemError(field, "keys must be non-empty names")
+        pairs.append((name, check_value(f"{key_of(field)}.{name}", number_spec, number)))
+    return tuple(sorted(pairs))
+
+
+def key_of(field: str) -> str:
+    """The option key of an ``options.<key>`` field name."""
+    return field.removeprefix("options.")
+
+
 def check_value(key: str, spec: OptionSpec, value: Any) -> Any:
     """``value`` checked against ``spec`` and converted to its kind (int or float); ProblemError otherwise."""
     field = f"options.{key}"
     kind = spec.kind
+    if kind in ("choice-list", "name-list"):
+        return _check_list(field, spec, value)
+    if kind == "name-map":
+        return _check_map(field, spec, value)
     if kind.startswith("optional-"):
         if value is None:
             return None
@@ -114,7 +167,12 @@ def from_options(cls: type[T], options: Mapping[str, Any] | None, owner: str, **
 
 def to_options(settings: Any) -> dict[str, Any]:
     """The option fields of a settings instance as a JSON-ready dict (what results report as ``settings``)."""
-    return {key: getattr(settings, key) for key in specs(type(settings))}
+    out = {}
+    for key, spec in specs(type(settings)).items():
+        value = getattr(settings, key)
+        out[key] = (dict(value) if spec.kind == "name-map" else list(value) if spec.kind.endswith("-list")
+                    else value)
+    return out
 
 
 def describe(cls: type) -> dict[str, dict[str, Any]]:

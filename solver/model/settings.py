@@ -32,6 +32,10 @@ PARAMETER_OPTIMIZATION = "parameter-optimization"
 METHODS = (STATIC, *DYNAMIC_FORMULATIONS, PARAMETER_OPTIMIZATION)
 
 TRANSCRIPTIONS = ("radau", "hermite-simpson", "trapezoidal")
+#: The muscle energy models a result can report (see :mod:`solver.analysis.metabolics`).
+METABOLIC_MODELS = ("bhargava2004", "umberger2010", "uchida2016")
+#: Specific tension of mammalian muscle (Pa), OpenSim's default for the muscle mass.
+DEFAULT_SPECIFIC_TENSION = 0.25e6
 LINEAR_SOLVERS = ("mumps", "ma27")
 
 
@@ -132,7 +136,31 @@ class TrackingOptions(MethodSettings):
 
 
 @dataclass(frozen=True)
-class StaticSettings(SolverOptions, RedundancyOptions, TrackingOptions):
+class AnalysisOptions(MethodSettings):
+    """What is computed from the solution after the solve: muscle energy and joint loads."""
+
+    metabolics: tuple[str, ...] = option(("bhargava2004",), "choice-list", choices=METABOLIC_MODELS,
+                                         help="muscle energy models evaluated on the solution (rate per muscle over "
+                                              "time, mean rate, energy over the window): bhargava2004, "
+                                              "umberger2010, uchida2016, or none")
+    body_mass: float | None = option(None, "optional-float", minimum=1.0, maximum=1000.0,
+                                     help="body mass (kg) for rates per kilogram (none: the problem's "
+                                          "metadata.body_mass, which mrs import records from the model)")
+    specific_tension: float = option(DEFAULT_SPECIFIC_TENSION, "float", minimum=1e4, maximum=1e7,
+                                     help="specific tension (Pa) that sizes each muscle's mass "
+                                          "m = Fmax / sigma * density * lMopt")
+    muscle_specific_tension: tuple[tuple[str, float], ...] = option(
+        (), "name-map", minimum=1e4, maximum=1e7, help="{muscle: specific tension (Pa)} overriding specific_tension")
+    slow_twitch_fraction: tuple[tuple[str, float], ...] = option(
+        (), "name-map", minimum=0.0, maximum=1.0,
+        help="{muscle: fraction of slow-twitch fibers} overriding the literature defaults (README)")
+    joint_loads: tuple[str, ...] = option((), "name-list",
+                                          help="joints whose reaction loads OpenSim's JointReaction analysis "
+                                               "reports (imported jobs with --grf and --external-loads only)")
+
+
+@dataclass(frozen=True)
+class StaticSettings(SolverOptions, RedundancyOptions, TrackingOptions, AnalysisOptions):
     """Static optimization: per frame, rigid tendon."""
 
     family: ClassVar[str] = "static"
@@ -149,7 +177,7 @@ _FIBER_VELOCITY_HELP = ("weight w_v of w_v * sum_m vM~^2 in the cost integrand (
 
 
 @dataclass(frozen=True)
-class DynamicSettings(SolverOptions, RedundancyOptions, ActivationOptions, TrackingOptions):
+class DynamicSettings(SolverOptions, RedundancyOptions, ActivationOptions, TrackingOptions, AnalysisOptions):
     """Direct collocation in one of the four formulations of De Groote et al. (2016)."""
 
     family: ClassVar[str] = "dynamic"
