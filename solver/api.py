@@ -32,6 +32,7 @@ from .model.settings import (
     DYNAMIC_FORMULATIONS,
     MAX_MESH_INTERVALS,
     MAX_NODES,
+    METABOLIC_MODELS,
     METHODS,
     DynamicSettings,
     MethodSettings,
@@ -49,7 +50,8 @@ if TYPE_CHECKING:
 __all__ = [
     "DYNAMIC_FORMULATIONS", "EXAMPLES", "LIMITS", "METHODS", "MUSCLE_OPTIONAL_KEYS", "MUSCLE_REQUIRED_KEYS",
     "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
-    "DynamicSettings", "GaitData", "IterationInfo", "Limits", "MethodSettings", "OpenSimUnavailableError",
+    "DynamicSettings", "GaitData", "IterationInfo", "Limits", "METABOLIC_MODELS", "MethodSettings",
+    "OpenSimUnavailableError",
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",

@@ -18,7 +18,7 @@ from solver import api
 from solver.analysis.energy import energy_inputs, muscle_properties
 from solver.analysis.metabolics import MODELS
 
-from shared_data import load_shared, needs_shared_data
+from shared_data import SHARED_DATA, load_shared, needs_shared_data
 
 pytestmark = [
     *needs_shared_data,
@@ -55,3 +55,17 @@ def test_rates_match_opensim_per_muscle(name, method, options):
               f"{np.max(np.abs(reported - theirs) / np.abs(theirs)):.2e} for the result's own forces")
         assert worst < 0.01, model
         assert np.all(np.abs(reported - theirs) <= 0.02 * np.abs(theirs)), model
+
+
+def test_import_records_the_models_total_mass_as_body_mass():
+    base = SHARED_DATA.parent / "opensim" / "Pipelines/Gait2392_Simbody/OutputReference"
+    if not base.is_dir():
+        pytest.skip(f"the upstream OpenSim files are not at {base}")
+    problem = api.import_opensim(base / "subject01_simbody.osim", base / "subject01_walk1_ik.mot",
+                                 base / "ResultsInverseDynamics/InverseDynamicsOutput.sto", side="r", start=0.6,
+                                 end=0.7)
+    mass = problem["metadata"]["body_mass"]
+    assert mass == pytest.approx(72.6, abs=0.05)  # subject01's scaled gait2392 (its bodies' masses summed)
+    data, settings = api.validate(problem, "static", {})
+    block = api.solve_checked(data, settings).extra["metabolics"]
+    assert block["body_mass_source"] == "metadata.body_mass" and block["body_mass"] == mass

@@ -140,7 +140,26 @@ def summarize(result: Result) -> str:
             lines.append(f"reserve {dof:20s} peak {peak:.3g} N*m, rms {rms:.3g} N*m")
     if stats.max_torque_error is not None:
         lines.append(f"max torque error {stats.max_torque_error:.3g} N*m")
+    lines += energy_lines(result.extra)
     return "\n".join(lines)
+
+
+def energy_lines(extra: dict[str, Any]) -> list[str]:
+    """One line per metabolic model (mean rate, energy, per kg) and per joint load (peak in body weights)."""
+    lines = []
+    block = extra.get("metabolics") or {}
+    for model in block.get("models") or []:
+        summary = block.get(model) or {}
+        line = (f"metabolics {model:13s} mean {summary.get('total_mean_rate', float('nan')):.1f} W, "
+                f"{summary.get('total_energy', float('nan')):.1f} J over the window")
+        if summary.get("mean_rate_per_kg") is not None:
+            line += (f"; {summary['mean_rate_per_kg']:.2f} W/kg, {summary['energy_per_kg']:.2f} J/kg "
+                     f"({block.get('body_mass'):g} kg)")
+        lines.append(line)
+    for joint, load in ((extra.get("joint_loads") or {}).get("joints") or {}).items():
+        if load.get("peak_force_bw") is not None:
+            lines.append(f"joint load {joint:14s} peak {load['peak_force_bw']:.2f} BW at {load['peak_time']:.3f} s")
+    return lines
 
 
 def _summary_stream(output: str | None) -> TextIO:

@@ -7,8 +7,11 @@ import io
 
 from solver import api
 
-#: The tables of ``?format=csv``: one row per point and muscle, or per point and dof.
-CSV_TABLES = ("muscles", "dofs")
+#: The tables of ``?format=csv``: one row per point and muscle, or per point and dof; ``metabolics``: one row per
+#: point and muscle (and ``total``) with each model's rate (W).
+CSV_TABLES = ("muscles", "dofs", "metabolics")
+#: ``.sto`` tables only some results have (the options metabolics and joint_loads decide).
+OPTIONAL_STO_TABLES = tuple(t for t in api.RESULT_TABLES if t.startswith("metabolics_") or t == "joint_loads")
 #: The tables of ``?format=sto`` (OpenSim Storage files; ``states`` has OpenSim's state paths).
 STO_TABLES = api.RESULT_TABLES
 #: The tables a method's results lack (the planar leg has no reserve torques, no passive forces, and excitations
@@ -17,7 +20,10 @@ STO_TABLES_MISSING = {"parameter-optimization": ("excitations", "passive_forces"
 
 
 def result_csv(result: api.Result, table: str = "muscles") -> str:
-    """CSV text of the muscle columns (``muscles``) or of the dof columns (``dofs``) of the result registry."""
+    """CSV text of the muscle columns (``muscles``) or of the dof columns (``dofs``) of the result registry, or of
+    the metabolic rates (``metabolics``)."""
+    if table == "metabolics":
+        return metabolics_csv(result)
     over = "dofs" if table == "dofs" else "muscles"
     columns = [c for c in api.RESULT_COLUMNS if c.over == over]
     arrays = [result.column(c.key) for c in columns]
@@ -32,9 +38,29 @@ def result_csv(result: api.Result, table: str = "muscles") -> str:
     return out.getvalue()
 
 
-def sto_tables(method: str) -> list[str]:
-    """The ``?format=sto`` tables a result of ``method`` has (what the job page links to)."""
-    return [t for t in STO_TABLES if t not in STO_TABLES_MISSING.get(method, ())]
+def metabolics_csv(result: api.Result) -> str:
+    """CSV of the metabolic rates: time, muscle (or ``total``), one ``<model>_rate`` column (W) per model."""
+    block = result.extra.get("metabolics")
+    if not isinstance(block, dict) or not block.get("models"):
+        raise api.ProblemError("table", "the result has no metabolics (option metabolics is none)")
+    models = list(block["models"])
+    rates = [[*(block[m]["rate"][t]), block[m]["total_rate"][t]] for m in models for t in range(len(block["time"]))]
+    n = len(block["time"])
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(("time", "muscle", *(f"{m}_rate" for m in models)))
+    for t, when in enumerate(block["time"]):
+        for j, name in enumerate([*result.muscles, "total"]):
+            writer.writerow((when, name, *("" if rates[k * n + t][j] is None else rates[k * n + t][j]
+                                           for k in range(len(models)))))
+    return out.getvalue()
+
+
+def sto_tables(method: str, present: tuple[str, ...] = ()) -> list[str]:
+    """The ``?format=sto`` tables a result of ``method`` has (what the job page links to); of the optional
+    tables, those in ``present``."""
+    return [t for t in STO_TABLES if t not in STO_TABLES_MISSING.get(method, ())
+            and (t not in OPTIONAL_STO_TABLES or t in present)]
 
 
 def result_sto(result: api.Result, table: str, data: api.GaitData | None) -> str:

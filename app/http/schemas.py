@@ -322,6 +322,70 @@ class Methods(BaseModel):
 Matrix = list[list[float | None]]
 
 
+class MetabolicModel(BaseModel):
+    """One energy model's rates on the solution (basal rate excluded)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    rate: Matrix = Field(..., description="[points][muscles] W: each muscle's metabolic rate")
+    total_rate: list[float | None] = Field(..., description="[points] W: the sum over the muscles")
+    mean_rate: list[float | None] = Field(..., description="[muscles] W: energy over the window / its duration")
+    total_mean_rate: float | None = Field(..., description="W: the muscles' mean rate")
+    energy: list[float | None] = Field(..., description="[muscles] J over the window (trapezoidal rule)")
+    total_energy: float | None = Field(..., description="J: the muscles' energy over the window")
+    total_rate_per_kg: list[float | None] | None = Field(None, description="[points] W/kg body mass (with a mass)")
+    mean_rate_per_kg: float | None = Field(None, description="W/kg body mass (with a mass)")
+    energy_per_kg: float | None = Field(None, description="J/kg body mass (with a mass)")
+
+
+class Metabolics(BaseModel):
+    """Muscle energy of the solution per chosen model (option metabolics); the README names every constant."""
+
+    model_config = ConfigDict(extra="allow")
+
+    models: list[Literal[tuple(api.METABOLIC_MODELS)]] = Field(..., description="the models evaluated; each "
+                                                                                 "has a block of its own")
+    unit: str = "W"
+    time: list[float] = Field(..., description="[points] s: the times of the rates (those of the result)")
+    body_mass: float | None = Field(None, description="kg, from options.body_mass or metadata.body_mass")
+    body_mass_source: str | None = None
+    muscle_mass: list[float | None] = Field(..., description="[muscles] kg: Fmax / specific tension * density * "
+                                                             "lMopt")
+    slow_twitch_fraction: list[float | None] = Field(..., description="[muscles] fraction of slow-twitch fibers")
+    specific_tension: list[float | None] = Field(..., description="[muscles] Pa")
+    density: float = Field(..., description="kg/m^3")
+    basal_rate_included: bool = False
+    bhargava2004: MetabolicModel | None = None
+    umberger2010: MetabolicModel | None = None
+    uchida2016: MetabolicModel | None = None
+
+
+class JointLoad(BaseModel):
+    """One joint's reaction load on its child body, expressed in the child frame."""
+
+    model_config = ConfigDict(extra="allow")
+
+    force: Matrix = Field(..., description="[points][3] N: x, y, z")
+    moment: Matrix = Field(..., description="[points][3] N*m: x, y, z")
+    force_bw: Matrix = Field(..., description="[points][3] body weights")
+    force_magnitude_bw: list[float | None] = Field(..., description="[points] |force| in body weights")
+    peak_force_bw: float | None = Field(None, description="the peak of |force|, body weights")
+    peak_time: float | None = Field(None, description="s: when it peaks")
+
+
+class JointLoads(BaseModel):
+    """OpenSim's JointReaction analysis with the result's muscle forces and reserves (option joint_loads)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    time: list[float] = Field(..., description="[points] s")
+    frame: Literal["child"] = "child"
+    on: Literal["child"] = "child"
+    body_weight: float = Field(..., description="N: the model's mass times g")
+    joints: dict[str, JointLoad]
+    computed_with: str = ""
+
+
 class _SolveEnd(BaseModel):
     """How a solve ended: the fields a single result and a calibration share."""
 
@@ -355,6 +419,9 @@ class _ResultFields(_SolveEnd):
     warnings: list[str] = []
     sampled_at: Literal["frames"] | None = Field(None, description="present when resampled at the problem's frames")
     emg: dict[str, Any] | None = Field(None, description="the problem's emg block, carried along")
+    metabolics: Metabolics | None = Field(None, description="muscle energy per chosen model (option metabolics)")
+    joint_loads: JointLoads | None = Field(None, description="joint reaction loads (option joint_loads, imported "
+                                                             "jobs with external loads)")
     report: dict[str, Any] | None = Field(None, description="the trust report (GET /jobs/{id}/report), "
                                                             "stored by the worker with the result")
 

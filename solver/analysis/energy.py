@@ -107,10 +107,33 @@ def metabolics_block(result: Result, data: GaitData, settings: Any) -> dict[str,
     inputs = energy_inputs(result, data, properties, passive=bool(getattr(settings, "passive_fiber_forces", True)))
     mass, source = body_mass(data, getattr(settings, "body_mass", None))
     block: dict[str, Any] = {
-        "models": list(models), "unit": "W", "body_mass": mass, "body_mass_source": source,
+        "models": list(models), "unit": "W", "time": result.time, "body_mass": mass, "body_mass_source": source,
         "muscle_mass": inputs.mass, "slow_twitch_fraction": inputs.slow_twitch,
         "specific_tension": properties["specific_tension"][[data.muscle_names.index(n) for n in result.muscles]],
         "density": MUSCLE_DENSITY, "basal_rate_included": False}
     for name in models:
         block[name] = model_summary(result.time, np.asarray(MODELS[name](inputs), dtype=float), mass)
     return jsonable(block)
+
+
+#: The per-point entries of a model's summary (rows at the block's ``time``).
+PER_POINT = ("rate", "total_rate", "total_rate_per_kg")
+
+
+def block_at(block: Mapping[str, Any], grid: np.ndarray, at: np.ndarray) -> dict[str, Any]:
+    """The block with its per-point rates interpolated linearly from ``grid`` to ``at`` (means and energies,
+    integrated on the solution's own points, are kept)."""
+    out = dict(block, time=at.tolist())
+    for model in block.get("models") or []:
+        summary = dict(block.get(model) or {})
+        for key in PER_POINT:
+            if summary.get(key) is None:
+                continue
+            values = np.array(summary[key], dtype=float)
+            if values.shape[0] != grid.size:
+                continue
+            flat = values.reshape(grid.size, -1)
+            moved = np.column_stack([np.interp(at, grid, flat[:, j]) for j in range(flat.shape[1])])
+            summary[key] = moved.reshape((at.size, *values.shape[1:])).tolist()
+        out[model] = summary
+    return jsonable(out)

@@ -15,6 +15,7 @@ import numpy as np
 from ..model.problem import GaitData
 from ..model.settings import DYNAMIC_FORMULATIONS
 from ..result import Result
+from .report_energy import KNEE_CONTACT_BW, WALKING_RATE, joint_load_checks, metabolic_checks
 
 VERDICTS = ("ok", "warn", "fail")
 
@@ -33,6 +34,8 @@ THRESHOLDS: dict[str, Any] = {
     "static_agreement": (0.25, 0.5),     # RMS(F - F_static) / RMS(F_static), away from the edges: warn, fail
     "emg_correlation": (0.5, 0.0),       # mean r of e with EMG below: warn; a muscle's r below: named (warn)
     "ultrasound_rms_mm": (5.0, 15.0),    # RMS(model - measured fiber length), mm: warn, fail
+    "metabolic_rate_walking": WALKING_RATE,  # mean muscle metabolic rate, W/kg body mass: warn outside
+    "knee_contact_bw": KNEE_CONTACT_BW,  # peak knee contact force in walking, body weights: warn outside
 }
 
 
@@ -329,7 +332,8 @@ def build_report(result: Result, data: GaitData | None, id_torques: np.ndarray |
     checks = [_convergence(result)]
     if d.k:
         checks += (_torque_balance(d) + _reserve_share(d) + _saturation(d) + _fibers(d) + _passive(result, d)
-                   + _negative_force(d) + _edges(d) + _emg(result) + _ultrasound(result))
+                   + _negative_force(d) + _edges(d) + _emg(result) + _ultrasound(result) + metabolic_checks(result)
+                   + joint_load_checks(result))
         if compare_static and result.method in DYNAMIC_FORMULATIONS:
             checks += _static_agreement(d, static)
     verdict = worst([c["verdict"] for c in checks])

@@ -405,9 +405,15 @@ def _problem(inputs: Inputs, name: str, warnings: list[str]) -> dict[str, Any]:
         "muscles": [muscle_parameters(inputs.muscles[i]) for i in keep],
         "muscle_tendon_lengths": lengths[:, keep].tolist(),
         "moment_arms": arms[:, :, keep].tolist(),
-        "metadata": {"import_warnings": warnings, "muscle_selection": (
+        "metadata": {"import_warnings": warnings, "body_mass": model_mass(inputs.model), "muscle_selection": (
             "given" if inputs.muscles_given else f"|moment arm| > {MOMENT_ARM_THRESHOLD:g} m about a chosen dof")},
     }
+
+
+def model_mass(model: Any) -> float:
+    """The model's total mass (kg): the sum of its bodies' masses (what the metabolic rates per kg divide by)."""
+    bodies = model.getBodySet()
+    return float(sum(bodies.get(i).getMass() for i in range(bodies.getSize())))
 
 
 def _seconds(field: str, value: Any) -> float | None:

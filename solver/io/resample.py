@@ -48,4 +48,8 @@ def at_frames(result: Result, frames: np.ndarray) -> Result:
         values = result.column(column.key)
         if values is not None and values.shape[0] == grid.size:
             columns[column.key] = _spline(grid, values, at) if values.size else np.zeros((at.size, 0))
+    if isinstance(extra.get("metabolics"), dict):
+        from ..analysis.energy import block_at
+
+        extra["metabolics"] = block_at(extra["metabolics"], grid, at)
     return dataclasses.replace(result, time=frames, extra=extra, static_reference=None, **columns)

@@ -22,6 +22,7 @@ from typing import IO, Any, Iterable, Mapping, Sequence, Union
 import numpy as np
 
 from ..model.problem import GaitData, ProblemError
+from ..model.settings import METABOLIC_MODELS
 from ..result import COLUMNS, Result
 
 PathOrStream = Union[str, Path, IO[str]]
@@ -34,7 +35,8 @@ FIBER_LENGTH_METHODS = ("fiber-length-explicit", "fiber-length-implicit")
 #: Methods whose contraction state is the normalized tendon force (DeGrooteFregly2016Muscle's state).
 TENDON_FORCE_METHODS = ("tendon-force-explicit", "tendon-force-implicit")
 #: The tables of a result: one per column that has a Storage table of its own, then ``states``.
-RESULT_TABLES = tuple(c.sto_table for c in COLUMNS if c.sto_table) + ("states",)
+RESULT_TABLES = (tuple(c.sto_table for c in COLUMNS if c.sto_table) + ("states",)
+                 + tuple(f"metabolics_{m}" for m in METABOLIC_MODELS) + ("joint_loads",))
 
 
 def _as_table(columns: Columns, n_rows: int) -> Table:
@@ -192,6 +194,23 @@ def result_tables(result: Result, data: GaitData | None = None) -> dict[str, Tab
     states = _states_table(result, data)
     if states is not None:
         tables["states"] = states
+    tables.update(_metabolics_tables(result))
+    return tables
+
+
+def _metabolics_tables(result: Result) -> dict[str, Table]:
+    """``metabolics_<model>``: each muscle's rate and the total (W), at the result's points."""
+    block = result.extra.get("metabolics")
+    if not isinstance(block, Mapping) or len(block.get("time") or ()) != result.time.size:
+        return {}
+    tables: dict[str, Table] = {}
+    for model in block.get("models") or []:
+        summary = block.get(model) or {}
+        rate = np.array(summary.get("rate"), dtype=float)
+        if rate.shape != (result.time.size, len(result.muscles)):
+            continue
+        total = np.array(summary.get("total_rate"), dtype=float).reshape(-1, 1)
+        tables[f"metabolics_{model}"] = ([*result.muscles, "total"], np.hstack([rate, total]))
     return tables
 
 
