@@ -55,7 +55,8 @@ __all__ = [
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
-    "trust_report", "validate", "write_result_sto", "write_sto", "parse_calibration", "calibrate", "calibrated_problem",
+    "trust_report", "validate", "joint_loads", "write_result_sto", "write_sto", "parse_calibration", "calibrate",
+    "calibrated_problem",
     "attach_measurements", "check_map", "ultrasound_block",
 ]
 
@@ -110,6 +111,15 @@ def trust_report(result: Result, data: GaitData | None, compare_static: bool = T
     if compare_static and data is not None:
         static = static_reference(result, data)
     return build_report(result, data, id_torques, static, compare_static=compare_static and data is not None)
+
+
+def joint_loads(files: Mapping[str, str], result: Result, joints: list[str]) -> dict[str, Any]:
+    """The ``joint_loads`` block of a result: OpenSim's JointReaction with its muscle forces, from the OpenSim
+    files of its import (``model``, ``ik``, ``id``, ``grf``, ``external_loads``; see
+    :mod:`solver.io.opensim_joint_loads`)."""
+    from .io.opensim_joint_loads import joint_loads as run
+
+    return run(files, result, joints)
 
 
 def parse_calibration(request: Mapping[str, Any]) -> CalibrationRequest:
