@@ -55,7 +55,8 @@ __all__ = [
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
-    "trust_report", "validate", "joint_loads", "write_result_sto", "write_sto", "parse_calibration", "calibrate",
+    "trust_report", "validate", "joint_loads", "joint_loads_of", "opensim_files", "with_joint_loads",
+    "write_result_sto", "write_sto", "parse_calibration", "calibrate",
     "calibrated_problem",
     "attach_measurements", "check_map", "ultrasound_block",
 ]
@@ -120,6 +121,45 @@ def joint_loads(files: Mapping[str, str], result: Result, joints: list[str]) -> 
     from .io.opensim_joint_loads import joint_loads as run
 
     return run(files, result, joints)
+
+
+def opensim_files(files: Mapping[str, str | None]) -> dict[str, str]:
+    """The given OpenSim files of an import as absolute paths (what ``metadata.opensim_files`` records, so that
+    the option joint_loads can find them); ProblemError when only one of grf and external_loads is given."""
+    from pathlib import Path
+
+    if bool(files.get("grf")) != bool(files.get("external_loads")):
+        missing = "external_loads" if files.get("grf") else "grf"
+        raise ProblemError(missing, "joint loads need both the ground reactions (--grf) and the ExternalLoads "
+                                    "file that applies them (--external-loads)")
+    return {role: str(Path(path).resolve()) for role, path in files.items() if path}
+
+
+def with_joint_loads(result: Result, block: Mapping[str, Any]) -> Result:
+    """The result with its ``joint_loads`` block, and the knee check added to its stored trust report."""
+    import dataclasses
+
+    from .analysis.report import VERDICTS, worst
+    from .analysis.report_energy import joint_load_checks
+
+    extra = {**result.extra, "joint_loads": dict(block)}
+    report = extra.get("report")
+    if isinstance(report, dict):
+        checks = [*report.get("checks", []), *joint_load_checks(dataclasses.replace(result, extra=extra))]
+        verdicts = [c["verdict"] for c in checks]
+        extra["report"] = {**report, "checks": checks, "verdict": worst(verdicts),
+                           "counts": {v: verdicts.count(v) for v in VERDICTS}}
+    return dataclasses.replace(result, extra=extra)
+
+
+def joint_loads_of(result: Result, data: GaitData, settings: MethodSettings) -> Result:
+    """The result with the joint loads its settings ask for (option joint_loads), from the OpenSim files its
+    import recorded (``metadata.opensim_files``); unchanged when it asks for none."""
+    joints = list(getattr(settings, "joint_loads", ()))
+    if not joints:
+        return result
+    files = ((data.extra.get("metadata") or {}).get("opensim_files") or {})
+    return with_joint_loads(result, joint_loads(files, result, joints))
 
 
 def parse_calibration(request: Mapping[str, Any]) -> CalibrationRequest:

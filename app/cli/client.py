@@ -106,7 +106,8 @@ def _post(client: httpx.Client, args: argparse.Namespace, options: dict[str, Any
             form[key] = ",".join(getattr(args, key))
     with ExitStack() as stack:
         files = {}
-        for role, flag in (("model", "model"), ("ik", "ik"), ("id", "id"), ("emg", "emg"), ("ultrasound", "us")):
+        for role, flag in (("model", "model"), ("ik", "ik"), ("id", "id"), ("emg", "emg"), ("ultrasound", "us"),
+                           ("grf", "grf"), ("external_loads", "external_loads")):
             path = getattr(args, flag, None)
             if path:
                 try:

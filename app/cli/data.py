@@ -68,6 +68,10 @@ def import_arguments(parser: argparse.ArgumentParser, required: bool = True) -> 
     parser.add_argument("--us-map", nargs="+", default=[], metavar="COLUMN=MUSCLE",
                         help="the muscle each fiber-length column measures (default: columns named as muscles)")
     parser.add_argument("--us-unit", choices=("m", "mm", "cm"), default="m", help="unit of the fiber lengths (m)")
+    parser.add_argument("--grf", default=None, help="ground reaction forces (.mot) of the trial, for joint loads "
+                                                    "(option joint_loads)")
+    parser.add_argument("--external-loads", default=None, metavar="LOADS.xml",
+                        help="OpenSim ExternalLoads file applying --grf to the model's bodies (with --grf)")
 
 
 def import_problem(args: argparse.Namespace) -> dict[str, Any]:
@@ -87,6 +91,9 @@ def import_problem(args: argparse.Namespace) -> dict[str, Any]:
     if args.emg or args.us:
         api.attach_measurements(problem, args.emg, args.emg_map, args.us, args.us_map, args.us_unit)
         api.validate(problem, "static")
+    files = {"model": args.model, "ik": args.ik, "id": args.id, "grf": getattr(args, "grf", None),
+             "external_loads": getattr(args, "external_loads", None)}
+    problem["metadata"]["opensim_files"] = api.opensim_files(files)
     return problem
 
 

@@ -192,6 +192,10 @@ def run_solve(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     data, settings = checked
     result = api.solve_checked(data, settings)
+    try:
+        result = api.joint_loads_of(result, data, settings)
+    except (ProblemError, api.OpenSimUnavailableError, TimeoutError, RuntimeError) as exc:
+        print(f"warning: joint loads: {exc}", file=sys.stderr)
     print(summarize(result), file=_summary_stream(args.output))
     if args.output is not None or args.sto_dir is not None:
         if args.at_frames:

@@ -14,7 +14,10 @@ from typing import Any, Mapping
 from solver import api
 
 #: The roles of the uploaded files and the name each gets when the client sent none.
-DEFAULT_NAMES = {"model": "model.osim", "ik": "ik.mot", "id": "id.sto", "emg": "emg.mot", "ultrasound": "us.sto"}
+DEFAULT_NAMES = {"model": "model.osim", "ik": "ik.mot", "id": "id.sto", "emg": "emg.mot", "ultrasound": "us.sto",
+                 "grf": "grf.mot", "external_loads": "external_loads.xml"}
+#: The uploads OpenSim's JointReaction needs again after the solve (option joint_loads).
+JOINT_LOAD_ROLES = ("model", "ik", "id", "grf", "external_loads")
 
 
 def _write(folder: Path, role: str, name: str | None, text: str) -> Path:
@@ -33,8 +36,12 @@ def _import(folder: Path, uploads: Mapping[str, Any]) -> dict[str, Any]:
     problem = api.import_opensim(paths["model"], paths["ik"], paths["id"], dofs=choices.get("dofs"), side=side,
                                  start=choices.get("start"), end=choices.get("end"), muscles=choices.get("muscles"),
                                  name=choices.get("name") or paths["ik"].stem)
-    return api.attach_measurements(problem, paths.get("emg"), choices.get("emg_map") or [], paths.get("ultrasound"),
-                                   choices.get("us_map") or [], choices.get("us_unit") or "m")
+    problem = api.attach_measurements(problem, paths.get("emg"), choices.get("emg_map") or [],
+                                      paths.get("ultrasound"), choices.get("us_map") or [],
+                                      choices.get("us_unit") or "m")
+    problem["metadata"]["opensim_files"] = {role: path.name for role, path in paths.items()
+                                            if role in JOINT_LOAD_ROLES}
+    return problem
 
 
 def import_uploads(uploads: Mapping[str, Any]) -> dict[str, Any]:
@@ -48,3 +55,12 @@ def import_uploads(uploads: Mapping[str, Any]) -> dict[str, Any]:
             for role in DEFAULT_NAMES:
                 reason = reason.replace(f"{folder / role}/", "")
             raise api.ProblemError(exc.field, reason.replace(f"{folder}/", "")) from None
+
+
+def joint_loads_from_uploads(uploads: Mapping[str, Any], result: api.Result, joints: list[str]) -> dict[str, Any]:
+    """The ``joint_loads`` block of an import job's result, from its uploaded files written out again."""
+    with tempfile.TemporaryDirectory(prefix="mrs-joint-loads-") as name:
+        folder, names = Path(name), uploads.get("names", {})
+        paths = {role: str(_write(folder, role, names.get(role), text)) for role, text in uploads["files"].items()
+                 if role in JOINT_LOAD_ROLES}
+        return api.joint_loads(paths, result, joints)

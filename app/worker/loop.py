@@ -15,6 +15,7 @@ runs it).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import signal
@@ -202,6 +203,8 @@ class Worker:
             ended: api.Result | api.Calibration | Exception = self.solves.solve(
                 running.problem, claim.method, options, on_iteration=self._on_iteration, check=self._check,
                 memory_limit=int(memory) if memory else None, kind=claim.kind)
+            if isinstance(ended, api.Result) and options.get("joint_loads") and claim.uploads is not None:
+                ended = self._joint_loads(claim, ended, list(options["joint_loads"]))
         except Exception as exc:  # noqa: BLE001 - every end is the job's, the worker lives on
             if isinstance(exc, ChildError):
                 log.error("worker %s: job %s raised: %s", self.id, claim.id, exc)
@@ -210,6 +213,18 @@ class Worker:
             ended = exc
         stop = Stop.lost if running.lost.is_set() else running.stop
         return outcomes.job_end(ended, stop, limit, memory.human_readable() if memory else "the machine")
+
+    def _joint_loads(self, claim: Claim, result: api.Result, joints: list[str]) -> api.Result:
+        """The result with OpenSim's joint loads from the job's uploads; a failure becomes a warning of the result
+        (the solve stands)."""
+        from .importing import joint_loads_from_uploads
+
+        try:
+            return api.with_joint_loads(result, joint_loads_from_uploads(claim.uploads or {}, result, joints))
+        except Exception as exc:  # noqa: BLE001 - OpenSim missing, a joint unknown, the process died ...
+            log.error("worker %s: job %s joint loads failed: %s", self.id, claim.id, exc)
+            reason = f"{exc.field}: {exc.reason}" if isinstance(exc, api.ProblemError) else str(exc)
+            return dataclasses.replace(result, warnings=(*result.warnings, f"joint loads failed: {reason}"))
 
     def _record(self, running: _Running, end: JobEnd) -> None:
         """Write the job's end to the queue (each write guarded by this worker's claim)."""

@@ -32,6 +32,18 @@ def body_mass(data: GaitData | None, option: float | None) -> tuple[float | None
     return None, None
 
 
+def check_joint_load_inputs(settings: Any, data: GaitData) -> None:
+    """ProblemError naming options.joint_loads when the problem was not imported with ground reactions."""
+    if not getattr(settings, "joint_loads", ()):
+        return
+    metadata = data.extra.get("metadata")
+    files = metadata.get("opensim_files") if isinstance(metadata, Mapping) else None
+    if not isinstance(files, Mapping) or not files.get("grf") or not files.get("external_loads"):
+        raise ProblemError("options.joint_loads", "needs a problem imported from OpenSim files with the ground "
+                                                  "reactions: mrs import (or POST /jobs/import) with --grf and "
+                                                  "--external-loads")
+
+
 def check_muscle_names(settings: Any, muscles: list[str]) -> None:
     """ProblemError naming the option when a per-muscle override names a muscle the problem lacks."""
     for key in ("muscle_specific_tension", "slow_twitch_fraction"):

@@ -30,9 +30,10 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
     """A problem (shape and plausibility), a method and its options checked into typed data and settings."""
     settings = settings_for(method, options)
     data = checked(problem if isinstance(problem, GaitData) else GaitData.from_dict(problem))
-    from ..analysis.energy import check_muscle_names
+    from ..analysis.energy import check_joint_load_inputs, check_muscle_names
 
     check_muscle_names(settings, data.muscle_names)
+    check_joint_load_inputs(settings, data)
     if isinstance(settings, PlanarLegSettings):
         from .planar_leg import check
 

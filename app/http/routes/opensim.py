@@ -60,6 +60,10 @@ def create_import_job(
     method: Annotated[str, Form(description=f"one of {', '.join(api.METHODS)}")],
     options: Annotated[str, Form(description="method options as JSON text")] = "{}",
     emg: OptionalUpload = None,
+    grf: Annotated[UploadFile | None, File(description="ground reaction forces (.mot), for the option "
+                                                      "joint_loads")] = None,
+    external_loads: Annotated[UploadFile | None, File(description="OpenSim ExternalLoads (.xml) applying grf "
+                                                                 "(its datafile is the grf upload)")] = None,
     ultrasound: OptionalUpload = None,
     side: Annotated[Literal["r", "l", "both"] | None, Form(description="leg(s) for the default dofs")] = None,
     dofs: Names = None,
@@ -86,7 +90,8 @@ def create_import_job(
             if text is not None:
                 request_checks.check_text(text, field, name=field == "name")
         files = {role: _text(role, upload) for role, upload in
-                 (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound))
+                 (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound), ("grf", grf),
+                  ("external_loads", external_loads))
                  if upload is not None}
         choices = {"side": side, "dofs": _names(dofs), "start": start, "end": end, "muscles": _names(muscles),
                    "emg_map": _names(emg_map), "us_map": _names(us_map), "us_unit": us_unit, "name": name}
