@@ -146,8 +146,11 @@ def test_result_tables_name_columns_by_muscle_dof_and_state(results):
     problem, result = results["problem"], results["tendon-force-explicit"]
     tables = result_tables(result, results["data"])
     assert list(tables) == ["excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
-                            "passive_forces", "reserves", "states"]
+                            "passive_forces", "reserves", "states", "metabolics_bhargava2004"]
     muscles = result.muscles
+    labels, rates = tables["metabolics_bhargava2004"]
+    assert labels == [*muscles, "total"]
+    np.testing.assert_allclose(rates[:, -1], rates[:, :-1].sum(axis=1), rtol=1e-12)
     assert tables["reserves"][0] == result.dofs and tables["tendon_forces"][0] == muscles
     np.testing.assert_array_equal(tables["tendon_forces"][1], result.tendon_forces)
     labels, states = tables["states"]
