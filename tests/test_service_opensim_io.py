@@ -26,6 +26,11 @@ OPENSIM = SHARED_DATA.parent / "opensim"
 GAIT10 = {"model": OPENSIM / "Models/Gait10dof18musc/subject01.osim",
           "ik": OPENSIM / "Pipelines/Gait10dof18musc/OutputReference/IK/subject01_walk_IK.mot",
           "id": OPENSIM / "Pipelines/Gait10dof18musc/OutputReference/ID/Results/subject01_walk_ID.sto"}
+_G2392 = OPENSIM / "Pipelines/Gait2392_Simbody"
+GAIT2392 = {"model": _G2392 / "OutputReference/subject01_simbody.osim",
+            "ik": _G2392 / "OutputReference/subject01_walk1_ik.mot",
+            "id": _G2392 / "OutputReference/ResultsInverseDynamics/InverseDynamicsOutput.sto",
+            "grf": _G2392 / "subject01_walk1_grf.mot", "external_loads": _G2392 / "subject01_walk1_grf.xml"}
 LEG = api.example("synthetic-leg")
 
 
@@ -160,6 +165,30 @@ def test_import_job_imports_in_the_worker_then_solves(service):
     assert problem["dofs"] == reference["dofs"]
     assert np.allclose(problem["moment_arms"], reference["moment_arms"], rtol=1e-6, atol=1e-9)
     assert np.allclose(problem["joint_torques"], reference["joint_torques"], rtol=1e-6, atol=1e-6)
+
+
+@needs_opensim
+@pytest.mark.shared_data
+def test_import_job_with_ground_reactions_gets_joint_loads_and_metabolics(service):
+    if not OPENSIM.is_dir():
+        pytest.skip(f"the shared OpenSim files are not at {OPENSIM}")
+    options = {"passive_fiber_forces": False, "joint_loads": ["knee_r"], "metabolics": ["bhargava2004"]}
+    with service.client() as client:
+        response = client.post("/jobs/import", files=_upload(GAIT2392),
+                               data={"method": "static", "side": "both", "options": json.dumps(options)})
+        assert response.status_code == 202, response.text
+        job = finished_job(client, response.json()["id"], 600)
+        assert job["status"] == "succeeded", job["error"]
+        result = client.get(f"/jobs/{job['id']}/result").json()
+        report = client.get(f"/jobs/{job['id']}/report").json()
+        csv_text = client.get(f"/jobs/{job['id']}/result", params={"format": "csv", "table": "metabolics"}).text
+    assert result["metabolics"]["body_mass"] == pytest.approx(72.6, abs=0.05)
+    assert 2.0 <= result["metabolics"]["bhargava2004"]["mean_rate_per_kg"] <= 4.5
+    knee = result["joint_loads"]["joints"]["knee_r"]
+    assert 2.0 <= knee["peak_force_bw"] <= 5.0
+    assert any(c["name"] == "knee_contact" and c["verdict"] == "ok" for c in report["checks"])
+    assert any(c["name"] == "metabolic_rate" for c in report["checks"])
+    assert csv_text.splitlines()[0] == "time,muscle,bhargava2004_rate"
 
 
 @needs_opensim
