@@ -56,7 +56,7 @@ __all__ = [
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
     "trust_report", "validate", "joint_loads", "joint_loads_of", "opensim_files", "with_joint_loads",
-    "write_result_sto", "write_sto", "parse_calibration", "calibrate",
+    "write_result_sto", "write_sto", "parse_calibration", "calibrate", "joint_loads_table",
     "calibrated_problem",
     "attach_measurements", "check_map", "ultrasound_block",
 ]
@@ -219,7 +219,14 @@ from .io.measurement_files import attach_measurements, check_map  # noqa: E402
 # --- OpenSim files in and out (solver/io/opensim.py runs OpenSim in a fresh interpreter) -------------
 from .io.opensim import OpenSimUnavailableError  # noqa: E402
 from .io.opensim import import_problem as import_opensim  # noqa: E402
-from .io.sto import RESULT_TABLES, read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+from .io.sto import (  # noqa: E402
+    RESULT_TABLES,
+    joint_loads_table,
+    read_sto,
+    result_tables,
+    write_result_sto,
+    write_sto,
+)
 from .io.ultrasound import ultrasound_block  # noqa: E402
 
 

@@ -91,6 +91,9 @@ def test_submit_through_the_form_then_the_job_page_shows_the_report_and_every_pl
     plots = _plots_drawn(page)
 
     groups = json.loads(page.evaluate(f"fetch('/ui/jobs/{job_id}/plots.json').then(r => r.text())"))["groups"]
+    energy = [p for p in plots if p["group"] == "energy"]  # the default Bhargava 2004 rate, no joint loads
+    assert [p["title"] for p in energy] == ["muscles' metabolic rate (W)"] and energy[0]["ink"] > 0
+    plots = [p for p in plots if p["group"] != "energy"]
     assert {p["group"] for p in plots} == {g["dof"] or "other" for g in groups}
     small = [p for p in plots if p["title"] in problem_names(problem)]
     assert len(small) == sum(len(g["muscles"]) for g in groups)  # one small multiple per muscle in each group
@@ -101,7 +104,9 @@ def test_submit_through_the_form_then_the_job_page_shows_the_report_and_every_pl
 
     # every .sto table, on the collocation grid and at the problem's frames, downloads
     links = page.eval_on_selector_all("#sto-downloads a.sto, #frames-downloads a", "as => as.map(a => a.href)")
-    tables = len(api.RESULT_TABLES)  # on the grid and at the frames; JSON and both CSVs at the frames too
+    # on the grid and at the frames (of the optional ones, the default metabolics_bhargava2004); JSON and both
+    # CSVs at the frames too
+    tables = len([t for t in api.RESULT_TABLES if not t.startswith("metabolics_") and t != "joint_loads"]) + 1
     assert len([h for h in links if "format=sto" in h]) == 2 * tables
     assert sum("at=frames" in h for h in links) == tables + 3
     statuses = page.evaluate("hrefs => Promise.all(hrefs.map(h => fetch(h).then(r => r.status)))", links)

@@ -182,6 +182,10 @@ def test_import_job_with_ground_reactions_gets_joint_loads_and_metabolics(servic
         result = client.get(f"/jobs/{job['id']}/result").json()
         report = client.get(f"/jobs/{job['id']}/report").json()
         csv_text = client.get(f"/jobs/{job['id']}/result", params={"format": "csv", "table": "metabolics"}).text
+        loads_csv = client.get(f"/jobs/{job['id']}/result", params={"format": "csv", "table": "joint_loads"}).text
+        loads_sto = client.get(f"/jobs/{job['id']}/result", params={"format": "sto", "table": "joint_loads"}).text
+        plots = client.get(f"/ui/jobs/{job['id']}/plots.json").json()
+        page = client.get(f"/ui/jobs/{job['id']}").text
     assert result["metabolics"]["body_mass"] == pytest.approx(72.6, abs=0.05)
     assert 2.0 <= result["metabolics"]["bhargava2004"]["mean_rate_per_kg"] <= 4.5
     knee = result["joint_loads"]["joints"]["knee_r"]
@@ -189,6 +193,11 @@ def test_import_job_with_ground_reactions_gets_joint_loads_and_metabolics(servic
     assert any(c["name"] == "knee_contact" and c["verdict"] == "ok" for c in report["checks"])
     assert any(c["name"] == "metabolic_rate" for c in report["checks"])
     assert csv_text.splitlines()[0] == "time,muscle,bhargava2004_rate"
+    assert loads_csv.splitlines()[0].startswith("time,joint,fx,fy,fz,mx,my,mz")
+    assert "knee_r_fx" in loads_sto and "endheader" in loads_sto
+    assert plots["joint_loads"]["joints"]["knee_r"]["peak_force_bw"] == knee["peak_force_bw"]
+    assert plots["metabolics"]["models"]["bhargava2004"]["mean_rate_per_kg"] > 0
+    assert "table=joint_loads" in page and "table=metabolics_bhargava2004" in page
 
 
 @needs_opensim

@@ -214,13 +214,30 @@ def _metabolics_tables(result: Result) -> dict[str, Table]:
     return tables
 
 
+def joint_loads_table(result: Result) -> tuple[np.ndarray, Table] | None:
+    """``joint_loads``: per joint ``<joint>_fx`` ... ``_mz`` (N, N*m; on the child, in the child frame) at the
+    block's own times (OpenSim's IK frames), or None when the result has no joint loads."""
+    block = result.extra.get("joint_loads")
+    if not isinstance(block, Mapping) or not block.get("joints"):
+        return None
+    labels, columns = [], []
+    for joint, values in block["joints"].items():
+        labels += [f"{joint}_{c}" for c in ("fx", "fy", "fz", "mx", "my", "mz")]
+        columns += [np.array(values["force"], dtype=float), np.array(values["moment"], dtype=float)]
+    return np.array(block["time"], dtype=float), (labels, np.hstack(columns))
+
+
 def write_result_sto(result: Result, directory: str | Path, data: GaitData | None = None,
                      prefix: str = "") -> dict[str, Path]:
-    """Write every table of :func:`result_tables` as ``<prefix><table>.sto`` in a directory."""
+    """Write every table of :func:`result_tables` (and ``joint_loads``) as ``<prefix><table>.sto`` in a directory."""
     folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)
     paths = {}
     for table, columns in result_tables(result, data).items():
         paths[table] = folder / f"{prefix}{table}.sto"
         write_sto(paths[table], result.time, columns, name=f"{result.method or 'result'} {table}")
+    loads = joint_loads_table(result)
+    if loads is not None:
+        paths["joint_loads"] = folder / f"{prefix}joint_loads.sto"
+        write_sto(paths["joint_loads"], loads[0], loads[1], name=f"{result.method or 'result'} joint_loads")
     return paths

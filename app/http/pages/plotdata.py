@@ -107,4 +107,34 @@ def plot_data(result: api.Result, data: api.GaitData | None, id_torques: list[li
         "id_torques": _series(tau),
         "torque_errors": _series(error),
         "bounds": {"fiber_length": [0.5, 1.5], "fiber_velocity": [-1.0, 1.0]},
+        "metabolics": _metabolics(result),
+        "joint_loads": _joint_loads(result),
     }
+
+
+def _metabolics(result: api.Result) -> dict[str, Any] | None:
+    """Per energy model, the total rate over time (W, W/kg with a body mass) and each muscle's mean rate."""
+    block = result.extra.get("metabolics")
+    if not isinstance(block, dict) or not block.get("models"):
+        return None
+    models = {}
+    for name in block["models"]:
+        summary = block.get(name) or {}
+        models[name] = {"total_rate": summary.get("total_rate"), "mean_rate": summary.get("mean_rate"),
+                        "total_mean_rate": summary.get("total_mean_rate"),
+                        "mean_rate_per_kg": summary.get("mean_rate_per_kg")}
+    return {"time": block.get("time"), "body_mass": block.get("body_mass"), "models": models}
+
+
+def _joint_loads(result: api.Result) -> dict[str, Any] | None:
+    """Per joint, the reaction force (x, y, z and magnitude, body weights) over time."""
+    block = result.extra.get("joint_loads")
+    if not isinstance(block, dict) or not block.get("joints"):
+        return None
+    joints = {}
+    for joint, values in block["joints"].items():
+        force = np.array(values.get("force_bw") or [], dtype=float)
+        joints[joint] = {"components": force.T.tolist() if force.size else [],
+                         "magnitude": values.get("force_magnitude_bw"), "peak_force_bw": values.get("peak_force_bw"),
+                         "peak_time": values.get("peak_time")}
+    return {"time": block.get("time"), "frame": block.get("frame"), "joints": joints}

@@ -108,9 +108,20 @@ def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep, 
     if row.get("kind") == "calibration" and row.get("has_result"):
         calibration = calibration_view(json.loads(queue.result_json(job_id, caller.scope)[1] or b"{}"), trial)
     return TEMPLATES.TemplateResponse(request, "job.html", {
-        "job": _view(row), "report": report, "sto_tables": sto_tables(row["method"]),
+        "job": _view(row), "report": report, "sto_tables": sto_tables(row["method"], _optional_tables(row)),
         "dynamic": row["method"] in api.DYNAMIC_FORMULATIONS, "calibration": calibration,
         "trial_report": (report or {}).get("trials", [None] * (trial + 1))[trial] if calibration else None})
+
+
+def _optional_tables(row: dict[str, Any]) -> tuple[str, ...]:
+    """The metabolics and joint-load tables the job's options ask for (the page links to them)."""
+    if row.get("kind") == "calibration":
+        return ()
+    options = row.get("options") or {}
+    models = options.get("metabolics", ["bhargava2004"])
+    models = [models] if isinstance(models, str) else models
+    tables = tuple(f"metabolics_{m}" for m in models if m != "none")
+    return tables + (("joint_loads",) if options.get("joint_loads") else ())
 
 
 def calibration_view(stored: dict[str, Any], trial: int) -> dict[str, Any]:

@@ -63,6 +63,45 @@
 
   function constant(t, v) { return t.map(() => v); }
 
+  // metabolic rate per model and joint reaction forces, each on its own time points
+  function drawEnergy(root, d, wide) {
+    let count = 0;
+    const sec = document.createElement("section");
+    sec.className = "group";
+    sec.id = "energy-loads";
+    sec.dataset.dof = "energy";
+    const h = document.createElement("h3");
+    h.textContent = "Metabolic rate and joint loads";
+    sec.appendChild(h);
+    const row = document.createElement("div");
+    row.className = "group-plots";
+    sec.appendChild(row);
+    const m = d.metabolics;
+    if (m) {
+      const names = Object.keys(m.models);
+      const perKg = m.body_mass ? ` (${m.body_mass} kg)` : "";
+      const series = names.map((n, i) => {
+        const s = m.models[n];
+        const mean = m.body_mass ? `${s.mean_rate_per_kg.toFixed(2)} W/kg` : `${s.total_mean_rate.toFixed(0)} W`;
+        return {label: `${n}, mean ${mean}`, stroke: color(i), width: 1.5};
+      });
+      chart(row, `muscles' metabolic rate (W)${perKg}`, wide, 220, series, [m.time, ...names.map((n) => m.models[n].total_rate)]);
+      count++;
+    }
+    const j = d.joint_loads;
+    if (j) {
+      for (const [name, load] of Object.entries(j.joints)) {
+        const series = ["x", "y", "z"].map((c, i) => ({label: c, stroke: color(i), width: 1}));
+        series.push({label: `|F|, peak ${load.peak_force_bw?.toFixed(2)} BW`, stroke: "#000", width: 2});
+        chart(row, `${name} reaction force on the child, ${j.frame} frame (body weights)`, wide, 220, series,
+          [j.time, ...load.components, load.magnitude]);
+        count++;
+      }
+    }
+    if (count) root.appendChild(sec);
+    return count;
+  }
+
   function draw(d) {
     const root = document.getElementById("plot-groups");
     const t = d.time;
@@ -123,6 +162,7 @@
         chart(row, `${group.dof}: torque-balance error (N*m)`, wide, 220, [{label: "muscles + reserve - ID", stroke: color(4)}], [t, d.torque_errors[k]]); count++;
       }
     }
+    count += drawEnergy(root, d, wide);
     const overlays = [d.emg ? "s·EMG overlaid" : "no EMG in the problem", d.ultrasound ? "ultrasound overlaid" : ""];
     status.textContent = `${count} plots, ${t.length} points, ${overlays.filter(Boolean).join(", ")}.`;
     document.body.dataset.plots = String(count);
