@@ -154,3 +154,26 @@ def test_none_turns_the_block_off_and_unknown_muscles_are_refused():
     with pytest.raises(api.ProblemError) as error:
         api.validate(problem, "static", {"metabolics": ["bhargava"]})
     assert error.value.field == "options.metabolics[0]"
+
+
+def test_trust_report_warns_when_the_rate_per_kg_is_implausible_for_walking():
+    problem, result = _leg(body_mass=70.0, metabolics=["bhargava2004"])
+    data = api.validate(problem, "static")[0]
+    rate = result.extra["metabolics"]["bhargava2004"]["mean_rate_per_kg"]
+    check = next(c for c in api.trust_report(result, data)["checks"] if c["name"] == "metabolic_rate")
+    assert check["value"] == pytest.approx(rate, abs=1e-4) and check["threshold"] == [2.0, 4.5]
+    inside = 2.0 <= rate <= 4.5
+    assert check["verdict"] == ("ok" if inside else "warn")
+    assert ("implausible for walking" in check["sentence"]) is not inside
+    assert "Waters and Mulroy 1999" in check["details"]["source"]
+    _, light = _leg(body_mass=10.0)  # the same muscles' energy over a tenth of the mass
+    check = next(c for c in api.trust_report(light, data)["checks"] if c["name"] == "metabolic_rate")
+    assert check["verdict"] == "warn" and "metabolic rate implausible for walking" in check["sentence"]
+
+
+def test_summary_prints_each_model():
+    from app.cli.solve import summarize
+
+    _, result = _leg(body_mass=70.0, metabolics=["bhargava2004", "uchida2016"])
+    text = summarize(result)
+    assert "metabolics bhargava2004" in text and "metabolics uchida2016" in text and "W/kg" in text
