@@ -1,6 +1,6 @@
 """Default fractions of slow-twitch fibers per muscle, and muscle mass from Fmax, lMopt and specific tension.
 
-The fractions are those Uchida et al. (2016, PLoS ONE 11(3): e0150378, Table S1, after Johnson et al.
+The fractions are those Uchida et al. (2016, PLoS ONE 11(3): e0150378, after Johnson et al.
 1973) give for the gait2392 muscles, as listed by Falisse et al. (2019, 3dpredictsim
 ``getSlowTwitchRatios.m``); 0.5 where no data exist (OpenSim's default). The lumped muscles of
 gait10dof18musc take the mean over the gait2392 muscles they stand for. A name matches with its side
