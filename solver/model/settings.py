@@ -232,7 +232,7 @@ class ExplicitDynamicSettings(DynamicSettings):
 
 
 @dataclass(frozen=True)
-class PlanarLegSettings(SolverOptions, ActivationOptions):
+class PlanarLegSettings(SolverOptions, ActivationOptions, AnalysisOptions):
     """Inverse-dynamics parameter optimization of the planar leg (rigid tendons)."""
 
     family: ClassVar[str] = "planar_leg"
