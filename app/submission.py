@@ -62,6 +62,10 @@ def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: st
     request_checks.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
     data, checked = api.validate(problem, method, options)
+    if getattr(checked, "joint_loads", ()):
+        raise api.ProblemError("options.joint_loads", "needs the OpenSim files on the service: submit them with "
+                                                      "POST /jobs/import (mrs submit --model ... --grf ... "
+                                                      "--external-loads ...), not a problem file")
     check_size(data, checked, settings.max_job_variables)
     stored = len(json.dumps(problem))
     if owner is not None:

@@ -177,3 +177,27 @@ def test_summary_prints_each_model():
     _, result = _leg(body_mass=70.0, metabolics=["bhargava2004", "uchida2016"])
     text = summarize(result)
     assert "metabolics bhargava2004" in text and "metabolics uchida2016" in text and "W/kg" in text
+
+
+def test_joint_loads_need_an_import_with_ground_reactions():
+    problem = api.example("synthetic-leg")
+    with pytest.raises(api.ProblemError) as error:
+        api.validate(problem, "static", {"joint_loads": ["knee_r"]})
+    assert error.value.field == "options.joint_loads" and "--grf" in error.value.reason
+    with pytest.raises(api.ProblemError) as error:
+        api.opensim_files({"model": "m.osim", "grf": "grf.mot"})
+    assert error.value.field == "external_loads"
+    problem["metadata"] = {"opensim_files": api.opensim_files({"model": "m.osim", "grf": "g.mot",
+                                                               "external_loads": "l.xml"})}
+    assert api.validate(problem, "static", {"joint_loads": ["knee_r"]})[1].joint_loads == ("knee_r",)
+
+
+def test_a_problem_file_job_cannot_ask_for_joint_loads():
+    from app.config import Settings
+    from app.submission import submit
+
+    problem = api.example("synthetic-leg")
+    problem["metadata"] = {"opensim_files": {"grf": "/x/g.mot", "external_loads": "/x/l.xml"}}
+    with pytest.raises(api.ProblemError) as error:  # refused before the queue is touched
+        submit(None, Settings(), problem, "static", {"joint_loads": ["knee_r"]})  # type: ignore[arg-type]
+    assert error.value.field == "options.joint_loads" and "POST /jobs/import" in error.value.reason
