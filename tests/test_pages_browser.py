@@ -302,3 +302,23 @@ def test_a_calibration_job_page_shows_the_parameters_the_validation_and_a_trial_
     assert links and all("trial=1" in h for h in links)
     statuses = page.evaluate("hrefs => Promise.all(hrefs.map(h => fetch(h).then(r => r.status)))", links)
     assert statuses == [200] * len(links)
+
+
+def test_submit_form_sends_list_and_map_options_as_json(service: ServiceProcess, page: "sync_api.Page",
+                                                        tmp_path: Path) -> None:
+    problem = api.example()
+    problem_file = tmp_path / "problem.json"
+    problem_file.write_text(json.dumps(problem))
+    page.goto(f"{service.url}/ui/submit")
+    page.select_option("#method", "static")
+    page.wait_for_selector("#opt-metabolics")
+    page.set_input_files("#problem-file", str(problem_file))
+    page.fill("#opt-metabolics", "bhargava2004, uchida2016")
+    muscle = problem["muscles"][0]["name"]
+    page.fill("#opt-slow_twitch_fraction", f"{muscle}=0.8")
+    page.click("#submit-button")
+    page.wait_for_url("**/ui/jobs/*", timeout=30_000)
+    job_id = page.url.rstrip("/").split("/")[-1]
+    job = json.loads(page.evaluate(f"fetch('/jobs/{job_id}').then(r => r.text())"))
+    assert job["options"]["metabolics"] == ["bhargava2004", "uchida2016"]
+    assert job["options"]["slow_twitch_fraction"] == {muscle: 0.8}

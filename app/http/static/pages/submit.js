@@ -7,7 +7,7 @@
   const box = document.getElementById("options");
   const jsonSource = document.getElementById("json-source");
   const opensimSource = document.getElementById("opensim-source");  // absent when the service cannot import
-  const FILES = ["model", "ik", "id", "emg"];
+  const FILES = ["model", "ik", "id", "emg", "grf", "external_loads"];
   const FIELDS = ["side", "dofs", "muscles", "emg_map", "start", "end", "name"];
   let described = {};
 
@@ -41,6 +41,10 @@
       for (const c of choices) sel.appendChild(el("option", {value: c}, c));
       return sel;
     }
+    if (spec.kind.endsWith("-list") || spec.kind === "name-map") {  // names, comma-separated; NAME=VALUE pairs
+      const shown = spec.kind === "name-map" ? "MUSCLE=VALUE, ..." : (spec.default.join(", ") || "none");
+      return el("input", {id, name, type: "text", placeholder: shown});
+    }
     const text = spec.kind.includes("int") || spec.kind.includes("float");
     return el("input", {id, name, type: text ? "number" : "text", step: spec.kind.includes("int") ? "1" : "any",
       min: spec.minimum, max: spec.maximum, placeholder: spec.default === null ? "none" : String(spec.default)});
@@ -65,7 +69,14 @@
     for (const [name, spec] of Object.entries(described[methodSelect.value] || {})) {
       const raw = document.getElementById(`opt-${name}`).value.trim();
       if (raw === "") continue;
-      if (spec.kind === "bool") out[name] = raw === "true";
+      const items = () => raw.split(",").map((x) => x.trim()).filter(Boolean);
+      if (spec.kind.endsWith("-list")) out[name] = items();
+      else if (spec.kind === "name-map") {
+        out[name] = Object.fromEntries(items().map((p) => {
+          const [k, v] = p.split("=").map((x) => x.trim());
+          return [k, Number.isFinite(Number(v)) ? Number(v) : v];
+        }));
+      } else if (spec.kind === "bool") out[name] = raw === "true";
       else if (spec.kind.includes("int")) out[name] = Number.isInteger(Number(raw)) ? Number(raw) : raw;
       else if (spec.kind.includes("float")) out[name] = Number.isFinite(Number(raw)) ? Number(raw) : raw;
       else out[name] = raw;
