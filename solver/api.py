@@ -32,6 +32,7 @@ from .model.settings import (
     DYNAMIC_FORMULATIONS,
     MAX_MESH_INTERVALS,
     MAX_NODES,
+    METABOLIC_MODELS,
     METHODS,
     DynamicSettings,
     MethodSettings,
@@ -49,11 +50,14 @@ if TYPE_CHECKING:
 __all__ = [
     "DYNAMIC_FORMULATIONS", "EXAMPLES", "LIMITS", "METHODS", "MUSCLE_OPTIONAL_KEYS", "MUSCLE_REQUIRED_KEYS",
     "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
-    "DynamicSettings", "GaitData", "IterationInfo", "Limits", "MethodSettings", "OpenSimUnavailableError",
+    "DynamicSettings", "GaitData", "IterationInfo", "Limits", "METABOLIC_MODELS", "MethodSettings",
+    "OpenSimUnavailableError",
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
-    "trust_report", "validate", "write_result_sto", "write_sto", "parse_calibration", "calibrate", "calibrated_problem",
+    "trust_report", "validate", "joint_loads", "joint_loads_of", "opensim_files", "with_joint_loads",
+    "write_result_sto", "write_sto", "parse_calibration", "calibrate", "joint_loads_table",
+    "calibrated_problem",
     "attach_measurements", "check_map", "ultrasound_block",
 ]
 
@@ -108,6 +112,54 @@ def trust_report(result: Result, data: GaitData | None, compare_static: bool = T
     if compare_static and data is not None:
         static = static_reference(result, data)
     return build_report(result, data, id_torques, static, compare_static=compare_static and data is not None)
+
+
+def joint_loads(files: Mapping[str, str], result: Result, joints: list[str]) -> dict[str, Any]:
+    """The ``joint_loads`` block of a result: OpenSim's JointReaction with its muscle forces, from the OpenSim
+    files of its import (``model``, ``ik``, ``id``, ``grf``, ``external_loads``; see
+    :mod:`solver.io.opensim_joint_loads`)."""
+    from .io.opensim_joint_loads import joint_loads as run
+
+    return run(files, result, joints)
+
+
+def opensim_files(files: Mapping[str, str | None]) -> dict[str, str]:
+    """The given OpenSim files of an import as absolute paths (what ``metadata.opensim_files`` records, so that
+    the option joint_loads can find them); ProblemError when only one of grf and external_loads is given."""
+    from pathlib import Path
+
+    if bool(files.get("grf")) != bool(files.get("external_loads")):
+        missing = "external_loads" if files.get("grf") else "grf"
+        raise ProblemError(missing, "joint loads need both the ground reactions (--grf) and the ExternalLoads "
+                                    "file that applies them (--external-loads)")
+    return {role: str(Path(path).resolve()) for role, path in files.items() if path}
+
+
+def with_joint_loads(result: Result, block: Mapping[str, Any]) -> Result:
+    """The result with its ``joint_loads`` block, and the knee check added to its stored trust report."""
+    import dataclasses
+
+    from .analysis.report import VERDICTS, worst
+    from .analysis.report_energy import joint_load_checks
+
+    extra = {**result.extra, "joint_loads": dict(block)}
+    report = extra.get("report")
+    if isinstance(report, dict):
+        checks = [*report.get("checks", []), *joint_load_checks(dataclasses.replace(result, extra=extra))]
+        verdicts = [c["verdict"] for c in checks]
+        extra["report"] = {**report, "checks": checks, "verdict": worst(verdicts),
+                           "counts": {v: verdicts.count(v) for v in VERDICTS}}
+    return dataclasses.replace(result, extra=extra)
+
+
+def joint_loads_of(result: Result, data: GaitData, settings: MethodSettings) -> Result:
+    """The result with the joint loads its settings ask for (option joint_loads), from the OpenSim files its
+    import recorded (``metadata.opensim_files``); unchanged when it asks for none."""
+    joints = list(getattr(settings, "joint_loads", ()))
+    if not joints:
+        return result
+    files = ((data.extra.get("metadata") or {}).get("opensim_files") or {})
+    return with_joint_loads(result, joint_loads(files, result, joints))
 
 
 def parse_calibration(request: Mapping[str, Any]) -> CalibrationRequest:
@@ -167,7 +219,14 @@ from .io.measurement_files import attach_measurements, check_map  # noqa: E402
 # --- OpenSim files in and out (solver/io/opensim.py runs OpenSim in a fresh interpreter) -------------
 from .io.opensim import OpenSimUnavailableError  # noqa: E402
 from .io.opensim import import_problem as import_opensim  # noqa: E402
-from .io.sto import RESULT_TABLES, read_sto, result_tables, write_result_sto, write_sto  # noqa: E402
+from .io.sto import (  # noqa: E402
+    RESULT_TABLES,
+    joint_loads_table,
+    read_sto,
+    result_tables,
+    write_result_sto,
+    write_sto,
+)
 from .io.ultrasound import ultrasound_block  # noqa: E402
 
 

@@ -22,6 +22,7 @@ from typing import IO, Any, Iterable, Mapping, Sequence, Union
 import numpy as np
 
 from ..model.problem import GaitData, ProblemError
+from ..model.settings import METABOLIC_MODELS
 from ..result import COLUMNS, Result
 
 PathOrStream = Union[str, Path, IO[str]]
@@ -34,7 +35,8 @@ FIBER_LENGTH_METHODS = ("fiber-length-explicit", "fiber-length-implicit")
 #: Methods whose contraction state is the normalized tendon force (DeGrooteFregly2016Muscle's state).
 TENDON_FORCE_METHODS = ("tendon-force-explicit", "tendon-force-implicit")
 #: The tables of a result: one per column that has a Storage table of its own, then ``states``.
-RESULT_TABLES = tuple(c.sto_table for c in COLUMNS if c.sto_table) + ("states",)
+RESULT_TABLES = (tuple(c.sto_table for c in COLUMNS if c.sto_table) + ("states",)
+                 + tuple(f"metabolics_{m}" for m in METABOLIC_MODELS) + ("joint_loads",))
 
 
 def _as_table(columns: Columns, n_rows: int) -> Table:
@@ -192,16 +194,50 @@ def result_tables(result: Result, data: GaitData | None = None) -> dict[str, Tab
     states = _states_table(result, data)
     if states is not None:
         tables["states"] = states
+    tables.update(_metabolics_tables(result))
     return tables
+
+
+def _metabolics_tables(result: Result) -> dict[str, Table]:
+    """``metabolics_<model>``: each muscle's rate and the total (W), at the result's points."""
+    block = result.extra.get("metabolics")
+    if not isinstance(block, Mapping) or len(block.get("time") or ()) != result.time.size:
+        return {}
+    tables: dict[str, Table] = {}
+    for model in block.get("models") or []:
+        summary = block.get(model) or {}
+        rate = np.array(summary.get("rate"), dtype=float)
+        if rate.shape != (result.time.size, len(result.muscles)):
+            continue
+        total = np.array(summary.get("total_rate"), dtype=float).reshape(-1, 1)
+        tables[f"metabolics_{model}"] = ([*result.muscles, "total"], np.hstack([rate, total]))
+    return tables
+
+
+def joint_loads_table(result: Result) -> tuple[np.ndarray, Table] | None:
+    """``joint_loads``: per joint ``<joint>_fx`` ... ``_mz`` (N, N*m; on the child, in the child frame) at the
+    block's own times (OpenSim's IK frames), or None when the result has no joint loads."""
+    block = result.extra.get("joint_loads")
+    if not isinstance(block, Mapping) or not block.get("joints"):
+        return None
+    labels, columns = [], []
+    for joint, values in block["joints"].items():
+        labels += [f"{joint}_{c}" for c in ("fx", "fy", "fz", "mx", "my", "mz")]
+        columns += [np.array(values["force"], dtype=float), np.array(values["moment"], dtype=float)]
+    return np.array(block["time"], dtype=float), (labels, np.hstack(columns))
 
 
 def write_result_sto(result: Result, directory: str | Path, data: GaitData | None = None,
                      prefix: str = "") -> dict[str, Path]:
-    """Write every table of :func:`result_tables` as ``<prefix><table>.sto`` in a directory."""
+    """Write every table of :func:`result_tables` (and ``joint_loads``) as ``<prefix><table>.sto`` in a directory."""
     folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)
     paths = {}
     for table, columns in result_tables(result, data).items():
         paths[table] = folder / f"{prefix}{table}.sto"
         write_sto(paths[table], result.time, columns, name=f"{result.method or 'result'} {table}")
+    loads = joint_loads_table(result)
+    if loads is not None:
+        paths["joint_loads"] = folder / f"{prefix}joint_loads.sto"
+        write_sto(paths["joint_loads"], loads[0], loads[1], name=f"{result.method or 'result'} joint_loads")
     return paths
