@@ -33,7 +33,10 @@ def _root(field: str) -> str:
 def _refusal_names_a_field(exc: api.ProblemError, problem: Any, given: set[str] | None = None) -> None:
     roots = ROOTS | (set(problem) if isinstance(problem, dict) else set()) | (given or set())
     assert exc.field and exc.reason, exc
-    assert exc.field in roots or _root(exc.field) in roots, f"{exc.field!r} names no field of the input"
+    # A key may itself hold "[" or ".", so a path is also accepted when it starts with a key and a separator.
+    named = exc.field in roots or _root(exc.field) in roots or any(
+        exc.field.startswith(root) and exc.field[len(root):][:1] in ("[", ".") for root in roots)
+    assert named, f"{exc.field!r} names no field of the input"
 
 
 def _solves(data: api.GaitData, checked: api.MethodSettings) -> None:
