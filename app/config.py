@@ -40,6 +40,7 @@ class Settings(BaseSettings):
     max_job_variables: int = Field(2_000_000, ge=1, description="largest accepted problem, in NLP variables plus "
                                                                "constraint rows (estimated at submission)")
     max_active_jobs_per_key: int = Field(100, ge=1, description="queued plus running jobs one API key may have")
+    max_batch_jobs: int = Field(1000, ge=1, description="most jobs one batch may hold (POST /batches)")
     max_stored_bytes_per_key: ByteSize = Field(ByteSize(1024**3), description="problem and result bytes one API "
                                                "key may keep stored")
     retention_days: float | None = Field(30.0, gt=0, description="finished jobs are deleted this long after they "

@@ -14,7 +14,10 @@ from solver import api
 
 from . import quota, request_checks
 from .config import Settings
-from .store.queue import Queue
+from .store.queue import NewJob, Queue
+
+#: The priorities a job or batch may have; higher is claimed first.
+PRIORITIES = range(-10, 11)
 
 
 def _requested_limit(options: Mapping[str, Any]) -> float | None:
@@ -52,22 +55,68 @@ def problem_summary(data: api.GaitData) -> dict[str, Any]:
     return {"name": data.name, "frames": data.n_frames, "dofs": data.n_dofs, "muscles": data.n_muscles}
 
 
-def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,
-           options: Mapping[str, Any] | None = None, max_attempts: int | None = None,
-           owner: str | None = None) -> dict[str, Any]:
-    """Validate a solve request and queue it for ``owner`` (an API key id) with its normalized settings; returns
-    the job row. Raises ``api.ProblemError`` before queueing."""
+def check_priority(priority: int, admin: bool, field: str = "priority") -> None:
+    """Refuse a priority outside -10..10, or above 0 from a key that is not an admin's (so no key can push its
+    jobs ahead of everyone else's; any key may lower its own, e.g. a background batch)."""
+    if priority not in PRIORITIES:
+        raise api.ProblemError(field, f"must be an integer from {PRIORITIES[0]} to {PRIORITIES[-1]}, got {priority}")
+    if priority > 0 and not admin:
+        raise api.ProblemError(field, f"above 0 needs an admin key (got {priority}); a key may lower the priority "
+                                      "of its own jobs")
+
+
+def checked_job(settings: Settings, problem: dict[str, Any], method: str, options: Mapping[str, Any] | None = None,
+                max_attempts: int | None = None, name: str | None = None) -> NewJob:
+    """Validate a solve request into the job to queue (its normalized settings, summary and size). Raises
+    ``api.ProblemError``."""
     options = dict(options or {})
     request_checks.check_problem(problem)
     request_checks.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
     data, checked = api.validate(problem, method, options)
     check_size(data, checked, settings.max_job_variables)
-    stored = len(json.dumps(problem))
+    summary = problem_summary(data)
+    return NewJob(problem, method, checked.to_dict(), summary, max_attempts or settings.max_attempts,
+                  stored_bytes=len(json.dumps(problem)), name=name)
+
+
+def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,
+           options: Mapping[str, Any] | None = None, max_attempts: int | None = None,
+           owner: str | None = None, priority: int = 0, admin: bool = True) -> dict[str, Any]:
+    """Validate a solve request and queue it for ``owner`` (an API key id) with its normalized settings; returns
+    the job row. Raises ``api.ProblemError`` before queueing."""
+    check_priority(priority, admin)
+    job = checked_job(settings, problem, method, options, max_attempts)
     if owner is not None:
-        quota.check(queue, settings, owner, stored)
-    return queue.enqueue(problem, method, checked.to_dict(), problem_summary(data),
-                         max_attempts=max_attempts or settings.max_attempts, owner=owner, stored_bytes=stored)
+        quota.check(queue, settings, owner, job.stored_bytes)
+    return queue.enqueue(job.problem, job.method, job.options, job.summary, max_attempts=job.max_attempts,
+                         owner=owner, stored_bytes=job.stored_bytes, priority=priority)
+
+
+def submit_batch(queue: Queue, settings: Settings, jobs: list[dict[str, Any]], owner: str | None = None,
+                 priority: int = 0, name: str | None = None, admin: bool = True
+                 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Validate every job of a batch (each ``{problem, method, options, name}``), then queue them all at once.
+
+    Nothing is queued when any job is refused (``api.ProblemError`` on ``jobs[i].<field>``, fields of the request
+    body). The quotas count jobs: the key must be under its active-job cap when it submits, and the batch may then
+    take it past the cap (its jobs wait their turns in the queue); the storage quota counts every job's bytes."""
+    check_priority(priority, admin)
+    if not 1 <= len(jobs) <= settings.max_batch_jobs:
+        raise api.ProblemError("jobs", f"must hold 1 to {settings.max_batch_jobs} jobs (MRS_MAX_BATCH_JOBS), "
+                                       f"got {len(jobs)}")
+    checked = []
+    for i, job in enumerate(jobs):
+        try:
+            checked.append(checked_job(settings, job["problem"], job["method"], job.get("options"),
+                                       job.get("max_attempts"), job.get("name") or job["problem"].get("name")))
+        except api.ProblemError as exc:
+            field = exc.field if exc.field in ("method", "problem", "options") or exc.field.startswith(
+                "options.") else f"problem.{exc.field}"
+            raise api.ProblemError(f"jobs[{i}].{field}", exc.reason) from None
+    if owner is not None:
+        quota.check(queue, settings, owner, sum(job.stored_bytes for job in checked), jobs=len(checked))
+    return queue.enqueue_batch(checked, owner=owner, priority=priority, name=name)
 
 
 def submit_calibration(queue: Queue, settings: Settings, request: dict[str, Any], max_attempts: int | None = None,

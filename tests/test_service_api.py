@@ -298,7 +298,8 @@ def test_every_route_has_a_clean_operation_id(client: TestClient) -> None:
     ids = sorted(op["operationId"] for path in spec["paths"].values() for op in path.values())
     assert ids == sorted(["create_job", "get_job", "list_jobs", "get_result", "cancel_job", "delete_job",
                           "get_health", "list_methods", "create_import_job", "get_problem", "get_report",
-                          "create_calibration"])
+                          "create_calibration", "create_batch", "get_batch", "cancel_batch",
+                          "get_batch_results"])
 
 
 def test_the_problem_schema_takes_its_keys_and_limits_from_the_solver(client: TestClient) -> None:

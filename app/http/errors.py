@@ -46,7 +46,7 @@ def loc_to_field(loc: Sequence[str | int]) -> str:
 
 def request_field(problem_field: str) -> str:
     """The request-body path of a ``ProblemError`` field (the solver names fields inside the problem)."""
-    if problem_field in ("method", "problem", "options") or problem_field.startswith("options."):
+    if problem_field in ("method", "problem", "options", "priority") or problem_field.startswith("options."):
         return problem_field
     return f"problem.{problem_field}"
 

@@ -176,6 +176,10 @@ JOB_CREATE_EXAMPLES: dict[str, dict[str, Any]] = {
 }
 
 
+PRIORITY_HELP = ("-10..10, higher is claimed first; jobs of one priority are claimed round-robin across API keys. "
+                 "Above 0 needs an admin key (any key may lower its own jobs, e.g. a background batch)")
+
+
 class JobCreate(BaseModel):
     """A solve request: the gait data, the method and its options."""
 
@@ -190,6 +194,7 @@ class JobCreate(BaseModel):
                                                 "max_wall_time is the job's time limit in seconds")
     max_attempts: int | None = Field(None, ge=1, le=100,
                                      description="claims allowed before a job whose workers keep dying fails")
+    priority: int = Field(0, ge=-10, le=10, description=PRIORITY_HELP)
 
 
 class Progress(BaseModel):
@@ -253,6 +258,9 @@ class JobOut(BaseModel):
     finished_at: datetime | None
     heartbeat_at: datetime | None
     lease_expires_at: datetime | None
+    priority: int = 0
+    batch_id: str | None = Field(None, description="the batch the job was submitted in (none for a single job)")
+    name: str | None = Field(None, description="the job's name in its batch (its trial); none for a single job")
     links: dict[str, str]
 
     @field_validator("created_at", "started_at", "finished_at", "heartbeat_at", "lease_expires_at")
@@ -472,3 +480,84 @@ class CalibrationCreate(BaseModel):
         "(a fair validation uses trials the calibration did not see)", json_schema_extra={"items": PROBLEM_JSON_SCHEMA})
     max_attempts: int | None = Field(None, ge=1, le=100,
                                      description="claims allowed before a job whose workers keep dying fails")
+
+
+class BatchJobCreate(BaseModel):
+    """One job of a batch: a solve request, with the name of its trial."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    problem: dict[str, Any] = Field(..., description="gait data", json_schema_extra=PROBLEM_JSON_SCHEMA)
+    method: str = Field(..., description=f"one of {', '.join(api.METHODS)}", examples=["static"])
+    options: dict[str, Any] = Field(default_factory=dict, description="method options (GET /methods lists them)")
+    name: str | None = Field(None, max_length=200, description="the trial's name (default: the problem's name); "
+                                                               "names the job's files in the results zip")
+    max_attempts: int | None = Field(None, ge=1, le=100,
+                                     description="claims allowed before a job whose workers keep dying fails")
+
+
+BATCH_EXAMPLE: dict[str, Any] = {"name": "two trials", "jobs": [
+    {"problem": EXAMPLE_PROBLEM, "method": "static", "name": "trial-1"},
+    {"problem": {**EXAMPLE_PROBLEM, "joint_torques": [[11.0], [13.0], [15.0], [13.0]]}, "method": "static",
+     "name": "trial-2"}]}
+
+
+class BatchCreate(BaseModel):
+    """Jobs submitted together: each is validated first, and none is queued when one is refused."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [BATCH_EXAMPLE]})
+
+    jobs: list[BatchJobCreate] = Field(..., min_length=1, description="the jobs, at most MRS_MAX_BATCH_JOBS "
+                                                                      "(1000 by default)")
+    name: str | None = Field(None, max_length=200, description="the batch's name (the study)")
+    priority: int = Field(0, ge=-10, le=10, description=PRIORITY_HELP + "; every job of the batch gets it")
+
+
+#: A batch's status: ``queued`` until a job starts, ``running`` while any job is unfinished, then ``succeeded``
+#: (every job did), ``failed`` (some job failed) or ``cancelled`` (some job was cancelled and none failed).
+BatchStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+def batch_status(counts: dict[str, int]) -> str:
+    """The batch's status from its jobs' counts by status (see :data:`BatchStatus`)."""
+    total = sum(counts.values())
+    if counts.get("queued", 0) == total:
+        return "queued"
+    if counts.get("queued", 0) or counts.get("running", 0):
+        return "running"
+    if counts.get("failed", 0):
+        return "failed"
+    return "cancelled" if counts.get("cancelled", 0) else "succeeded"
+
+
+class BatchOut(BaseModel):
+    """A batch: its status, its jobs' counts by status, the share finished, and the jobs."""
+
+    id: str
+    name: str | None
+    priority: int
+    status: BatchStatus
+    counts: dict[str, int] = Field(..., description="jobs per status")
+    total: int = Field(..., description="jobs in the batch (deleted jobs are no longer counted)")
+    progress: float = Field(..., ge=0, le=1, description="the share of jobs finished, 0 to 1")
+    created_at: datetime
+    jobs: list[JobOut] = Field(..., description="in submission order")
+    links: dict[str, str]
+
+    @field_validator("created_at")
+    @classmethod
+    def _aware(cls, value: datetime) -> datetime:
+        return _utc(value)
+
+    @classmethod
+    def from_rows(cls, batch: dict[str, Any], jobs: list[dict[str, Any]]) -> "BatchOut":
+        counts = {s.value: 0 for s in JobStatus}
+        for job in jobs:
+            counts[job["status"]] += 1
+        total = len(jobs)
+        done = total - counts["queued"] - counts["running"]
+        base = f"/batches/{batch['id']}"
+        return cls(id=batch["id"], name=batch["name"], priority=batch["priority"], created_at=batch["created_at"],
+                   status=batch_status(counts) if total else "cancelled", counts=counts, total=total,
+                   progress=done / total if total else 1.0, jobs=[JobOut.from_row(j) for j in jobs],
+                   links={"self": base, "results": f"{base}/results"})

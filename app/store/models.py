@@ -8,7 +8,18 @@ from __future__ import annotations
 import enum
 from datetime import datetime, timezone
 
-from sqlalchemy import JSON, BigInteger, Boolean, CheckConstraint, DateTime, Index, Integer, MetaData, String, Text
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, deferred, mapped_column
 
 from .jsontype import CompressedJSON
@@ -68,6 +79,8 @@ class Job(Base):
         Index("ix_jobs_created_at", "created_at"),
         Index("ix_jobs_owner_created_at", "owner", "created_at"),
         Index("ix_jobs_status_finished_at", "status", "finished_at"),  # the retention delete
+        Index("ix_jobs_status_priority_turn", "status", "priority", "turn"),  # the fair claim
+        Index("ix_jobs_batch_id", "batch_id"),
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
@@ -99,6 +112,30 @@ class Job(Base):
     owner: Mapped[str | None] = mapped_column(String(32), nullable=True)
     #: stored size of the problem and result (for the per-key storage quota)
     stored_bytes: Mapped[int] = mapped_column(BigInteger, nullable=False, default=0, server_default="0")
+    #: higher is claimed first; jobs of one priority are claimed in ``turn`` order
+    priority: Mapped[int] = mapped_column(Integer, nullable=False, default=0, server_default="0")
+    #: the job's place in the fair order among the queued jobs of its priority: set at submission so that the
+    #: owners (keys) with queued jobs take turns (see ``app.store.queue``)
+    turn: Mapped[int] = mapped_column(BigInteger, nullable=False, default=0, server_default="0")
+    #: the batch (``batches.id``) the job was submitted in; none for a single job
+    batch_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    #: the job's name within its batch (the trial), else none
+    name: Mapped[str | None] = mapped_column(String(200), nullable=True)
+
+
+class Batch(Base):
+    """Jobs submitted together (one trial each): their statuses give the batch's, their results one download."""
+
+    __tablename__ = "batches"
+    __table_args__ = (Index("ix_batches_owner_created_at", "owner", "created_at"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    name: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    #: id of the API key that submitted the batch (none when the service was open)
+    owner: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    priority: Mapped[int] = mapped_column(Integer, nullable=False, default=0)
+    size: Mapped[int] = mapped_column(Integer, nullable=False)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), nullable=False)
 
 
 class ApiKey(Base):

@@ -1,10 +1,15 @@
 """The jobs table as a queue. Every status change is one guarded ``UPDATE ... RETURNING`` (compare-and-set).
 
-Claiming takes the oldest queued job: on PostgreSQL the subquery locks it with ``FOR UPDATE SKIP LOCKED``
-so concurrent claimers pass over each other; on SQLite (WAL mode, busy timeout) the single UPDATE
-statement is atomic because SQLite runs one writer at a time. A claim increments ``attempts`` and
-sets a lease; the worker renews the lease by heartbeat and finishes the job only while it still
-holds it (same worker id and attempt, status ``running``). Expired leases are swept back to
+Claiming is fair across owners (API keys): it takes the queued job of the highest ``priority`` with the lowest
+``turn``. The turn is set at submission, as in fair queuing: a job's turn is one more than the larger of the
+queue's head turn minus one (for the job's priority) and its owner's last queued turn, so each owner's queued
+jobs are numbered 1, 2, 3, ... from the head and the owners take turns; one key's single job waits behind at most
+one job of each other key's batch, not behind the whole batch (ties go to the older job). On PostgreSQL the
+claim's subquery locks the job with ``FOR UPDATE SKIP LOCKED`` so concurrent claimers pass over each other; on
+SQLite (WAL mode, busy timeout) the single UPDATE statement is atomic because SQLite runs one writer at a time.
+
+A claim increments ``attempts`` and sets a lease; the worker renews the lease by heartbeat and finishes the job
+only while it still holds it (same worker id and attempt, status ``running``). Expired leases are swept back to
 ``queued`` (or to ``failed`` once ``max_attempts`` claims were used up), and so is the job of a solve process
 that crashed. Leases, heartbeats, the sweep and the retention cutoff use the database's clock, so a worker
 whose clock is off can neither expire nor extend a lease wrongly. The retention delete runs at most once per
@@ -42,7 +47,7 @@ from sqlalchemy import (
 )
 
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
-from .models import FINISHED, UNFINISHED, Job, JobStatus, Maintenance, Worker, utcnow
+from .models import FINISHED, UNFINISHED, Batch, Job, JobStatus, Maintenance, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
 JOB_COLUMNS = tuple(c for c in Job.__table__.c if c.name not in ("problem", "result", "uploads"))
@@ -75,11 +80,31 @@ def _finite(value: Any) -> Any:
 _JOB_ID = re.compile(r"[0-9A-Za-z_-]{1,32}")
 
 
-def _mine(job_id: str, scope: str | None) -> tuple:
-    """WHERE terms for job ``job_id`` if ``scope`` (an owner id; None: anyone's) may see it (none if malformed)."""
+def _mine(job_id: str, scope: str | None, table: type[Job] | type[Batch] = Job) -> tuple:
+    """WHERE terms for job (or batch) ``job_id`` if ``scope`` (an owner id; None: anyone's) may see it (none if
+    malformed)."""
     if not _JOB_ID.fullmatch(job_id):
         return (false(),)  # e.g. a NUL byte, which PostgreSQL refuses in text
-    return (Job.id == job_id,) if scope is None else (Job.id == job_id, Job.owner == scope)
+    return (table.id == job_id,) if scope is None else (table.id == job_id, table.owner == scope)
+
+
+def _owned_by(owner: str | None) -> ColumnElement[bool]:
+    return Job.owner.is_(None) if owner is None else Job.owner == owner
+
+
+@dataclass(frozen=True)
+class NewJob:
+    """A validated job to queue (see :meth:`Queue.enqueue`)."""
+
+    problem: dict[str, Any]
+    method: str
+    options: dict[str, Any]
+    summary: dict[str, Any]
+    max_attempts: int = 3
+    uploads: dict[str, Any] | None = None
+    stored_bytes: int = 0
+    kind: str = "solve"
+    name: str | None = None
 
 
 class Queue:
@@ -103,17 +128,69 @@ class Queue:
 
     def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
                 max_attempts: int = 3, uploads: dict[str, Any] | None = None, owner: str | None = None,
-                stored_bytes: int = 0, kind: str = "solve") -> dict[str, Any]:
+                stored_bytes: int = 0, kind: str = "solve", priority: int = 0) -> dict[str, Any]:
         """Store a validated job as ``queued`` for ``owner`` (an API key id); returns its row (without blobs)."""
-        values = dict(
-            id=uuid.uuid4().hex, kind=kind, status=JobStatus.queued, method=method, options=options, summary=summary,
-            problem=literal(problem, self._blob), uploads=literal(uploads, self._blob), result=None,
-            has_result=False, attempts=0, max_attempts=max_attempts, cancel_requested=False, created_at=utcnow(),
-            owner=owner, stored_bytes=stored_bytes,
-        )
+        job = NewJob(problem, method, options, summary, max_attempts, uploads, stored_bytes, kind)
         with self.engine.begin() as conn:
-            row = conn.execute(insert(Job).values(**values).returning(*JOB_COLUMNS)).mappings().one()
-        return dict(row)
+            return self._insert(conn, [job], owner, priority, None)[0]
+
+    def enqueue_batch(self, jobs: list[NewJob], owner: str | None = None, priority: int = 0,
+                      name: str | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """Store a batch and its validated jobs, all ``queued``, in one transaction; returns the batch's row and the
+        jobs' rows (in the order given, which is also their turn order)."""
+        batch = dict(id=uuid.uuid4().hex, name=name, owner=owner, priority=priority, size=len(jobs),
+                     created_at=utcnow())
+        with self.engine.begin() as conn:
+            conn.execute(insert(Batch).values(**batch))
+            rows = self._insert(conn, jobs, owner, priority, batch["id"])
+        return batch, rows
+
+    def _next_turn(self, conn: Any, owner: str | None, priority: int) -> int:
+        """The turn after which ``owner``'s next job goes: the larger of the head's turn minus one and the owner's
+        last queued turn (among queued jobs of ``priority``)."""
+        level = (Job.status == JobStatus.queued, Job.priority == priority)
+        head = conn.execute(select(func.min(Job.turn)).where(*level)).scalar_one()
+        own = conn.execute(select(func.max(Job.turn)).where(*level, _owned_by(owner))).scalar_one()
+        return max(0 if head is None else int(head) - 1, -1 if own is None else int(own))
+
+    def _insert(self, conn: Any, jobs: list[NewJob], owner: str | None, priority: int,
+                batch_id: str | None) -> list[dict[str, Any]]:
+        base = self._next_turn(conn, owner, priority)
+        now = utcnow()
+        rows = []
+        for i, job in enumerate(jobs, start=1):
+            values = dict(
+                id=uuid.uuid4().hex, kind=job.kind, status=JobStatus.queued, method=job.method, options=job.options,
+                summary=job.summary, problem=literal(job.problem, self._blob),
+                uploads=literal(job.uploads, self._blob), result=None, has_result=False, attempts=0,
+                max_attempts=job.max_attempts, cancel_requested=False, created_at=now, owner=owner,
+                stored_bytes=job.stored_bytes, priority=priority, turn=base + i, batch_id=batch_id, name=job.name)
+            rows.append(dict(conn.execute(insert(Job).values(**values).returning(*JOB_COLUMNS)).mappings().one()))
+        return rows
+
+    def batch(self, batch_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
+        """The batch (None when missing or not ``scope``'s) and its jobs in submission order."""
+        with self.engine.connect() as conn:
+            row = conn.execute(select(*Batch.__table__.c).where(*_mine(batch_id, scope, Batch))).mappings().first()
+            if row is None:
+                return None, []
+            jobs = conn.execute(select(*JOB_COLUMNS).where(Job.batch_id == batch_id)
+                                .order_by(Job.turn, Job.id)).mappings().all()
+        return dict(row), [dict(j) for j in jobs]
+
+    def cancel_batch(self, batch_id: str, scope: str | None = None) -> bool:
+        """Cancel a batch's queued jobs at once and ask its running ones to stop; False when there is no such
+        batch (of ``scope``'s)."""
+        with self.engine.begin() as conn:
+            found = conn.execute(select(Batch.id).where(*_mine(batch_id, scope, Batch))).first()
+            if found is None:
+                return False
+            mine = (Job.batch_id == batch_id,)
+            conn.execute(update(Job).where(*mine, Job.status == JobStatus.queued)
+                         .values(status=JobStatus.cancelled, cancel_requested=True, finished_at=self.db_now(),
+                                 error="cancelled before it started (its batch was cancelled)"))
+            conn.execute(update(Job).where(*mine, Job.status == JobStatus.running).values(cancel_requested=True))
+        return True
 
     def get(self, job_id: str, scope: str | None = None) -> dict[str, Any] | None:
         """The job (None when missing or not ``scope``'s: an owner id, None for every job)."""
@@ -233,10 +310,11 @@ class Queue:
             return conn.execute(select(Job.id).where(Job.status == JobStatus.queued).limit(1)).first() is not None
 
     def claim_next(self, worker_id: str, lease_seconds: float) -> Claim | None:
-        """Atomically take the oldest queued job, or None when the queue is empty."""
+        """Atomically take the next queued job in the fair order (highest priority, lowest turn, oldest), or None
+        when the queue is empty."""
         now = self.db_now()
         oldest = (select(Job.id).where(Job.status == JobStatus.queued)
-                  .order_by(Job.created_at, Job.id).limit(1))
+                  .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(1))
         if self.postgres:
             oldest = oldest.with_for_update(skip_locked=True)
         stmt = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)

@@ -51,7 +51,7 @@ def _not_found(job_id: str) -> HTTPException:
 def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
     row = submission.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts,
-                            owner=caller.key_id)
+                            owner=caller.key_id, priority=job.priority, admin=caller.admin)
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
 
