@@ -1,6 +1,7 @@
-"""The client commands of a running service: `mrs submit` (a problem file or OpenSim files; follow the job,
-fetch the result) and `mrs demo` (a shipped example, summarized). Both take the service and its key the same
-way (:func:`add_server_arguments`) and end with one line on stderr when the service refuses or cannot be reached.
+"""The client commands of a running service, on :mod:`app.client`: `mrs submit` (a problem file, several as one
+batch, or OpenSim files; follow the job or batch, fetch the results) and `mrs demo` (a shipped example,
+summarized). Both take the service and its key the same way (:func:`add_server_arguments`) and end with one line
+on stderr when the service refuses or cannot be reached.
 """
 
 from __future__ import annotations
@@ -11,9 +12,8 @@ import json
 import os
 import sys
 import time
-from contextlib import ExitStack
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any, Callable, TextIO
 
 from solver.examples import EXAMPLES
 
@@ -21,11 +21,11 @@ from . import add_method_argument
 from .data import EXIT_BAD_INPUT, import_arguments
 from .solve import CliInputError, collect_options, read_problem
 
-if TYPE_CHECKING:  # httpx loads only when a command talks to a service
+if TYPE_CHECKING:  # httpx and the client load only when a command talks to a service
     import httpx
 
-#: Job statuses that are still moving (the service's ``queued`` and ``running``).
-UNFINISHED = ("queued", "running")
+    from ..client import Batch, Client, Job, Refused
+
 #: Import fields sent as form fields with the files (the flags of the same names).
 IMPORT_FIELDS = ("side", "start", "end")
 #: The service when neither --server nor MRS_SERVER names one (what `mrs serve` listens on by default).
@@ -47,18 +47,21 @@ def server_url(args: argparse.Namespace) -> str:
     return (args.server or os.environ.get("MRS_SERVER") or DEFAULT_SERVER).rstrip("/")
 
 
-def open_client(args: argparse.Namespace, timeout: float = 60) -> httpx.Client:
-    """An HTTP client for the service, sending the key (--key, else MRS_API_KEY) when there is one."""
-    import httpx
+def open_client(args: argparse.Namespace, timeout: float = 60) -> Client:
+    """The Python client of the service, sending the key (--key, else MRS_API_KEY) when there is one."""
+    from ..client import Client
 
-    key = args.key or os.environ.get("MRS_API_KEY")
-    return httpx.Client(base_url=server_url(args), headers=_headers(key), timeout=timeout)
+    return Client(server_url(args), key=args.key or os.environ.get("MRS_API_KEY"), timeout=timeout)
 
 
-def unreachable(exc: httpx.HTTPError) -> str:
+def unreachable(exc: httpx.HTTPError | Refused) -> str:
     """Why the service did not answer, in a few words (``connection refused``, ``no answer within 60 s``)."""
     import httpx
 
+    from ..client import Refused
+
+    if isinstance(exc, Refused):
+        return f"HTTP {exc.status_code}: {exc}"
     cause: BaseException | None = exc
     while cause is not None:
         if isinstance(cause, ConnectionRefusedError) or getattr(cause, "errno", None) == errno.ECONNREFUSED:
@@ -66,54 +69,35 @@ def unreachable(exc: httpx.HTTPError) -> str:
         cause = cause.__cause__ or cause.__context__
     if isinstance(exc, httpx.TimeoutException):
         return "no answer in time"
-    if isinstance(exc, httpx.HTTPStatusError):
-        return f"HTTP {exc.response.status_code}: {_refusal(exc.response)}"
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
-def _refused(response: httpx.Response) -> int:
+def _refused(exc: Refused) -> int:
     """Print the service's refusal of a submission in one line; the exit code (2 for 4xx, 1 for 5xx)."""
-    print(f"error: {_refusal(response)}", file=sys.stderr)
-    return EXIT_BAD_INPUT if response.status_code < 500 else EXIT_FAILED
+    print(f"error: {exc}", file=sys.stderr)
+    return EXIT_BAD_INPUT if exc.status_code < 500 else EXIT_FAILED
 
 
-def _headers(key: str | None) -> dict[str, str]:
-    return {"Authorization": f"Bearer {key}"} if key else {}
-
-
-def _refusal(response: httpx.Response) -> str:
-    """The service's reason for a 4xx/5xx: ``<field>: <reason>`` for each 422 item, else its detail."""
-    try:
-        detail = response.json().get("detail")
-    except ValueError:
-        return f"HTTP {response.status_code}: {response.text[:500]}"
-    if isinstance(detail, list):
-        return "; ".join(f"{item.get('field', '?')}: {item.get('msg', '')}" for item in detail)
-    return str(detail)
-
-
-def _post(client: httpx.Client, args: argparse.Namespace, options: dict[str, Any]) -> httpx.Response:
-    """POST /jobs with a problem file, or POST /jobs/import with the OpenSim files."""
-    if args.problem:
-        return client.post("/jobs", json={"problem": read_problem(args.problem), "method": args.method,
-                                          "options": options})
-    form: dict[str, str] = {"method": args.method, "options": json.dumps(options)}
-    form.update({k: str(getattr(args, k)) for k in IMPORT_FIELDS if getattr(args, k) is not None})
+def _import_choices(args: argparse.Namespace) -> dict[str, Any]:
+    """The import fields of the OpenSim flags (as POST /jobs/import takes them)."""
+    choices: dict[str, Any] = {k: getattr(args, k) for k in IMPORT_FIELDS if getattr(args, k) is not None}
     if getattr(args, "us", None):
-        form["us_unit"] = args.us_unit
+        choices["us_unit"] = args.us_unit
     for key in ("dofs", "muscles", "emg_map", "us_map"):
         if getattr(args, key):
-            form[key] = ",".join(getattr(args, key))
-    with ExitStack() as stack:
-        files = {}
-        for role, flag in (("model", "model"), ("ik", "ik"), ("id", "id"), ("emg", "emg"), ("ultrasound", "us")):
-            path = getattr(args, flag, None)
-            if path:
-                try:
-                    files[role] = (Path(path).name, stack.enter_context(open(path, "rb")))
-                except OSError as exc:
-                    raise CliInputError(f"{role}: cannot read {path!r}: {exc.strerror}") from None
-        return client.post("/jobs/import", data=form, files=files)
+            choices[key] = list(getattr(args, key))
+    return choices
+
+
+def _post(client: Client, args: argparse.Namespace, options: dict[str, Any]) -> Job:
+    """Submit one problem file, or the OpenSim files for import."""
+    if args.problem:
+        return client.submit(read_problem(args.problem[0]), args.method, options)
+    try:
+        return client.import_opensim(args.model, args.ik, args.id, args.method, options, emg=getattr(args, "emg", None),
+                                     ultrasound=getattr(args, "us", None), **_import_choices(args))
+    except FileNotFoundError as exc:
+        raise CliInputError(str(exc)) from None
 
 
 class ProgressLine:
@@ -123,50 +107,104 @@ class ProgressLine:
         self.stream = stream
         self.tty = stream.isatty()
         self.last = ""
-        self.key: tuple[Any, Any] | None = None
+        self.key: tuple[Any, ...] | None = None
+        self.started = time.monotonic()
 
-    def show(self, job: dict[str, Any], started: float) -> None:
-        progress = job.get("progress") or {}
-        text = f"{job['status']:9s} {time.monotonic() - started:6.1f} s"
+    def __call__(self, state: Job | Batch) -> None:
+        from ..client import Batch
+
+        text, key = self._batch(state) if isinstance(state, Batch) else self._job(state)
+        if self.tty:
+            self.stream.write("\r" + text.ljust(len(self.last)))
+        elif key != self.key:  # a log: one line per change
+            self.stream.write(text + "\n")
+        self.key = key
+        self.stream.flush()
+        self.last = text
+        if state.finished:
+            self.done()
+
+    def _job(self, job: Job) -> tuple[str, tuple[Any, ...]]:
+        progress = job.progress or {}
+        text = f"{job.status:9s} {time.monotonic() - self.started:6.1f} s"
         if progress.get("iteration") is not None:
             bar = "#" * min(30, int(progress["iteration"]) // 2)
             text += (f"  iteration {progress['iteration']:4d} [{bar:<30s}] objective {progress['objective']:.6g}"
                      f"  infeasibility {progress['infeasibility']:.2e}")
-        if self.tty:
-            self.stream.write("\r" + text.ljust(len(self.last)))
-        elif (job["status"], progress.get("iteration")) != self.key:  # a log: one line per change
-            self.stream.write(text + "\n")
-        self.key = (job["status"], progress.get("iteration"))
-        self.stream.flush()
-        self.last = text
+        return text, (job.status, progress.get("iteration"))
+
+    def _batch(self, batch: Batch) -> tuple[str, tuple[Any, ...]]:
+        bar = "#" * int(30 * batch.progress)
+        counts = ", ".join(f"{status} {n}" for status, n in batch.counts.items() if n)
+        text = (f"{batch.status:9s} {time.monotonic() - self.started:6.1f} s  [{bar:<30s}] {batch.done}/{batch.total}"
+                f" finished ({counts})")
+        return text, (batch.status, tuple(batch.counts.values()))
 
     def done(self) -> None:
         if self.tty and self.last:
             self.stream.write("\n")
+            self.last = ""
 
 
-def _wait(client: httpx.Client, job: dict[str, Any], timeout: float, poll: float) -> dict[str, Any]:
-    """Poll the job until it finishes (or ``timeout`` s), showing progress on stderr."""
-    line = ProgressLine(sys.stderr)
-    started = time.monotonic()
-    try:
-        while job["status"] in UNFINISHED:
-            line.show(job, started)
-            if time.monotonic() - started > timeout:
-                raise TimeoutError(f"job {job['id']} still {job['status']} after {timeout:g} s")
-            time.sleep(poll)
-            response = client.get(f"/jobs/{job['id']}")
-            response.raise_for_status()
-            job = response.json()
-        line.show(job, started)
-    finally:
-        line.done()
-    return job
+def _batch_progress() -> Callable[[Any], None]:
+    """One bar for the whole batch: tqdm's when installed and stderr is a terminal, else a status line."""
+    if sys.stderr.isatty():
+        from ..client import _default_progress
+
+        bar = _default_progress()
+        if bar is not None:
+            return bar
+    return ProgressLine(sys.stderr)
+
+
+def _write(text: str, output: str) -> None:
+    if output == "-":
+        sys.stdout.write(text + "\n")
+    else:
+        Path(output).write_text(text + "\n", encoding="utf-8")
+        print(f"wrote {output}", file=sys.stderr)
+
+
+def _submit_one(client: Client, args: argparse.Namespace, wait: bool) -> int:
+    job = _post(client, args, collect_options(args))
+    print(f"job {job.id} {job.status}: {args.method} on {job.problem.get('name') or '?'}", file=sys.stderr)
+    if not wait:
+        print(job.id)
+        return 0
+    job = client.wait(job, args.timeout, args.poll, progress=ProgressLine(sys.stderr))
+    print(f"job {job.id} {job.status}" + (f": {job.error}" if job.error else ""), file=sys.stderr)
+    if args.output is not None and job.has_result:
+        _write(json.dumps(client.result_json(job, at_frames=args.at_frames), separators=(",", ":")), args.output)
+    return 0 if job.status == "succeeded" else EXIT_FAILED
+
+
+def _submit_batch(client: Client, args: argparse.Namespace, wait: bool) -> int:
+    if args.output == "-":
+        raise CliInputError("output: a batch's results are files: give a directory (-o DIR/)")
+    problems = [read_problem(path) for path in args.problem]
+    batch = client.batch(problems, args.method, collect_options(args), names=[Path(p).stem for p in args.problem])
+    print(f"batch {batch.id} {batch.status}: {args.method} on {batch.total} problems", file=sys.stderr)
+    if not wait:
+        print(batch.id)
+        return 0
+    batch = client.wait(batch, args.timeout, args.poll, progress=_batch_progress())
+    counts = ", ".join(f"{status} {n}" for status, n in batch.counts.items() if n)
+    print(f"batch {batch.id} {batch.status}: {counts}", file=sys.stderr)
+    for job in batch.jobs:
+        if job.status != "succeeded":
+            print(f"  {job.name}: {job.status}" + (f": {job.error}" if job.error else ""), file=sys.stderr)
+    if args.output is not None:
+        client.batch_results(batch, args.output)
+        print(f"wrote {args.output} (one folder per job, trials.csv, batch.json)", file=sys.stderr)
+    return 0 if batch.status == "succeeded" else EXIT_FAILED
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
-    """`mrs submit`: 0 when the job succeeded (or was queued without --wait), 1 when it failed, 2 when refused."""
+    """`mrs submit`: 0 when the job (every job of a batch) succeeded, or was queued without --wait; 1 when one
+    failed; 2 when refused. Several problem files are submitted as one batch."""
     import httpx
+
+    from ..client import Refused
 
     if bool(args.problem) == bool(args.model):
         print("error: problem: give a problem file or --model/--ik/--id, not both", file=sys.stderr)
@@ -177,38 +215,23 @@ def cmd_submit(args: argparse.Namespace) -> int:
     wait = args.wait or args.output is not None
     try:
         with open_client(args) as client:
-            response = _post(client, args, collect_options(args))
-            if response.status_code != 202:
-                return _refused(response)
-            job = response.json()
-            print(f"job {job['id']} {job['status']}: {args.method} on {job['problem'].get('name') or '?'}",
-                  file=sys.stderr)
-            if not wait:
-                print(job["id"])
-                return 0
-            job = _wait(client, job, args.timeout, args.poll)
-            print(f"job {job['id']} {job['status']}" + (f": {job['error']}" if job.get("error") else ""),
-                  file=sys.stderr)
-            if args.output is not None and job.get("has_result"):
-                params = {"at": "frames"} if args.at_frames else {}
-                result = client.get(f"/jobs/{job['id']}/result", params=params)
-                result.raise_for_status()
-                text = result.text
-                if args.output == "-":
-                    sys.stdout.write(text + "\n")
-                else:
-                    Path(args.output).write_text(text + "\n", encoding="utf-8")
-                    print(f"wrote {args.output}", file=sys.stderr)
+            try:
+                if len(args.problem) > 1:
+                    return _submit_batch(client, args, wait)
+                return _submit_one(client, args, wait)
+            except Refused as exc:
+                if exc.response.request.method == "POST":
+                    return _refused(exc)
+                raise
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except TimeoutError as exc:
         print(f"error: timeout: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except httpx.HTTPError as exc:
+    except (httpx.HTTPError, Refused) as exc:
         print(f"error: server: {server_url(args)}: {unreachable(exc)}", file=sys.stderr)
         return EXIT_FAILED
-    return 0 if job["status"] == "succeeded" else EXIT_FAILED
 
 
 def _demo_problem(args: argparse.Namespace) -> dict[str, Any]:
@@ -253,45 +276,49 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """`mrs demo`: post a shipped example, wait, print a summary; exit codes as `mrs submit`'s."""
     import httpx
 
+    from ..client import Refused
+
     try:
         problem, options = _demo_problem(args), _demo_options(args.options)
         with open_client(args, timeout=30) as client:
-            response = client.post("/jobs", json={"problem": problem, "method": args.method, "options": options})
-            if response.status_code != 202:
-                return _refused(response)
-            job = response.json()
-            print(f"job {job['id']} queued: {args.method} on {problem['name']} "
+            try:
+                job = client.submit(problem, args.method, options)
+            except Refused as exc:
+                return _refused(exc)
+            print(f"job {job.id} queued: {args.method} on {problem['name']} "
                   f"({len(problem['time'])} frames, {len(problem['dofs'])} dofs, {len(problem['muscles'])} muscles)")
-            job = _wait(client, job, args.timeout, 0.2)
-            print(f"job {job['id']} {job['status']}" + (f": {job['error']}" if job.get("error") else ""))
-            if job.get("has_result"):
-                result = client.get(f"/jobs/{job['id']}/result")
-                result.raise_for_status()
-                _summary(result.json())
+            job = client.wait(job, args.timeout, 0.2, progress=ProgressLine(sys.stderr))
+            print(f"job {job.id} {job.status}" + (f": {job.error}" if job.error else ""))
+            if job.has_result:
+                _summary(client.result_json(job))
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except TimeoutError as exc:
         print(f"error: timeout: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except httpx.HTTPError as exc:
+    except (httpx.HTTPError, Refused) as exc:
         print(f"error: server: {server_url(args)}: {unreachable(exc)}", file=sys.stderr)
         return EXIT_FAILED
-    return 0 if job["status"] == "succeeded" else EXIT_FAILED
+    return 0 if job.status == "succeeded" else EXIT_FAILED
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``mrs submit`` and ``mrs demo`` to the ``mrs`` parser."""
     from .solve import add_option_flags
 
-    submit = sub.add_parser("submit", help="submit a problem (or OpenSim files) to a running service")
-    submit.add_argument("problem", nargs="?", help="gait-data JSON file (or give --model, --ik, --id)")
+    submit = sub.add_parser("submit", help="submit a problem, several as one batch, or OpenSim files to a running "
+                                           "service")
+    submit.add_argument("problem", nargs="*", help="gait-data JSON file(s): several are one batch, each job named "
+                                                   "by its file's stem (or give --model, --ik, --id)")
     import_arguments(submit, required=False)
     add_method_argument(submit, required=True)
     add_option_flags(submit, ())
     add_server_arguments(submit)
     submit.add_argument("--wait", action="store_true", help="follow the job until it ends (implied by -o)")
-    submit.add_argument("-o", "--output", default=None, help="write the result JSON here ('-' for stdout)")
+    submit.add_argument("-o", "--output", default=None, help="write the result JSON here ('-' for stdout); for a "
+                                                             "batch, a directory for its results (one folder per "
+                                                             "job with JSON, CSV and .sto files, and trials.csv)")
     submit.add_argument("--at-frames", action="store_true", help="the result on the problem's frames")
     submit.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait (default 3600)")
     submit.add_argument("--poll", type=float, default=0.5, help="seconds between status checks (default 0.5)")

@@ -1,0 +1,360 @@
+"""A Python client of a running service, for scripts and notebooks: submit problems (one, a batch, or OpenSim
+files), wait with a progress display, and get results as typed objects with numpy arrays.
+
+    from app.client import Client
+    client = Client("http://127.0.0.1:8000")            # or MRS_SERVER / MRS_API_KEY from the environment
+    job = client.wait(client.submit(problem, "static"))
+    result = client.result(job)                          # result.activations: numpy [points, muscles]
+    result.to_dataframe()                                # tidy, when pandas is installed
+
+It is synchronous (httpx). A refusal (any 4xx/5xx) raises :class:`Refused` with the service's reason in one line;
+a service that cannot be reached raises ``httpx.HTTPError``. ``mrs submit`` and ``mrs demo`` use it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import time
+import zipfile
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar, Union
+
+import httpx
+import numpy as np
+
+#: The service when neither the ``server`` argument nor MRS_SERVER names one (what `mrs serve` listens on).
+DEFAULT_SERVER = "http://127.0.0.1:8000"
+#: Job (and batch) statuses that are still moving.
+UNFINISHED = ("queued", "running")
+#: The per-point columns of a result, each [points, muscles] or [points, dofs] (see ``solver.result``).
+MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
+                  "passive_forces")
+DOF_COLUMNS = ("reserve_torques", "muscle_torques")
+
+
+class Refused(Exception):
+    """The service answered 4xx or 5xx; ``str()`` is its reason in one line (``<field>: <reason>`` for a 422)."""
+
+    def __init__(self, response: httpx.Response) -> None:
+        self.response = response
+        self.status_code = response.status_code
+        self.detail = _detail(response)
+        super().__init__(_reason(self.detail, response))
+
+
+def _detail(response: httpx.Response) -> Any:
+    try:
+        return response.json().get("detail")
+    except (ValueError, AttributeError):
+        return None
+
+
+def _reason(detail: Any, response: httpx.Response) -> str:
+    if isinstance(detail, list):
+        return "; ".join(f"{item.get('field', '?')}: {item.get('msg', '')}" for item in detail)
+    if detail is not None:
+        return str(detail)
+    return f"HTTP {response.status_code}: {response.text[:500]}"
+
+
+@dataclass(frozen=True)
+class Job:
+    """A job as the service reports it (``raw`` is the whole answer)."""
+
+    id: str
+    status: str
+    method: str
+    name: str | None
+    batch_id: str | None
+    has_result: bool
+    error: str | None
+    progress: dict[str, Any] | None
+    problem: dict[str, Any]
+    raw: dict[str, Any] = field(repr=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> "Job":
+        return cls(id=data["id"], status=data["status"], method=data["method"], name=data.get("name"),
+                   batch_id=data.get("batch_id"), has_result=bool(data.get("has_result")), error=data.get("error"),
+                   progress=data.get("progress"), problem=dict(data.get("problem") or {}), raw=dict(data))
+
+    @property
+    def finished(self) -> bool:
+        return self.status not in UNFINISHED
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A batch as the service reports it: status, jobs per status, the share finished (0 to 1), its jobs."""
+
+    id: str
+    name: str | None
+    status: str
+    counts: dict[str, int]
+    total: int
+    progress: float
+    jobs: list[Job]
+    raw: dict[str, Any] = field(repr=False)
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> "Batch":
+        return cls(id=data["id"], name=data.get("name"), status=data["status"], counts=dict(data["counts"]),
+                   total=int(data["total"]), progress=float(data["progress"]),
+                   jobs=[Job.from_json(job) for job in data["jobs"]], raw=dict(data))
+
+    @property
+    def finished(self) -> bool:
+        return self.status not in UNFINISHED
+
+    @property
+    def done(self) -> int:
+        """Jobs finished (succeeded, failed or cancelled)."""
+        return self.total - self.counts.get("queued", 0) - self.counts.get("running", 0)
+
+
+def _array(value: Any) -> np.ndarray | None:
+    return None if value is None else np.array(value, dtype=float)  # JSON nulls (gaps) become nan
+
+
+@dataclass(frozen=True)
+class Result:
+    """A solve's result with numpy arrays: ``time`` [points] s, muscle columns [points, muscles], dof columns
+    [points, dofs]; a column the method does not have is None. ``raw`` is the result JSON (stats, report, ...)."""
+
+    job_id: str
+    method: str
+    status: str
+    converged: bool
+    objective: float | None
+    time: np.ndarray
+    muscles: list[str]
+    dofs: list[str]
+    excitations: np.ndarray | None
+    activations: np.ndarray | None
+    tendon_forces: np.ndarray | None
+    fiber_lengths: np.ndarray | None
+    fiber_velocities: np.ndarray | None
+    passive_forces: np.ndarray | None
+    reserve_torques: np.ndarray | None
+    muscle_torques: np.ndarray | None
+    stats: dict[str, Any]
+    raw: dict[str, Any] = field(repr=False)
+
+    @classmethod
+    def from_json(cls, job_id: str, data: Mapping[str, Any]) -> "Result":
+        columns = {key: _array(data.get(key)) for key in (*MUSCLE_COLUMNS, *DOF_COLUMNS)}
+        return cls(job_id=job_id, method=data.get("method", ""), status=data.get("status", ""),
+                   converged=bool(data.get("converged")), objective=data.get("objective"),
+                   time=np.array(data.get("time") or [], dtype=float), muscles=list(data.get("muscles") or []),
+                   dofs=list(data.get("dofs") or []), stats=dict(data.get("stats") or {}), raw=dict(data),
+                   **columns)
+
+    def to_dataframe(self, over: str = "muscles") -> Any:
+        """A tidy pandas DataFrame: one row per (time, muscle) with the muscle columns, or per (time, dof) with
+        ``over="dofs"``. Needs pandas (``pip install pandas``)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_dataframe needs pandas: pip install pandas") from None
+        names, keys = (self.dofs, DOF_COLUMNS) if over == "dofs" else (self.muscles, MUSCLE_COLUMNS)
+        n_points, n_names = len(self.time), len(names)
+        frame = {"time": np.repeat(self.time, n_names), over[:-1]: np.tile(np.array(names, dtype=object), n_points)}
+        for key in keys:
+            values = getattr(self, key)
+            if values is not None:
+                frame[key] = values.reshape(-1)
+        return pd.DataFrame(frame)
+
+
+Progress = Callable[[Union[Job, Batch]], None]
+Waited = TypeVar("Waited", Job, Batch)
+
+
+class _TqdmProgress:
+    """A tqdm bar: jobs finished of a batch, or a job's IPOPT iterations (when tqdm is installed)."""
+
+    def __init__(self) -> None:
+        from tqdm.auto import tqdm
+
+        self._tqdm = tqdm
+        self.bar: Any = None
+
+    def __call__(self, state: Job | Batch) -> None:
+        if self.bar is None:
+            total = state.total if isinstance(state, Batch) else None
+            self.bar = self._tqdm(total=total, desc=f"{'batch' if isinstance(state, Batch) else 'job'} "
+                                                    f"{state.id[:8]}", unit="job" if total else "it")
+        done = state.done if isinstance(state, Batch) else int((state.progress or {}).get("iteration") or 0)
+        self.bar.update(max(0, done - self.bar.n))
+        self.bar.set_postfix_str(state.status, refresh=True)
+        if state.finished:
+            self.bar.close()
+
+
+def _default_progress() -> Progress | None:
+    try:
+        return _TqdmProgress()
+    except ImportError:
+        return None
+
+
+class Client:
+    """The service at ``server`` (default MRS_SERVER, else :data:`DEFAULT_SERVER`) with the API key ``key``
+    (default MRS_API_KEY; none for an open service). Use it as a context manager, or call :meth:`close`."""
+
+    def __init__(self, server: str | None = None, key: str | None = None, timeout: float = 60.0,
+                 transport: httpx.BaseTransport | None = None) -> None:
+        self.server = (server or os.environ.get("MRS_SERVER") or DEFAULT_SERVER).rstrip("/")
+        key = key or os.environ.get("MRS_API_KEY")
+        self.http = httpx.Client(base_url=self.server, timeout=timeout, transport=transport,
+                                 headers={"Authorization": f"Bearer {key}"} if key else {})
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.http.close()
+
+    def _call(self, method: str, path: str, expect: Iterable[int] = (200,), **kwargs: Any) -> httpx.Response:
+        response = self.http.request(method, path, **kwargs)
+        if response.status_code not in tuple(expect):
+            raise Refused(response)
+        return response
+
+    # --- submitting ------------------------------------------------------------------------------------------------
+
+    def submit(self, problem: Mapping[str, Any] | str | Path, method: str = "static",
+               options: Mapping[str, Any] | None = None, priority: int = 0,
+               max_attempts: int | None = None) -> Job:
+        """Queue one solve of ``problem`` (gait data, or the path of its JSON file)."""
+        body: dict[str, Any] = {"problem": _problem(problem), "method": method, "options": dict(options or {})}
+        if priority:
+            body["priority"] = priority
+        if max_attempts is not None:
+            body["max_attempts"] = max_attempts
+        return Job.from_json(self._call("POST", "/jobs", (202,), json=body).json())
+
+    def batch(self, problems: Sequence[Mapping[str, Any] | str | Path], method: str = "static",
+              options: Mapping[str, Any] | None = None, names: Sequence[str | None] | None = None,
+              name: str | None = None, priority: int = 0) -> Batch:
+        """Queue one job per problem (dicts or JSON file paths) as one batch; all are validated before any is
+        queued. A problem may also be ``{"problem": ..., "method": ..., "options": ..., "name": ...}`` to give
+        that job its own method and options. ``names`` name the trials (default: a file's stem, else the
+        problem's name)."""
+        jobs = []
+        for i, item in enumerate(problems):
+            if isinstance(item, Mapping) and "problem" in item:
+                job = {"method": method, "options": dict(options or {}), **item, "problem": _problem(item["problem"])}
+            else:
+                job = {"problem": _problem(item), "method": method, "options": dict(options or {})}
+                if isinstance(item, (str, Path)):
+                    job["name"] = Path(item).stem
+            if names is not None and names[i] is not None:
+                job["name"] = names[i]
+            jobs.append(job)
+        body: dict[str, Any] = {"jobs": jobs, "priority": priority}
+        if name is not None:
+            body["name"] = name
+        return Batch.from_json(self._call("POST", "/batches", (202,), json=body).json())
+
+    def import_opensim(self, model: str | Path, ik: str | Path, id: str | Path, method: str = "static",
+                       options: Mapping[str, Any] | None = None, emg: str | Path | None = None,
+                       ultrasound: str | Path | None = None, **choices: Any) -> Job:
+        """Upload OpenSim files (model, IK, ID, optional EMG and ultrasound) for a worker to import and solve.
+
+        ``choices`` are the import's fields: ``side``, ``dofs``, ``muscles``, ``emg_map``, ``us_map`` (lists or
+        comma-separated text), ``start``, ``end``, ``name``, ``us_unit``, ``max_attempts``."""
+        form: dict[str, str] = {"method": method, "options": json.dumps(dict(options or {}))}
+        for key, value in choices.items():
+            if value is not None:
+                form[key] = ",".join(value) if isinstance(value, (list, tuple)) else str(value)
+        with ExitStack() as stack:
+            files = {}
+            for role, path in (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound)):
+                if path is not None:
+                    try:
+                        files[role] = (Path(path).name, stack.enter_context(open(path, "rb")))
+                    except OSError as exc:
+                        raise FileNotFoundError(f"{role}: cannot read {str(path)!r}: {exc.strerror}") from None
+            return Job.from_json(self._call("POST", "/jobs/import", (202,), data=form, files=files).json())
+
+    # --- following -------------------------------------------------------------------------------------------------
+
+    def job(self, job: Job | str) -> Job:
+        """The job's current state."""
+        return Job.from_json(self._call("GET", f"/jobs/{_id(job)}").json())
+
+    def get_batch(self, batch: Batch | str) -> Batch:
+        """The batch's current state."""
+        return Batch.from_json(self._call("GET", f"/batches/{_id(batch)}").json())
+
+    def wait(self, what: Waited, timeout: float = 3600.0, poll: float = 0.5,
+             progress: Progress | bool | None = True) -> Waited:
+        """Poll a job or a batch until it finishes; returns its final state (``TimeoutError`` after ``timeout`` s).
+
+        ``progress``: a callable given each state as it is polled, True for a tqdm bar when tqdm is installed,
+        or None/False for nothing."""
+        show = _default_progress() if progress is True else (progress or None)
+        refresh = self.get_batch if isinstance(what, Batch) else self.job
+        started = time.monotonic()
+        state = what
+        while True:
+            if show is not None:
+                show(state)
+            if state.finished:
+                return state
+            if time.monotonic() - started > timeout:
+                kind = "batch" if isinstance(state, Batch) else "job"
+                raise TimeoutError(f"{kind} {state.id} still {state.status} after {timeout:g} s")
+            time.sleep(poll)
+            state = refresh(state)
+
+    # --- results ---------------------------------------------------------------------------------------------------
+
+    def result_json(self, job: Job | str, at_frames: bool = False) -> dict[str, Any]:
+        """The result object as the service stores it (``at_frames``: resampled at the problem's frames)."""
+        params = {"at": "frames"} if at_frames else {}
+        return self._call("GET", f"/jobs/{_id(job)}/result", params=params).json()
+
+    def result(self, job: Job | str, at_frames: bool = False) -> Result:
+        """The job's result as a :class:`Result` (numpy arrays; ``to_dataframe()``)."""
+        return Result.from_json(_id(job), self.result_json(job, at_frames))
+
+    def batch_results(self, batch: Batch | str, directory: str | Path | None = None) -> zipfile.ZipFile:
+        """The zip of every result of a finished batch (per job result.json, CSVs and .sto tables; trials.csv of
+        all trials); extracted into ``directory`` when given. Returns the open zip."""
+        response = self._call("GET", f"/batches/{_id(batch)}/results")
+        archive = zipfile.ZipFile(io.BytesIO(response.content))
+        if directory is not None:
+            Path(directory).mkdir(parents=True, exist_ok=True)
+            archive.extractall(directory)
+        return archive
+
+    # --- stopping and cleaning up ---------------------------------------------------------------------------------
+
+    def cancel(self, what: Job | Batch | str) -> Job | Batch:
+        """Cancel a job (a job id as text) or every unfinished job of a :class:`Batch`."""
+        if isinstance(what, Batch):
+            return Batch.from_json(self._call("DELETE", f"/batches/{what.id}").json())
+        return Job.from_json(self._call("POST", f"/jobs/{_id(what)}/cancel").json())
+
+    def delete(self, job: Job | str) -> None:
+        """Remove a finished job and its result."""
+        self._call("DELETE", f"/jobs/{_id(job)}", (204,))
+
+
+def _id(what: Job | Batch | str) -> str:
+    return what if isinstance(what, str) else what.id
+
+
+def _problem(problem: Mapping[str, Any] | str | Path) -> dict[str, Any]:
+    if isinstance(problem, (str, Path)):
+        return json.loads(Path(problem).read_text(encoding="utf-8"))
+    return dict(problem)
