@@ -102,11 +102,15 @@ def submit_batch(queue: Queue, settings: Settings, jobs: list[dict[str, Any]], o
     body). The quotas count jobs: the key must be under its active-job cap when it submits, and the batch may then
     take it past the cap (its jobs wait their turns in the queue); the storage quota counts every job's bytes."""
     check_priority(priority, admin)
+    if name is not None:
+        request_checks.check_text(name, "name", name=True)
     if not 1 <= len(jobs) <= settings.max_batch_jobs:
         raise api.ProblemError("jobs", f"must hold 1 to {settings.max_batch_jobs} jobs (MRS_MAX_BATCH_JOBS), "
                                        f"got {len(jobs)}")
     checked = []
     for i, job in enumerate(jobs):
+        if job.get("name") is not None:
+            request_checks.check_text(job["name"], f"jobs[{i}].name", name=True)
         try:
             checked.append(checked_job(settings, job["problem"], job["method"], job.get("options"),
                                        job.get("max_attempts"), job.get("name") or job["problem"].get("name")))

@@ -93,6 +93,11 @@ def test_one_refused_job_refuses_the_batch_naming_its_field(setup) -> None:
     too_many = client.post("/batches", json=_body(21))
     assert too_many.status_code == 422 and too_many.json()["detail"][0]["field"] == "jobs"
     assert client.post("/batches", json={"jobs": []}).status_code == 422
+    body = _body(2)
+    body["jobs"][1]["name"] = "trial\x00two"
+    assert client.post("/batches", json=body).json()["detail"][0]["field"] == "jobs[1].name"
+    assert client.post("/batches", json=_body(1, name="a\nb")).json()["detail"][0]["field"] == "name"
+    assert client.post("/batches", json=_body(1, priority=False)).json()["detail"][0]["field"] == "priority"
 
 
 def test_delete_cancels_what_has_not_finished(setup) -> None:

@@ -194,7 +194,7 @@ class JobCreate(BaseModel):
                                                 "max_wall_time is the job's time limit in seconds")
     max_attempts: int | None = Field(None, ge=1, le=100,
                                      description="claims allowed before a job whose workers keep dying fails")
-    priority: int = Field(0, ge=-10, le=10, description=PRIORITY_HELP)
+    priority: int = Field(0, ge=-10, le=10, strict=True, description=PRIORITY_HELP)
 
 
 class Progress(BaseModel):
@@ -510,7 +510,7 @@ class BatchCreate(BaseModel):
     jobs: list[BatchJobCreate] = Field(..., min_length=1, description="the jobs, at most MRS_MAX_BATCH_JOBS "
                                                                       "(1000 by default)")
     name: str | None = Field(None, max_length=200, description="the batch's name (the study)")
-    priority: int = Field(0, ge=-10, le=10, description=PRIORITY_HELP + "; every job of the batch gets it")
+    priority: int = Field(0, ge=-10, le=10, strict=True, description=PRIORITY_HELP + "; every job of the batch gets it")
 
 
 #: A batch's status: ``queued`` until a job starts, ``running`` while any job is unfinished, then ``succeeded``
