@@ -186,8 +186,14 @@ class _TqdmProgress:
     def __call__(self, state: Job | Batch) -> None:
         if self.bar is None:
             total = state.total if isinstance(state, Batch) else None
-            self.bar = self._tqdm(total=total, desc=f"{'batch' if isinstance(state, Batch) else 'job'} "
-                                                    f"{state.id[:8]}", unit="job" if total else "it")
+            what = dict(total=total, desc=f"{'batch' if isinstance(state, Batch) else 'job'} {state.id[:8]}",
+                        unit="job" if total else "it")
+            try:
+                self.bar = self._tqdm(**what)
+            except ImportError:  # a notebook without ipywidgets: the text bar
+                from tqdm import tqdm
+
+                self.bar = tqdm(**what)
         done = state.done if isinstance(state, Batch) else int((state.progress or {}).get("iteration") or 0)
         self.bar.update(max(0, done - self.bar.n))
         self.bar.set_postfix_str(state.status, refresh=True)

@@ -161,3 +161,18 @@ def test_mrs_submit_of_several_files_is_one_batch_with_its_results_in_a_director
         assert client.get_batch(queued.stdout.strip()).total == 2
     stdout = _mrs("submit", *paths[:2], "--method", "static", "-o", "-", "--server", service.url)
     assert stdout.returncode == 2 and stdout.stderr.startswith("error: output: a batch's results are files")
+
+
+def test_the_tqdm_bar_counts_a_batchs_finished_jobs(capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("tqdm", reason="tqdm is not installed (the bar is optional)")
+    from app.client import _default_progress
+
+    bar = _default_progress()
+    job = {"id": "j", "status": "queued", "method": "static", "problem": {}}
+    for done, status in ((0, "queued"), (1, "running"), (3, "succeeded")):
+        counts = {"queued": 3 - done if status != "succeeded" else 0, "running": 0, "succeeded": done,
+                  "failed": 0, "cancelled": 0}
+        bar(Batch.from_json({"id": "b" * 32, "status": status, "counts": counts, "total": 3,
+                             "progress": done / 3, "jobs": [job]}))
+    assert bar.bar.n == 3 and bar.bar.total == 3
+    assert "3/3" in capsys.readouterr().err

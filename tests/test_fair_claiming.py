@@ -3,6 +3,7 @@ one job of another key's 50-job batch; priorities go first; concurrent claimers 
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 
 from sqlalchemy import select
@@ -121,3 +122,33 @@ def test_concurrent_claimers_take_each_job_once_and_in_the_fair_order(queue: Que
     for single in singles:  # claimed in the first round: before all but the claimers' first few batch jobs
         before = sum(1 for job_id in batch if started[job_id] < started[single])
         assert before <= len(procs), (single, before)
+
+
+def test_migration_0007_keeps_the_queued_jobs_first_in_line_and_downgrades(blank_db_url: str) -> None:
+    from sqlalchemy import text
+
+    from app.store.db import make_engine
+    from app.store.migrate import alembic_config, current_revision, upgrade
+    from app.store.models import utcnow
+
+    upgrade(blank_db_url, "0006")
+    engine = make_engine(blank_db_url)
+    try:
+        with engine.begin() as conn:  # a job queued before batches existed
+            conn.execute(text(
+                "INSERT INTO jobs (id, kind, status, method, options, summary, problem, has_result, attempts, "
+                "max_attempts, cancel_requested, created_at, owner, stored_bytes) VALUES ('old', 'solve', 'queued', "
+                "'static', '{}', :summary, :problem, false, 0, 3, false, :now, 'alice', 0)"),
+                {"summary": json.dumps(SUMMARY), "problem": b'j{"i":0}', "now": utcnow()})
+        upgrade(blank_db_url)
+        queue = Queue(engine)
+        row = queue.get("old")
+        assert (row["priority"], row["turn"], row["batch_id"], row["name"]) == (0, 0, None, None)
+        batch = _batch(queue, "alice", 2)
+        assert _claim(queue, 3) == ["old", *batch]
+        from alembic import command
+
+        command.downgrade(alembic_config(blank_db_url), "0006")
+        assert current_revision(blank_db_url) == "0006"
+    finally:
+        engine.dispose()
