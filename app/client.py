@@ -324,14 +324,22 @@ class Client:
 
     # --- results ---------------------------------------------------------------------------------------------------
 
-    def result_json(self, job: Job | str, at_frames: bool = False) -> dict[str, Any]:
-        """The result object as the service stores it (``at_frames``: resampled at the problem's frames)."""
-        params = {"at": "frames"} if at_frames else {}
+    def result_json(self, job: Job | str, at_frames: bool = False, trial: int | None = None) -> dict[str, Any]:
+        """The result object as the service stores it (``at_frames``: resampled at the problem's frames; ``trial``:
+        one trial's solution of a calibration job, whose result is otherwise the whole calibration)."""
+        params: dict[str, Any] = {"at": "frames"} if at_frames else {}
+        if trial is not None:
+            params["trial"] = trial
         return self._call("GET", f"/jobs/{_id(job)}/result", params=params).json()
 
-    def result(self, job: Job | str, at_frames: bool = False) -> Result:
-        """The job's result as a :class:`Result` (numpy arrays; ``to_dataframe()``)."""
-        return Result.from_json(_id(job), self.result_json(job, at_frames))
+    def result(self, job: Job | str, at_frames: bool = False, trial: int | None = None) -> Result:
+        """The job's solution as a :class:`Result` (numpy arrays; ``to_dataframe()``); for a calibration job give
+        ``trial`` (its estimated parameters are in :meth:`result_json`)."""
+        data = self.result_json(job, at_frames, trial)
+        if data.get("kind") == "calibration":
+            raise ValueError(f"job {_id(job)} is a calibration: give trial=0..{len(data.get('results') or []) - 1} "
+                             "for one trial's solution, or use result_json() for the calibration")
+        return Result.from_json(_id(job), data)
 
     def batch_results(self, batch: Batch | str, directory: str | Path | None = None) -> zipfile.ZipFile:
         """The zip of every result of a finished batch (per job result.json, CSVs and .sto tables; trials.csv of

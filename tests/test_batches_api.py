@@ -188,3 +188,17 @@ def test_priority_above_zero_needs_an_admin_key(setup) -> None:
     assert client.post("/batches", json=_body(1, priority=-3), headers=_auth(alice)).json()["priority"] == -3
     assert client.post("/batches", json=_body(1, priority=5), headers=_auth(root)).json()["jobs"][0]["priority"] == 5
     assert client.post("/batches", json=_body(1, priority=11), headers=_auth(root)).status_code == 422
+
+
+def test_over_http_a_keys_single_job_waits_behind_one_job_of_another_keys_50_job_batch(setup) -> None:
+    client, keys = setup
+    _a, alice = keys.create("alice")
+    _b, bob = keys.create("bob")
+    client.app.state.settings.max_batch_jobs = 50
+    batch = client.post("/batches", json=_body(50), headers=_auth(alice)).json()
+    queue = client.app.state.queue
+    first = queue.claim_next("w", 60)
+    single = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=_auth(bob)).json()
+    order = [queue.claim_next("w", 60).id for _ in range(3)]
+    ids = [job["id"] for job in batch["jobs"]]
+    assert first.id == ids[0] and order == [ids[1], single["id"], ids[2]]

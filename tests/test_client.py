@@ -176,3 +176,17 @@ def test_the_tqdm_bar_counts_a_batchs_finished_jobs(capsys: pytest.CaptureFixtur
                              "progress": done / 3, "jobs": [job]}))
     assert bar.bar.n == 3 and bar.bar.total == 3
     assert "3/3" in capsys.readouterr().err
+
+
+def test_a_calibration_jobs_result_is_one_trial_at_a_time(client: Client) -> None:
+    from app.http.schemas import CALIBRATION_EXAMPLE
+
+    posted = client.http.post("/calibrations", json=CALIBRATION_EXAMPLE)
+    assert posted.status_code == 202, posted.text
+    job = client.wait(Job.from_json(posted.json()), timeout=300, poll=0.2, progress=None)
+    assert job.status == "succeeded", job.error
+    with pytest.raises(ValueError, match="trial=0..1"):
+        client.result(job)
+    trial = client.result(job, trial=1)
+    assert trial.muscles == ["vasti"] and trial.activations.shape[1] == 1
+    assert "parameters" in client.result_json(job) or "results" in client.result_json(job)
