@@ -32,6 +32,7 @@ from sqlalchemy import (
     Engine,
     String,
     and_,
+    bindparam,
     case,
     cast,
     delete,
@@ -155,18 +156,19 @@ class Queue:
 
     def _insert(self, conn: Any, jobs: list[NewJob], owner: str | None, priority: int,
                 batch_id: str | None) -> list[dict[str, Any]]:
+        """Insert ``jobs`` with consecutive turns after the owner's, in one multi-row INSERT ... RETURNING."""
         base = self._next_turn(conn, owner, priority)
         now = utcnow()
-        rows = []
-        for i, job in enumerate(jobs, start=1):
-            values = dict(
-                id=uuid.uuid4().hex, kind=job.kind, status=JobStatus.queued, method=job.method, options=job.options,
-                summary=job.summary, problem=literal(job.problem, self._blob),
-                uploads=literal(job.uploads, self._blob), result=None, has_result=False, attempts=0,
-                max_attempts=job.max_attempts, cancel_requested=False, created_at=now, owner=owner,
-                stored_bytes=job.stored_bytes, priority=priority, turn=base + i, batch_id=batch_id, name=job.name)
-            rows.append(dict(conn.execute(insert(Job).values(**values).returning(*JOB_COLUMNS)).mappings().one()))
-        return rows
+        params = [dict(
+            id=uuid.uuid4().hex, kind=job.kind, status=JobStatus.queued, method=job.method, options=job.options,
+            summary=job.summary, problem_blob=job.problem, uploads_blob=job.uploads, has_result=False, attempts=0,
+            max_attempts=job.max_attempts, cancel_requested=False, created_at=now, owner=owner,
+            stored_bytes=job.stored_bytes, priority=priority, turn=base + i, batch_id=batch_id, name=job.name)
+            for i, job in enumerate(jobs, start=1)]
+        stmt = (insert(Job).values(problem=bindparam("problem_blob", type_=self._blob),
+                                   uploads=bindparam("uploads_blob", type_=self._blob))
+                .returning(*JOB_COLUMNS, sort_by_parameter_order=True))
+        return [dict(row) for row in conn.execute(stmt, params).mappings().all()]
 
     def batch(self, batch_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
         """The batch (None when missing or not ``scope``'s) and its jobs in submission order."""
