@@ -201,7 +201,8 @@ class _TqdmProgress:
             self.bar.close()
 
 
-def _default_progress() -> Progress | None:
+def default_progress() -> Progress | None:
+    """A tqdm bar for :meth:`Client.wait` (a new one per wait), or None when tqdm is not installed."""
     try:
         return _TqdmProgress()
     except ImportError:
@@ -307,7 +308,7 @@ class Client:
 
         ``progress``: a callable given each state as it is polled, True for a tqdm bar when tqdm is installed,
         or None/False for nothing."""
-        show = _default_progress() if progress is True else (progress or None)
+        show = default_progress() if progress is True else (progress or None)
         refresh = self.get_batch if isinstance(what, Batch) else self.job
         started = time.monotonic()
         state = what

@@ -165,9 +165,9 @@ def test_mrs_submit_of_several_files_is_one_batch_with_its_results_in_a_director
 
 def test_the_tqdm_bar_counts_a_batchs_finished_jobs(capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("tqdm", reason="tqdm is not installed (the bar is optional)")
-    from app.client import _default_progress
+    from app.client import default_progress
 
-    bar = _default_progress()
+    bar = default_progress()
     job = {"id": "j", "status": "queued", "method": "static", "problem": {}}
     for done, status in ((0, "queued"), (1, "running"), (3, "succeeded")):
         counts = {"queued": 3 - done if status != "succeeded" else 0, "running": 0, "succeeded": done,

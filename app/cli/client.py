@@ -149,9 +149,9 @@ class ProgressLine:
 def _batch_progress() -> Callable[[Any], None]:
     """One bar for the whole batch: tqdm's when installed and stderr is a terminal, else a status line."""
     if sys.stderr.isatty():
-        from ..client import _default_progress
+        from ..client import default_progress
 
-        bar = _default_progress()
+        bar = default_progress()
         if bar is not None:
             return bar
     return ProgressLine(sys.stderr)
