@@ -5,8 +5,9 @@
 #   docker run -p 8000:8000 -v mrs-data:/data mrs
 FROM python:3.11-slim
 
-# The OpenSim importer (POST /jobs/import) is installed by default; --build-arg EXTRAS= leaves it out.
-ARG EXTRAS=opensim
+# The OpenSim importer (POST /jobs/import) and the figures (GET /jobs/{id}/figure.svg) are installed by default;
+# --build-arg EXTRAS= leaves them out.
+ARG EXTRAS=opensim,figures
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \

@@ -51,7 +51,8 @@ __all__ = [
     "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
     "DynamicSettings", "GaitData", "IterationInfo", "Limits", "MethodSettings", "OpenSimUnavailableError",
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
-    "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
+    "describe_options", "emg_block", "estimate_size", "example", "format_study", "id_torques_at", "import_opensim",
+    "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
     "trust_report", "validate", "write_result_sto", "write_sto", "parse_calibration", "calibrate", "calibrated_problem",
     "attach_measurements", "check_map", "ultrasound_block",
@@ -108,6 +109,14 @@ def trust_report(result: Result, data: GaitData | None, compare_static: bool = T
     if compare_static and data is not None:
         static = static_reference(result, data)
     return build_report(result, data, id_torques, static, compare_static=compare_static and data is not None)
+
+
+def id_torques_at(result: Result, data: GaitData) -> Any:
+    """The ID torques [points, result dofs] (N*m) at the result's times, on the solver's splines of the input
+    (None when the result's times or dofs lie outside the data)."""
+    from .analysis.references import id_torques_at as sample
+
+    return sample(result, data)
 
 
 def parse_calibration(request: Mapping[str, Any]) -> CalibrationRequest:

@@ -1,6 +1,7 @@
 """The ``mrs`` command: ``serve``, ``worker``, ``migrate`` (the service, in service.py), ``solve``,
 ``study`` (the solver on a file, in solve.py), ``calibrate`` (calibrate.py), ``example``, ``import`` (problem
-files, in data.py), ``submit`` and ``demo`` (clients of a running service, in client.py) and ``keys`` (keys.py)."""
+files, in data.py), ``submit`` and ``demo`` (clients of a running service, in client.py), ``plot`` (figures of a
+result, plot.py) and ``keys`` (keys.py)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ def add_method_argument(parser: argparse.ArgumentParser, required: bool = False,
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every ``mrs`` command (each sets ``func``, the function that runs it)."""
-    from . import calibrate, client, data, keys, service, solve
+    from . import calibrate, client, data, keys, plot, service, solve
 
     parser = argparse.ArgumentParser(prog="mrs", description="Muscle redundancy solver and service.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -35,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     data.register(sub)
     client.register(sub)
     keys.register(sub)
+    plot.register(sub)
     return parser
 
 

@@ -19,7 +19,7 @@ from . import docs, errors
 from .bodylimit import BodySizeLimit
 from .headerlimit import HeaderLimit
 from .pages import routes as pages
-from .routes import calibrations, jobs, opensim, service
+from .routes import calibrations, figures, jobs, opensim, service
 
 API_THREADS = 8
 STATIC_DIR = Path(__file__).parent / "static"
@@ -58,6 +58,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     errors.install(app)
     docs.install(app)
     app.include_router(jobs.router)
+    app.include_router(figures.router)
     app.include_router(calibrations.router)
     app.include_router(opensim.router)
     app.include_router(service.router)

@@ -1,0 +1,81 @@
+"""/jobs/{id}/figure.svg: a finished job's result as a static SVG figure (the optional ``figures`` extra)."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections import OrderedDict
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, HTTPException, Query, Response
+
+from solver import api
+
+from ... import figures
+from ...report_cache import problem_data
+from ...store.models import UNFINISHED
+from ..auth import UNAUTHORIZED, CallerDep
+from ..deps import QueueDep
+from ..schemas import ErrorResponse
+
+router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
+
+FigureKind = Annotated[Literal[figures.KINDS], Query(
+    description="activations (with the excitations of a dynamic method), forces (tendon and passive, N), emg "
+                "(excitations with the scaled EMG; needs an emg block), fiber-lengths (over lMopt, with ultrasound "
+                "when measured), reserves (N*m, with the ID torques)")]
+
+SVG_EXAMPLE = ('<?xml version="1.0" encoding="utf-8" standalone="no"?>\n<svg xmlns="http://www.w3.org/2000/svg" '
+               'width="828pt" height="720pt">...</svg>\n')
+FIGURE_RESPONSES: dict[int | str, dict] = {
+    200: {"description": "the figure: small multiples, one panel per muscle grouped by the dof of its largest "
+                         "moment arm (per dof for reserves), gait events marked; text kept as SVG text and each "
+                         "curve in a group with id `<curve>-<muscle or dof>`",
+          "content": {"image/svg+xml": {"schema": {"type": "string"}, "example": SVG_EXAMPLE}}},
+    404: {"model": ErrorResponse, "description": "no such job"},
+    409: {"model": ErrorResponse, "description": "queued or running, no result, a calibration job, or a kind the "
+                                                 "result has no data for (e.g. emg without an emg block)"},
+    501: {"model": ErrorResponse, "description": "this service cannot draw figures (no figures extra)"},
+}
+
+CACHE_SIZE = 32
+_cache: OrderedDict[tuple[str, str, str], bytes] = OrderedDict()
+_lock = threading.Lock()
+
+
+def _conflict(detail: str) -> HTTPException:
+    return HTTPException(status_code=409, detail=detail)
+
+
+@router.get("/{job_id}/figure.svg", response_class=Response, responses=FIGURE_RESPONSES, summary="Result figure")
+def get_figure(job_id: str, queue: QueueDep, caller: CallerDep, kind: FigureKind = "activations") -> Response:
+    """A finished job's result as an SVG figure of ``kind`` (activations, forces, emg, fiber-lengths, reserves)."""
+    row, text = queue.result_json(job_id, caller.scope)
+    if row is None:
+        raise HTTPException(status_code=404, detail=f"job {job_id} not found")
+    if text is None:
+        why = "; no result yet" if row["status"] in UNFINISHED else " and has no result"
+        raise _conflict(f"job {job_id} is {row['status']}{why}")
+    key = (job_id, str(row.get("finished_at")), kind)
+    with _lock:
+        if (hit := _cache.get(key)) is not None:
+            _cache.move_to_end(key)
+            return Response(content=hit, media_type="image/svg+xml")
+    stored = json.loads(text)
+    if stored.get("kind") == "calibration":
+        raise _conflict(f"job {job_id} is a calibration; GET /jobs/{job_id}/result?trial=i gives a trial's result")
+    result = api.Result.from_dict(stored)
+    try:
+        spec = figures.figure_spec(result, problem_data(queue, job_id), kind)
+    except figures.NoFigureData as exc:
+        raise _conflict(f"job {job_id}: no {kind} figure: {exc}") from None
+    if not figures.available():
+        raise HTTPException(status_code=501, detail=f"this service cannot draw figures: {figures.UNAVAILABLE}")
+    from ...figures.draw import render
+
+    content = render(spec, "svg")
+    with _lock:
+        _cache[key] = content
+        while len(_cache) > CACHE_SIZE:
+            _cache.popitem(last=False)
+    return Response(content=content, media_type="image/svg+xml")
