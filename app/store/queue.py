@@ -41,6 +41,7 @@ from sqlalchemy import (
     update,
 )
 
+from . import counters
 from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
 from .models import FINISHED, UNFINISHED, Job, JobStatus, Maintenance, Worker, utcnow
 
@@ -246,6 +247,8 @@ class Queue:
                            Job.uploads, Job.kind))
         with self.engine.begin() as conn:
             row = conn.execute(stmt).first()
+            if row is not None:
+                counters.add(conn, [(counters.CLAIMS, counters.labels_key())])
         if row is None:
             return None
         return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
@@ -288,6 +291,8 @@ class Queue:
         with self.engine.begin() as conn:
             row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt)).values(**values)
                                .returning(Job.id)).first()
+            if row is not None:
+                counters.add(conn, counters.solve_observations(claim.method, result))
         return row is not None
 
     def release(self, claim: Claim, worker_id: str) -> bool:
@@ -322,6 +327,8 @@ class Queue:
                                        progress=case((retry, null()), else_=Job.progress),
                                        finished_at=case((retry, null()), else_=now))
                                .returning(Job.status)).first()
+            if row is not None and row.status == JobStatus.queued:
+                counters.add(conn, [(counters.RETRIES, counters.labels_key({"cause": "crash"}))])
         return None if row is None else JobStatus(row.status)
 
     def requeue_expired(self, now: datetime | None = None) -> dict[str, list[str]]:
@@ -348,6 +355,13 @@ class Queue:
                         error=literal("worker lost (lease expired) on attempt ") + cast(Job.attempts, String)
                         + literal("; re-queued"))
                 .returning(Job.id)).scalars())
+            increments = {}
+            if expired_total := sum(len(ids) for ids in out.values()):
+                increments[(counters.LEASE_EXPIRIES, counters.labels_key())] = float(expired_total)
+            if out["requeued"]:
+                retried = counters.labels_key({"cause": "lease_expired"})
+                increments[(counters.RETRIES, retried)] = float(len(out["requeued"]))
+            counters.add(conn, increments)
         return out
 
     # --- worker registry (for /health) ----------------------------------------------------------------------
