@@ -37,6 +37,8 @@ class Settings(BaseSettings):
     compress_min_bytes: int = Field(4096, ge=0, description="JSON blobs at least this large are zlib-compressed")
     max_job_memory: ByteSize | None = Field(ByteSize(8 * 1024**3), description="address-space limit of one solve "
                                             "process (bytes or e.g. 4GiB); none: no limit")
+    solve_nice: int = Field(10, ge=0, le=19, description="niceness a solve process adds to its worker's, so that "
+                            "solving leaves the CPU to the API first (0: same priority)")
     max_job_variables: int = Field(2_000_000, ge=1, description="largest accepted problem, in NLP variables plus "
                                                                "constraint rows (estimated at submission)")
     max_active_jobs_per_key: int = Field(100, ge=1, description="queued plus running jobs one API key may have")

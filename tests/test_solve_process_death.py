@@ -111,3 +111,14 @@ def test_the_address_space_of_a_solve_process_is_sampled() -> None:
         assert size < 64 * GIB
     finally:
         solves.stop()
+
+
+def test_a_solve_process_runs_nice_steps_below_its_worker() -> None:
+    solves = child.SolveProcesses(nice=7)
+    solves.start()
+    try:
+        pid = solves._spare.proc.pid
+        own = os.getpriority(os.PRIO_PROCESS, 0)
+        assert wait_for(lambda: os.getpriority(os.PRIO_PROCESS, pid) == min(own + 7, 19), 30, 0.05, "niceness")
+    finally:
+        solves.stop()

@@ -15,7 +15,8 @@ library) is noticed within a tick, by the end of file on its pipe or by its exit
 a signal or an exit code counts as a memory failure when the child's address space, sampled every tick from
 ``/proc``, was last seen within ``NEAR_LIMIT`` of the limit (a SIGKILL never is: ``RLIMIT_AS`` does not send it).
 The child dies with its worker (``PR_SET_PDEATHSIG``, which is why it is the worker's direct child: a forkserver
-would outlive a SIGKILLed worker, and its children too).
+would outlive a SIGKILLed worker, and its children too). It runs ``MRS_SOLVE_NICE`` steps of niceness below its
+worker, so that on a machine shared with the API the scheduler serves requests before solves.
 """
 
 from __future__ import annotations
@@ -123,9 +124,20 @@ def _is_memory_error(exc: BaseException) -> bool:
     return isinstance(exc, MemoryError) or "bad_alloc" in str(exc)
 
 
-def _child(conn: Connection, parent: int) -> None:
+def lower_priority(increment: int) -> int:
+    """Add ``increment`` to this process's niceness (so that a solve leaves the CPU to the API); the new niceness."""
+    if increment <= 0:
+        return os.nice(0)
+    try:
+        return os.nice(increment)
+    except OSError:  # a sandbox that refuses it: solve at the worker's priority
+        return os.nice(0)
+
+
+def _child(conn: Connection, parent: int, nice: int = 0) -> None:
     """The child's body: for each job sent, limit memory, solve, send iterations and the outcome."""
     _die_with_parent(parent)
+    lower_priority(nice)  # before the imports: they take a core for half a second too
     api.preload()  # every numerical library mapped now: under the job's memory limit that could fail
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the worker decides when the solve stops
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -197,11 +209,11 @@ class _SolveProcess:
     served: int = 0
 
     @classmethod
-    def start(cls) -> "_SolveProcess":
-        """A new child that imports the solver and waits for jobs."""
+    def start(cls, nice: int = 0) -> "_SolveProcess":
+        """A new child that imports the solver and waits for jobs, ``nice`` steps below the worker's priority."""
         ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
         ours, theirs = ctx.Pipe()
-        proc = ctx.Process(target=_child, args=(theirs, os.getpid()), daemon=True, name="mrs-solve")
+        proc = ctx.Process(target=_child, args=(theirs, os.getpid(), nice), daemon=True, name="mrs-solve")
         proc.start()
         theirs.close()
         return cls(proc, ours)
@@ -292,14 +304,16 @@ class SolveProcesses:
     ``stop()`` it when the worker stops; :meth:`solve` runs one job in the warm child.
     """
 
-    def __init__(self, jobs_per_child: int = JOBS_PER_CHILD) -> None:
+    def __init__(self, jobs_per_child: int = JOBS_PER_CHILD, nice: int = 0) -> None:
         self.jobs_per_child = jobs_per_child
+        #: Niceness the children add to the worker's (``MRS_SOLVE_NICE``): the API stays responsive under load.
+        self.nice = nice
         self._spare: _SolveProcess | None = None
 
     def start(self) -> None:
         """Start the warm child now, if there is none."""
         if self._spare is None:
-            self._spare = _SolveProcess.start()
+            self._spare = _SolveProcess.start(self.nice)
 
     def stop(self) -> None:
         """Stop the warm child: its ``recv()`` ends and it returns; killed if it has not within 2 s."""
@@ -341,7 +355,7 @@ class SolveProcesses:
                 pass
         if child is not None:
             child.discard()
-        child = _SolveProcess.start()
+        child = _SolveProcess.start(self.nice)
         child.conn.send(job)
         return child
 
@@ -382,7 +396,7 @@ class SolveProcesses:
             self._spare = child
             return
         child.discard()
-        self._spare = _SolveProcess.start()
+        self._spare = _SolveProcess.start(self.nice)
 
 
 def _outcome(kind: str, payload: list[Any]) -> api.Result:

@@ -85,7 +85,7 @@ class Worker:
         self._current: _Running | None = None
         self._last_sweep = 0.0
         self._last_retention = -RETENTION_EVERY_SECONDS
-        self.solves = SolveProcesses()
+        self.solves = SolveProcesses(nice=settings.solve_nice)
 
     # --- stopping ----------------------------------------------------------------------------------------
 
