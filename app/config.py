@@ -39,6 +39,9 @@ class Settings(BaseSettings):
                                             "process (bytes or e.g. 4GiB); none: no limit")
     solve_nice: int = Field(10, ge=0, le=19, description="niceness a solve process adds to its worker's, so that "
                             "solving leaves the CPU to the API first (0: same priority)")
+    group_processes: int | None = Field(None, ge=1, le=64, description="independent groups of a job (both legs) "
+                                        "solved at once in forked processes; none: the machine's cores when it "
+                                        "runs a single worker (`mrs serve --workers 1`, `mrs worker`), else 1")
     max_job_variables: int = Field(2_000_000, ge=1, description="largest accepted problem, in NLP variables plus "
                                                                "constraint rows (estimated at submission)")
     max_active_jobs_per_key: int = Field(100, ge=1, description="queued plus running jobs one API key may have")

@@ -83,16 +83,21 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
     return methods.validate(problem, method, options)
 
 
-def solve_checked(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve what :func:`validate` returned; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
-    return methods.solve(data, settings, on_iteration)
+def solve_checked(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None,
+                  group_processes: int = 1) -> Result:
+    """Solve what :func:`validate` returned; ``on_iteration`` sees each IPOPT iteration and may return True to stop.
+
+    ``group_processes`` > 1 lets a dynamic method solve up to that many independent groups (both legs) at once, in
+    forked processes, when the machine has the cores and this process has a single thread; the result is the
+    same as one after the other. Use it when nothing else is solving on the machine."""
+    return methods.solve(data, settings, on_iteration, group_processes)
 
 
 def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None,
-          on_iteration: ProgressCallback | None = None) -> Result:
+          on_iteration: ProgressCallback | None = None, group_processes: int = 1) -> Result:
     """Validate and solve one problem with one method (see :func:`solve_checked`)."""
     data, settings = validate(problem, method, options)
-    return methods.solve(data, settings, on_iteration)
+    return methods.solve(data, settings, on_iteration, group_processes)
 
 
 def trust_report(result: Result, data: GaitData | None, compare_static: bool = True) -> dict[str, Any]:

@@ -1,7 +1,13 @@
-"""Soak: ~50 concurrent clients submit, poll, fetch, cancel and delete against a real `mrs serve` on
-loopback while its workers are SIGKILLed at random; prints latency, throughput and jobs lost (must be 0).
+"""Soak: ~50 concurrent clients against a real `mrs serve` on loopback, in one of two scenarios.
+
+``kill`` (the default): clients submit, poll, fetch, cancel and delete while the workers are SIGKILLed at random;
+prints latency, throughput and jobs lost (must be 0).
+``poll``: while every worker solves a long job, each client polls 5 times a second (GET a running job, GET a
+finished job's result, and one request in ten a POST of a small job); prints the latency p50/p99 of all requests
+and of each kind. ``--solve-nice`` sets the service's MRS_SOLVE_NICE, to compare solving at the API's priority.
 
     PYTHONPATH=. python tests/soak.py --seconds 120 --clients 50 --workers 2
+    PYTHONPATH=. python tests/soak.py --scenario poll --seconds 60 --clients 50 --workers 2 [--solve-nice 0]
 Not collected by pytest (no test_ prefix). Traffic goes to 127.0.0.1 only; every loop is bounded in time.
 """
 
@@ -23,7 +29,8 @@ import httpx
 sys.path.insert(0, str(Path(__file__).parent))
 from solver import api  # noqa: E402
 
-from harness import ServiceProcess  # noqa: E402
+from harness import ServiceProcess, finished_job, wait_for  # noqa: E402
+from shared_data import shared_path  # noqa: E402
 
 TERMINAL = {"succeeded", "failed", "cancelled"}
 
@@ -114,16 +121,114 @@ def verify(url: str, accepted: dict[str, str], deadline: float) -> tuple[int, di
     return lost, statuses
 
 
+#: How often each client of the poll scenario sends a request (per second), and its share of POSTs.
+POLL_RATE = 5.0
+POST_SHARE = 0.1
+
+
+def long_job() -> tuple[str, dict]:
+    """A job that keeps a worker busy for the whole poll run: gait2392 on both legs (86 muscles) when the shared
+    data is there, else the synthetic leg on a fine mesh."""
+    path = shared_path("gait2392_walk_both.json")
+    if path.exists():
+        problem = json.loads(path.read_text())
+        return "gait2392 both legs, fiber-length-implicit", {
+            "problem": problem, "method": "fiber-length-implicit", "options": {"mesh_intervals": 200}}
+    return "synthetic leg, fiber-length-implicit on 3000 intervals", {
+        "problem": api.example(n_frames=401), "method": "fiber-length-implicit",
+        "options": {"mesh_intervals": 3000, "transcription": "trapezoidal"}}
+
+
+def poll_loop(url: str, until: float, latencies: dict[str, list[float]], lock: threading.Lock, seed: int,
+              running: list[str], finished: str, small: dict) -> None:
+    """One client of the poll scenario: 5 requests a second, paced by the clock (not by the answers)."""
+    rng = random.Random(seed)
+    with httpx.Client(base_url=url, timeout=60) as client:
+        next_at = time.monotonic() + rng.uniform(0, 1 / POLL_RATE)
+        while next_at < until:
+            time.sleep(max(0.0, next_at - time.monotonic()))
+            next_at += 1 / POLL_RATE
+            draw = rng.random()
+            if draw < POST_SHARE:
+                kind, method, path, kw = "POST /jobs", "POST", "/jobs", {"json": small}
+            elif draw < (1 + POST_SHARE) / 2:
+                kind, method, path, kw = "GET /jobs/{id}", "GET", f"/jobs/{rng.choice(running)}", {}
+            else:
+                kind, method, path, kw = "GET /jobs/{id}/result", "GET", f"/jobs/{finished}/result", {}
+            start = time.perf_counter()
+            try:
+                response = client.request(method, path, **kw)
+            except httpx.HTTPError as exc:
+                print(f"client {seed}: {exc}", file=sys.stderr)
+                continue
+            elapsed = time.perf_counter() - start
+            if response.status_code >= 400:
+                print(f"client {seed}: {kind} {response.status_code}", file=sys.stderr)
+            with lock:
+                latencies.setdefault(kind, []).append(elapsed)
+
+
+def _percentiles(values: list[float]) -> str:
+    values = sorted(values)
+    return (f"n {len(values):6d}  p50 {1000 * values[len(values) // 2]:6.1f} ms  "
+            f"p99 {1000 * values[min(len(values) - 1, int(len(values) * 0.99))]:6.1f} ms")
+
+
+def run_poll(args: argparse.Namespace, service: ServiceProcess) -> int:
+    """The poll scenario (see the module's docstring)."""
+    small = {"problem": api.example(), "method": "static", "options": {}}
+    with service.client() as client:
+        done = client.post("/jobs", json=small).json()["id"]
+        finished_job(client, done, timeout=120)
+        what, long = long_job()
+        ids = [client.post("/jobs", json=long).json()["id"] for _ in range(args.workers + 2)]
+        wait_for(lambda: sum(client.get(f"/jobs/{i}").json()["status"] == "running" for i in ids) >= args.workers,
+                 300, 0.5, "every worker solving")
+        running = [i for i in ids if client.get(f"/jobs/{i}").json()["status"] == "running"]
+    latencies: dict[str, list[float]] = {}
+    lock = threading.Lock()
+    start = time.monotonic()
+    until = start + args.seconds
+    threads = [threading.Thread(target=poll_loop, args=(service.url, until, latencies, lock, i, running, done, small),
+                                daemon=True) for i in range(args.clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=args.seconds + 60)
+    elapsed = time.monotonic() - start
+    with service.client() as client:
+        still = [i for i in running if client.get(f"/jobs/{i}").json()["status"] == "running"]
+        for job_id in ids:
+            client.post(f"/jobs/{job_id}/cancel")
+    every = [v for values in latencies.values() for v in values]
+    print(f"poll: clients {args.clients} at {POLL_RATE:g}/s, workers {args.workers} solving {what} "
+          f"(still solving at the end: {len(still)} of {len(running)}), MRS_SOLVE_NICE {args.solve_nice}, "
+          f"{elapsed:.0f} s, {len(every) / elapsed:.0f} requests/s")
+    print(f"all requests            {_percentiles(every)}")
+    for kind in sorted(latencies):
+        print(f"{kind:23s} {_percentiles(latencies[kind])}")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", choices=("kill", "poll"), default="kill")
     parser.add_argument("--seconds", type=float, default=120)
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--solve-nice", type=int, default=None, help="the service's MRS_SOLVE_NICE (default: its own)")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="mrs-soak-"))
-    service = ServiceProcess(f"sqlite:///{folder / 'soak.db'}", folder / "serve.log", workers=args.workers,
-                             env={"MRS_MAX_ATTEMPTS": "10"})
+    env = {"MRS_MAX_ATTEMPTS": "10"}
+    if args.solve_nice is not None:
+        env["MRS_SOLVE_NICE"] = str(args.solve_nice)
+    service = ServiceProcess(f"sqlite:///{folder / 'soak.db'}", folder / "serve.log", workers=args.workers, env=env)
     service.start()
+    if args.scenario == "poll":
+        try:
+            return run_poll(args, service)
+        finally:
+            service.stop()
     latencies: list[float] = []
     accepted: dict[str, str] = {}
     kills: list[int] = []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from solver import api
 from solver.examples.two_dof import make_problem
 from solver.model.problem import GaitData
 from solver.numerics.groups import independent_groups
+from solver.numerics.parallel_groups import can_fork, usable_cores
 
 OPTIONS = {"mesh_intervals": 30, "tolerance": 1e-8}
 
@@ -112,3 +115,50 @@ def test_progress_runs_on_across_the_groups_and_a_stop_in_the_first_ends_the_run
     assert "not solved" in stopped.message
     second = [stopped.muscles.index(m) for m in stopped.muscles if m.endswith("_l")]
     assert np.all(np.isnan(np.asarray(stopped.activations)[:, second]))
+
+
+needs_two_cores = pytest.mark.skipif(usable_cores() < 2 or not can_fork(),
+                                     reason="solving groups at once needs two cores and a fork")
+
+
+@needs_two_cores
+def test_groups_solved_at_once_give_exactly_the_sequential_result(problem, split):
+    parallel = api.solve(problem, "tendon-force-implicit", OPTIONS, group_processes=2)
+    assert parallel.stats.extra["group_processes"] == 2 and split.stats.extra["group_processes"] == 1
+    assert parallel.status is split.status and parallel.stats.iterations == split.stats.iterations
+    assert parallel.objective == pytest.approx(split.objective, rel=1e-9, abs=1e-12)
+    for column in api.RESULT_COLUMNS:
+        a, b = parallel.column(column.key), split.column(column.key)
+        assert (a is None) == (b is None), column.key
+        if a is not None:
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=column.key)
+    np.testing.assert_allclose(parallel.static_reference.activations, split.static_reference.activations,
+                               rtol=1e-9, atol=1e-12)
+
+
+@needs_two_cores
+def test_groups_at_once_report_progress_as_one_run_and_stop_together(problem):
+    seen = []
+    result = api.solve(problem, "tendon-force-implicit", OPTIONS, on_iteration=seen.append, group_processes=2)
+    assert seen and max(i.iteration for i in seen) == result.stats.iterations
+    stopped = api.solve(problem, "tendon-force-implicit", OPTIONS, on_iteration=lambda info: info.iteration >= 3,
+                        group_processes=2)
+    assert stopped.status.value == "stopped"
+    assert stopped.stats.iterations < result.stats.iterations
+
+
+@needs_two_cores
+def test_a_failing_group_solve_raises_in_the_parent():
+    from solver.numerics.parallel_groups import solve_parallel
+
+    def solve(part, settings, on_iteration):  # noqa: ANN001, ANN202
+        if part == "bad":
+            raise ValueError("bad group")
+        if part == "dies":
+            os._exit(3)
+        return part
+
+    with pytest.raises(ValueError, match="bad group"):
+        solve_parallel([("bad", None)], solve, 2)
+    with pytest.raises(RuntimeError, match="exit code 3"):
+        solve_parallel([("dies", None)], solve, 2)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections import Counter
 from pathlib import Path
@@ -73,6 +74,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="also write the result as OpenSim .sto tables (activations, states, ...) in DIR")
     solve.add_argument("--at-frames", action="store_true",
                        help="resample a dynamic result from its collocation grid to the problem's frames")
+    solve.add_argument("--group-processes", type=int, default=None, metavar="N",
+                       help="solve up to N independent groups (both legs) at once, in forked processes; the same "
+                            "result (default: the machine's cores; 1: one after the other)")
     solve.set_defaults(func=run_solve)
 
     study = sub.add_parser("study", help="the seed papers' comparison tables for a problem file")
@@ -164,6 +168,13 @@ def _checked_input(args: argparse.Namespace, method: str) -> tuple[GaitData, Met
     return checked
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 def run_solve(args: argparse.Namespace) -> int:
     """`mrs solve`: exit 0 when converged, 1 when the solver failed, 2 for bad input."""
     from solver import api
@@ -172,7 +183,10 @@ def run_solve(args: argparse.Namespace) -> int:
     if checked is None:
         return EXIT_BAD_INPUT
     data, settings = checked
-    result = api.solve_checked(data, settings)
+    if args.group_processes is not None and args.group_processes < 1:
+        print(f"error: --group-processes {args.group_processes}: must be at least 1", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    result = api.solve_checked(data, settings, group_processes=args.group_processes or _cores())
     print(summarize(result), file=_summary_stream(args.output))
     if args.output is not None or args.sto_dir is not None:
         if args.at_frames:

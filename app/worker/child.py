@@ -134,7 +134,7 @@ def lower_priority(increment: int) -> int:
         return os.nice(0)
 
 
-def _child(conn: Connection, parent: int, nice: int = 0) -> None:
+def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 1) -> None:
     """The child's body: for each job sent, limit memory, solve, send iterations and the outcome."""
     _die_with_parent(parent)
     lower_priority(nice)  # before the imports: they take a core for half a second too
@@ -153,10 +153,11 @@ def _child(conn: Connection, parent: int, nice: int = 0) -> None:
         # the soft limit only, so that the next job can have its own
         soft = hard if not memory_limit else memory_limit if hard == resource.RLIM_INFINITY else min(memory_limit, hard)
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
-        _solve_one(conn, problem, method, options, kind)
+        _solve_one(conn, problem, method, options, kind, group_processes)
 
 
-def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any], kind: str = "solve") -> None:
+def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any], kind: str = "solve",
+               group_processes: int = 1) -> None:
     def on_iteration(info: api.IterationInfo) -> bool:
         conn.send(("iteration", info.to_dict()))
         if conn.poll():  # any message from the worker means stop
@@ -171,7 +172,8 @@ def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, A
             conn.send(("result", with_reports(api.calibrate(request, on_iteration=on_iteration))))
             return
         data, settings = api.validate(problem, method, options)
-        conn.send(("result", with_report(api.solve_checked(data, settings, on_iteration=on_iteration), data)))
+        result = api.solve_checked(data, settings, on_iteration=on_iteration, group_processes=group_processes)
+        conn.send(("result", with_report(result, data)))
     except api.ProblemError as exc:
         conn.send(("problem_error", exc.field, exc.reason))
     except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job
@@ -209,11 +211,13 @@ class _SolveProcess:
     served: int = 0
 
     @classmethod
-    def start(cls, nice: int = 0) -> "_SolveProcess":
-        """A new child that imports the solver and waits for jobs, ``nice`` steps below the worker's priority."""
+    def start(cls, nice: int = 0, group_processes: int = 1) -> "_SolveProcess":
+        """A new child that imports the solver and waits for jobs, ``nice`` steps below the worker's priority,
+        solving up to ``group_processes`` independent groups of a job at once."""
         ctx = multiprocessing.get_context("spawn")  # not fork: the worker has threads and open connections
         ours, theirs = ctx.Pipe()
-        proc = ctx.Process(target=_child, args=(theirs, os.getpid(), nice), daemon=True, name="mrs-solve")
+        proc = ctx.Process(target=_child, args=(theirs, os.getpid(), nice, group_processes), daemon=True,
+                           name="mrs-solve")
         proc.start()
         theirs.close()
         return cls(proc, ours)
@@ -304,16 +308,18 @@ class SolveProcesses:
     ``stop()`` it when the worker stops; :meth:`solve` runs one job in the warm child.
     """
 
-    def __init__(self, jobs_per_child: int = JOBS_PER_CHILD, nice: int = 0) -> None:
+    def __init__(self, jobs_per_child: int = JOBS_PER_CHILD, nice: int = 0, group_processes: int = 1) -> None:
         self.jobs_per_child = jobs_per_child
         #: Niceness the children add to the worker's (``MRS_SOLVE_NICE``): the API stays responsive under load.
         self.nice = nice
+        #: Independent groups of a job a child solves at once (``MRS_GROUP_PROCESSES``).
+        self.group_processes = group_processes
         self._spare: _SolveProcess | None = None
 
     def start(self) -> None:
         """Start the warm child now, if there is none."""
         if self._spare is None:
-            self._spare = _SolveProcess.start(self.nice)
+            self._spare = _SolveProcess.start(self.nice, self.group_processes)
 
     def stop(self) -> None:
         """Stop the warm child: its ``recv()`` ends and it returns; killed if it has not within 2 s."""
@@ -355,7 +361,7 @@ class SolveProcesses:
                 pass
         if child is not None:
             child.discard()
-        child = _SolveProcess.start(self.nice)
+        child = _SolveProcess.start(self.nice, self.group_processes)
         child.conn.send(job)
         return child
 
@@ -396,7 +402,7 @@ class SolveProcesses:
             self._spare = child
             return
         child.discard()
-        self._spare = _SolveProcess.start(self.nice)
+        self._spare = _SolveProcess.start(self.nice, self.group_processes)
 
 
 def _outcome(kind: str, payload: list[Any]) -> api.Result:

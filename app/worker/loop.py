@@ -45,6 +45,17 @@ RETENTION_EVERY_SECONDS = 60.0
 _EXPECTED = (Killed, Crashed, MemoryLimitExceeded, ChildError, api.ProblemError, outcomes.ImportFailed)
 
 
+def group_processes(settings: Settings) -> int:
+    """How many independent groups of a job this worker's solve process solves at once: ``MRS_GROUP_PROCESSES``,
+    else every core (a pool of several workers sets it to 1 for each, see app/worker/processes.py)."""
+    if settings.group_processes is not None:
+        return settings.group_processes
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 def new_worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
 
@@ -85,7 +96,7 @@ class Worker:
         self._current: _Running | None = None
         self._last_sweep = 0.0
         self._last_retention = -RETENTION_EVERY_SECONDS
-        self.solves = SolveProcesses(nice=settings.solve_nice)
+        self.solves = SolveProcesses(nice=settings.solve_nice, group_processes=group_processes(settings))
 
     # --- stopping ----------------------------------------------------------------------------------------
 

@@ -33,6 +33,8 @@ class WorkerPool:
         self.grace_seconds = grace_seconds
         # Inherited: the thread settings `mrs` made (app.cli.THREAD_ENV), which each worker's own `mrs` makes again.
         self.env = {**os.environ, "MRS_DATABASE_URL": database_url}
+        if n > 1:  # several workers share the cores: each solves a job's groups one after the other
+            self.env.setdefault("MRS_GROUP_PROCESSES", "1")
         self.procs: list[subprocess.Popen | None] = [None] * n
         self._stopping = threading.Event()
         self._watch: threading.Thread | None = None

@@ -37,15 +37,18 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
     return data, settings
 
 
-def solve(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve checked data with checked settings; the plausibility warnings and the ``emg`` block are attached."""
+def solve(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None,
+          group_processes: int = 1) -> Result:
+    """Solve checked data with checked settings; the plausibility warnings and the ``emg`` block are attached.
+    ``group_processes``: how many independent groups (both legs) a dynamic method may solve at once."""
     data = checked(data)
-    result = _dispatch(data, settings, on_iteration)
+    result = _dispatch(data, settings, on_iteration, group_processes)
     extra = {**result.extra, "emg": data.extra["emg"]} if "emg" in data.extra else result.extra
     return dataclasses.replace(result, warnings=tuple(data.warnings or ()) + result.warnings, extra=extra)
 
 
-def _dispatch(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None) -> Result:
+def _dispatch(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None,
+              group_processes: int = 1) -> Result:
     if isinstance(settings, StaticSettings):
         from .static import solve_static
 
@@ -54,7 +57,7 @@ def _dispatch(data: GaitData, settings: MethodSettings, on_iteration: ProgressCa
         from ..numerics.groups import solve_by_groups
         from .dynamic import solve_dynamic
 
-        return solve_by_groups(data, settings, solve_dynamic, on_iteration)
+        return solve_by_groups(data, settings, solve_dynamic, on_iteration, group_processes)
     if isinstance(settings, PlanarLegSettings):
         from .planar_leg import solve as solve_planar_leg
 

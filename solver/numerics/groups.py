@@ -1,4 +1,4 @@
-"""Independent groups of a problem, solved one after the other and merged into one result.
+"""Independent groups of a problem, solved apart (one after the other, or at once in forked processes) and merged.
 
 Dofs and muscles form a bipartite graph (a muscle joins the dofs it crosses). When that graph has
 several connected components, as with both legs of a gait model, the dynamic NLP is separable:
@@ -119,30 +119,45 @@ def _offset_progress(on_iteration: ProgressCallback | None, iterations: int, obj
 
 def solve_by_groups(data: GaitData, settings: DynamicSettings,
                     solve: Callable[[GaitData, DynamicSettings, ProgressCallback | None], Result],
-                    on_iteration: ProgressCallback | None = None) -> Result:
-    """``solve`` on each independent group in turn (or on the whole when there is one), merged.
+                    on_iteration: ProgressCallback | None = None, processes: int = 1) -> Result:
+    """``solve`` on each independent group (or on the whole when there is one), merged.
 
-    A group that is stopped (cancel) ends the run; the groups not solved stay NaN in the result.
+    With ``processes`` > 1 (and cores and a single-threaded process to fork from) up to that many groups are
+    solved at once (:mod:`.parallel_groups`), else one after the other; the result is the same. A group that is
+    stopped (cancel), reaches the time limit or fails ends the run; the groups not solved stay NaN in the result.
     The wall-time limit covers all groups together.
     """
     groups = independent_groups(data) if settings.split_independent_groups else []
     if len(groups) < 2:
         return solve(data, settings, on_iteration)
     started = time.perf_counter()
-    results: list[Result] = []
-    for group in groups:
-        part_settings = settings
-        if settings.max_wall_time is not None:
-            left = max(0.01, settings.max_wall_time - (time.perf_counter() - started))
-            part_settings = dataclasses.replace(settings, max_wall_time=left)
-        done_iterations = sum(r.stats.iterations for r in results)
-        done_objective = sum(r.objective for r in results)
-        results.append(solve(restrict(data, group), part_settings,
-                             _offset_progress(on_iteration, done_iterations, done_objective)))
-        if results[-1].status in (SolveStatus.STOPPED, SolveStatus.TIME_LIMIT, SolveStatus.ERROR):
-            break
-    merged = merge(data, groups[:len(results)], results, started)
+    from .parallel_groups import can_fork, solve_parallel, usable_cores
+
+    workers = min(processes, len(groups), usable_cores())
+    parallel = workers > 1 and can_fork()
+    if parallel:
+        parts = [(restrict(data, group), settings) for group in groups]
+        solved = solve_parallel(parts, solve, workers, on_iteration)
+        results = [r for r in solved if r is not None]
+        solved_groups = [g for g, r in zip(groups, solved) if r is not None]
+    else:
+        results = []
+        for group in groups:
+            part_settings = settings
+            if settings.max_wall_time is not None:
+                left = max(0.01, settings.max_wall_time - (time.perf_counter() - started))
+                part_settings = dataclasses.replace(settings, max_wall_time=left)
+            done_iterations = sum(r.stats.iterations for r in results)
+            done_objective = sum(r.objective for r in results)
+            results.append(solve(restrict(data, group), part_settings,
+                                 _offset_progress(on_iteration, done_iterations, done_objective)))
+            if results[-1].status in (SolveStatus.STOPPED, SolveStatus.TIME_LIMIT, SolveStatus.ERROR):
+                break
+        solved_groups = groups[:len(results)]
+    merged = merge(data, solved_groups, results, started)
     message = merged.message
     if len(results) < len(groups):
         message += " (the groups after it were not solved)"
-    return dataclasses.replace(merged, message=message, settings=settings.to_dict())
+    extra = {**merged.stats.extra, "group_processes": workers if parallel else 1}
+    return dataclasses.replace(merged, message=message, settings=settings.to_dict(),
+                               stats=dataclasses.replace(merged.stats, extra=extra))
