@@ -162,3 +162,28 @@ def test_a_failing_group_solve_raises_in_the_parent():
         solve_parallel([("bad", None)], solve, 2)
     with pytest.raises(RuntimeError, match="exit code 3"):
         solve_parallel([("dies", None)], solve, 2)
+
+
+@needs_two_cores
+def test_a_workers_solve_process_solves_the_groups_at_once(problem):
+    from app.worker.child import SolveProcesses
+
+    solves = SolveProcesses(group_processes=2)
+    try:
+        result = solves.solve(problem, "tendon-force-implicit", OPTIONS, on_iteration=lambda info: None,
+                              check=lambda: False)
+    finally:
+        solves.stop()
+    assert result.converged and result.stats.extra["group_processes"] == 2
+
+
+def test_one_worker_solves_groups_on_every_core_and_a_pool_of_several_one_at_a_time(monkeypatch):
+    from app.config import Settings
+    from app.worker.loop import group_processes
+    from app.worker.processes import WorkerPool
+
+    monkeypatch.delenv("MRS_GROUP_PROCESSES", raising=False)
+    assert "MRS_GROUP_PROCESSES" not in WorkerPool(1, "sqlite://").env
+    assert WorkerPool(2, "sqlite://").env["MRS_GROUP_PROCESSES"] == "1"
+    assert group_processes(Settings()) == usable_cores()
+    assert group_processes(Settings(group_processes=1)) == 1
