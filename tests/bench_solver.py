@@ -11,6 +11,10 @@ large reserves otherwise); on the both-legs files the legs are solved apart (``s
 and the iterations are their sum. Table 2: 50 to 800 intervals at 43 muscles. Then the fitted exponents
 of time against muscles and against intervals (log-log least squares). Reads ../shared/data.
 
+``--groups`` instead prints the both-legs rows (gait2392, 86 muscles; gait10dof18musc, 18) with the legs solved one
+after the other and at once (``group_processes`` 2, forked processes), the wall time of each, their ratio, and the
+largest difference of their activations (0 to the last bit: the same solve).
+
 ``--subject`` instead prints the subject-specific rows: on mrs_emgwalk_l (43 muscles, passive forces off)
 the generic solve beside EMG tracking (``emg_weight`` 100) and their time ratio; the calibration of the
 three ultrasound trials (the issue's request) with its parameters and fits; and the synthetic subject's
@@ -124,6 +128,26 @@ def exponent(sizes: list[float], seconds: list[float]) -> float:
     return float(np.polyfit(np.log(sizes), np.log(seconds), 1)[0])
 
 
+def group_rows(problems: dict, method: str, base: dict) -> None:
+    """Both legs with their groups solved one after the other and at once (wall time, as a user waits)."""
+    print(f"Both legs, {method}, {base['transcription']}, 200 intervals: groups one after the other vs at once")
+    for name, options in DATASETS:
+        if not name.endswith("_both"):
+            continue
+        walls, results = [], []
+        for processes in (1, 2):
+            started = time.perf_counter()
+            results.append(api.solve(problems[name], method, {**base, **options}, group_processes=processes))
+            walls.append(time.perf_counter() - started)
+        sequential, parallel = results
+        diff = float(np.nanmax(np.abs(sequential.activations - parallel.activations)))
+        print(f"{name:26s} {len(problems[name]['muscles']):3d} muscles: one after the other {walls[0]:6.2f} s, "
+              f"at once {walls[1]:6.2f} s ({parallel.stats.extra['group_processes']} processes), "
+              f"x{walls[0] / walls[1]:.2f}; iterations {sequential.stats.iterations} / {parallel.stats.iterations}, "
+              f"objective difference {abs(sequential.objective - parallel.objective):.1e}, "
+              f"largest activation difference {diff:.1e}", flush=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="table 2 only at 50, 100 and 200 intervals")
@@ -131,6 +155,7 @@ def main() -> int:
     parser.add_argument("--transcription", default="radau")
     parser.add_argument("--robustness", action="store_true", help="every method from both guesses on gait2392")
     parser.add_argument("--subject", action="store_true", help="EMG tracking and calibration rows (MRS subjects)")
+    parser.add_argument("--groups", action="store_true", help="both legs one after the other and at once")
     args = parser.parse_args()
     if not shared_path(DATASETS[0][0] + ".json").exists():
         print(f"skipped: {shared_path(DATASETS[0][0] + '.json')} not found", file=sys.stderr)
@@ -142,6 +167,9 @@ def main() -> int:
         return 0
     if args.subject:
         subject_rows()
+        return 0
+    if args.groups:
+        group_rows(problems, args.method, {"transcription": args.transcription})
         return 0
     base = {"transcription": args.transcription}
     print(f"Table 1: datasets, {args.method}, {args.transcription}, 200 intervals, default tolerance")
