@@ -53,7 +53,8 @@ def render(spec: FigureSpec, fmt: str = "svg") -> bytes:
 
 
 def _draw_group(subfig, spec: FigureSpec, group, nrows: int, ncols: int) -> None:  # noqa: ANN001 - matplotlib types
-    subfig.suptitle(group.heading, fontsize=8, x=0.01, ha="left", fontweight="bold")
+    if group.heading:
+        subfig.suptitle(group.heading, fontsize=8, x=0.01, ha="left", fontweight="bold")
     axes = subfig.subplots(nrows, ncols, sharex=True, squeeze=False)
     t = spec.time
     for k, ax in enumerate(axes.flat):
@@ -73,7 +74,9 @@ def _draw_group(subfig, spec: FigureSpec, group, nrows: int, ncols: int) -> None
                             va="top", ha="right", color="#4d9221")
         if spec.ylim is not None:
             low, high = spec.ylim
-            ax.set_ylim(low, max(high, _peak(panel) * 1.05))
+            peak = _peak(panel)
+            top = max(high, peak * 1.05) if high is not None else (peak * 1.05 if peak > low else low + 1.0)
+            ax.set_ylim(low, top)
         ax.set_title(panel.title, loc="left")
         ax.set_xlim(t[0], t[-1])
         row, col = divmod(k, ncols)

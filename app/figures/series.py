@@ -58,7 +58,8 @@ class FigureSpec:
     groups: tuple[Group, ...]
     events: tuple[tuple[str, float], ...] = ()
     bounds: tuple[float, float] | None = None
-    ylim: tuple[float, float] | None = None
+    #: (bottom, top) of every panel; top None: the panel's own peak (so a force axis starts at 0)
+    ylim: tuple[float, float | None] | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -175,7 +176,7 @@ def figure_spec(result: api.Result, data: api.GaitData | None, kind: str) -> Fig
                 out.append(Line(f"passive-{muscles[j]}", "passive fiber force", passive[:, j], "passive"))
             return out
 
-        return _muscle_figure(result, data, kind, f"Tendon forces, {name}", "force (N)", lines)
+        return _muscle_figure(result, data, kind, f"Tendon forces, {name}", "force (N)", lines, ylim=(0.0, None))
     if kind == "emg":
         emg = scaled_emg(result, data)
         if emg is None:
@@ -219,4 +220,4 @@ def figure_spec(result: api.Result, data: api.GaitData | None, kind: str) -> Fig
             lines.append(Line(f"id-{dof}", "inverse dynamics", tau[:, d], "id"))
         panels.append(Panel(dof, tuple(lines)))
     return FigureSpec(kind, f"Reserve torques, {name}", result.time, "time (s)", "torque (N·m)",
-                      (Group("dofs", tuple(panels)),), gait_events(data, result.time))
+                      (Group("", tuple(panels)),), gait_events(data, result.time))
