@@ -13,6 +13,8 @@ from solver.model.problem import GaitData
 from solver.numerics.groups import independent_groups
 from solver.numerics.parallel_groups import can_fork, usable_cores
 
+from harness import wait_for
+
 OPTIONS = {"mesh_intervals": 30, "tolerance": 1e-8}
 
 
@@ -187,3 +189,49 @@ def test_one_worker_solves_groups_on_every_core_and_a_pool_of_several_one_at_a_t
     assert WorkerPool(2, "sqlite://").env["MRS_GROUP_PROCESSES"] == "1"
     assert group_processes(Settings()) == usable_cores()
     assert group_processes(Settings(group_processes=1)) == 1
+
+
+@needs_two_cores
+def test_the_group_processes_die_with_a_killed_solve_process():
+    import signal
+    import threading
+    from pathlib import Path
+
+    from app.worker.child import Crashed, SolveProcesses
+
+    big = two_legs(n_frames=201)
+    options = {"mesh_intervals": 1500, "transcription": "trapezoidal", "initial_guess": "constant"}
+    solves = SolveProcesses(group_processes=2)
+    solves.start()
+    solver_pid = solves._spare.proc.pid
+
+    def children(pid: int) -> list[int]:
+        path = Path(f"/proc/{pid}/task/{pid}/children")
+        return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+    outcome: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            solves.solve(big, "tendon-force-implicit", options, on_iteration=lambda info: None, check=lambda: False)
+        except BaseException as exc:  # noqa: BLE001 - the test looks at it
+            outcome.append(exc)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    try:
+        groups = wait_for(lambda: len(children(solver_pid)) == 2 and children(solver_pid), 60, 0.05, "two groups")
+        os.kill(solver_pid, signal.SIGKILL)
+        thread.join(timeout=30)
+        assert outcome and isinstance(outcome[0], Crashed)
+        wait_for(lambda: not any(Path(f"/proc/{pid}").exists() and "Z" not in _state(pid) for pid in groups),
+                 10, 0.05, "the group processes to die")
+    finally:
+        solves.stop()
+
+
+def _state(pid: int) -> str:
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "Z"
