@@ -25,14 +25,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
-import numpy as np
+# One thread per solve, as in every `mrs` process (app.cli.THREAD_ENV): before numpy loads.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
-from solver import api
+import numpy as np  # noqa: E402
 
-from shared_data import shared_path
+from solver import api  # noqa: E402
+
+from shared_data import shared_path  # noqa: E402
 
 DATASETS = (("gait10dof18musc_walk_r", {}), ("gait10dof18musc_walk_both", {}),
             ("gait2392_walk_r", {"passive_fiber_forces": False}),
