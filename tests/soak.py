@@ -4,10 +4,11 @@
 prints latency, throughput and jobs lost (must be 0).
 ``poll``: while every worker solves a long job, each client polls 5 times a second (GET a running job, GET a
 finished job's result, and one request in ten a POST of a small job); prints the latency p50/p99 of all requests
-and of each kind. ``--solve-nice`` sets the service's MRS_SOLVE_NICE, to compare solving at the API's priority.
+and of each kind. ``--solve-nice`` sets the service's MRS_SOLVE_NICE, to compare solving at the API's priority;
+``--idle`` polls with no solve running (small POSTs still queue, but are quick), the baseline.
 
     PYTHONPATH=. python tests/soak.py --seconds 120 --clients 50 --workers 2
-    PYTHONPATH=. python tests/soak.py --scenario poll --seconds 60 --clients 50 --workers 2 [--solve-nice 0]
+    PYTHONPATH=. python tests/soak.py --scenario poll --seconds 60 --clients 50 --workers 2 [--solve-nice 0] [--idle]
 Not collected by pytest (no test_ prefix). Traffic goes to 127.0.0.1 only; every loop is bounded in time.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import random
 import signal
@@ -168,6 +170,20 @@ def poll_loop(url: str, until: float, latencies: dict[str, list[float]], lock: t
                 latencies.setdefault(kind, []).append(elapsed)
 
 
+def _poll_clients(url: str, until: float, seeds: list[int], running: list[str], finished: str, small: dict,
+                  out: multiprocessing.Queue) -> None:
+    """One load-generating process: a thread per client of ``seeds``; its latencies put on ``out`` at the end."""
+    latencies: dict[str, list[float]] = {}
+    lock = threading.Lock()
+    threads = [threading.Thread(target=poll_loop, args=(url, until, latencies, lock, seed, running, finished, small),
+                                daemon=True) for seed in seeds]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=until - time.monotonic() + 60)
+    out.put(latencies)
+
+
 def _percentiles(values: list[float]) -> str:
     values = sorted(values)
     return (f"n {len(values):6d}  p50 {1000 * values[len(values) // 2]:6.1f} ms  "
@@ -181,27 +197,36 @@ def run_poll(args: argparse.Namespace, service: ServiceProcess) -> int:
         done = client.post("/jobs", json=small).json()["id"]
         finished_job(client, done, timeout=120)
         what, long = long_job()
-        ids = [client.post("/jobs", json=long).json()["id"] for _ in range(args.workers + 2)]
-        wait_for(lambda: sum(client.get(f"/jobs/{i}").json()["status"] == "running" for i in ids) >= args.workers,
-                 300, 0.5, "every worker solving")
-        running = [i for i in ids if client.get(f"/jobs/{i}").json()["status"] == "running"]
-    latencies: dict[str, list[float]] = {}
-    lock = threading.Lock()
+        if args.idle:  # the baseline: the same requests with no solve running (the jobs polled are finished)
+            what, ids, running = "nothing", [], [done]
+        else:
+            ids = [client.post("/jobs", json=long).json()["id"] for _ in range(args.workers + 2)]
+            wait_for(lambda: sum(client.get(f"/jobs/{i}").json()["status"] == "running" for i in ids)
+                     >= args.workers, 300, 0.5, "every worker solving")
+            running = [i for i in ids if client.get(f"/jobs/{i}").json()["status"] == "running"]
     start = time.monotonic()
     until = start + args.seconds
-    threads = [threading.Thread(target=poll_loop, args=(service.url, until, latencies, lock, i, running, done, small),
-                                daemon=True) for i in range(args.clients)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=args.seconds + 60)
+    ctx = multiprocessing.get_context("fork")
+    out: multiprocessing.Queue = ctx.Queue()
+    shares = [range(p, args.clients, args.client_processes) for p in range(args.client_processes)]
+    procs = [ctx.Process(target=_poll_clients, args=(service.url, until, list(share), running, done, small, out))
+             for share in shares]
+    for proc in procs:
+        proc.start()
+    latencies: dict[str, list[float]] = {}
+    for _ in procs:
+        for kind, values in out.get(timeout=args.seconds + 120).items():
+            latencies.setdefault(kind, []).extend(values)
+    for proc in procs:
+        proc.join(timeout=30)
     elapsed = time.monotonic() - start
     with service.client() as client:
         still = [i for i in running if client.get(f"/jobs/{i}").json()["status"] == "running"]
         for job_id in ids:
             client.post(f"/jobs/{job_id}/cancel")
     every = [v for values in latencies.values() for v in values]
-    print(f"poll: clients {args.clients} at {POLL_RATE:g}/s, workers {args.workers} solving {what} "
+    print(f"poll: clients {args.clients} at {POLL_RATE:g}/s in {args.client_processes} processes, "
+          f"workers {args.workers} solving {what} "
           f"(still solving at the end: {len(still)} of {len(running)}), MRS_SOLVE_NICE {args.solve_nice}, "
           f"{elapsed:.0f} s, {len(every) / elapsed:.0f} requests/s")
     print(f"all requests            {_percentiles(every)}")
@@ -217,6 +242,9 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--solve-nice", type=int, default=None, help="the service's MRS_SOLVE_NICE (default: its own)")
+    parser.add_argument("--client-processes", type=int, default=1,
+                        help="poll: processes the clients are spread over (threads of one process share its GIL)")
+    parser.add_argument("--idle", action="store_true", help="poll: no long solves (the baseline of the same requests)")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="mrs-soak-"))
     env = {"MRS_MAX_ATTEMPTS": "10"}
