@@ -235,3 +235,18 @@ def _state(pid: int) -> str:
         return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
     except OSError:
         return "Z"
+
+
+@needs_two_cores
+def test_a_stop_asked_of_a_workers_solve_process_stops_every_group(problem):
+    from app.worker.child import SolveProcesses
+
+    seen = []
+    solves = SolveProcesses(group_processes=2)
+    try:
+        result = solves.solve(problem, "tendon-force-implicit", {**OPTIONS, "initial_guess": "constant"},
+                              on_iteration=seen.append, check=lambda: len(seen) >= 2)
+    finally:
+        solves.stop()
+    assert result.status.value == "stopped" and result.stats.extra["group_processes"] == 2
+    assert np.isfinite(np.asarray(result.activations)).all()  # both groups kept their last iterate
