@@ -250,3 +250,19 @@ def test_a_stop_asked_of_a_workers_solve_process_stops_every_group(problem):
         solves.stop()
     assert result.status.value == "stopped" and result.stats.extra["group_processes"] == 2
     assert np.isfinite(np.asarray(result.activations)).all()  # both groups kept their last iterate
+
+
+def test_mrs_solve_solves_the_groups_at_once_by_default_and_refuses_zero_processes(problem, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    (tmp_path / "legs.json").write_text(json.dumps(problem))
+    base = [sys.executable, "-m", "app.cli", "solve", "legs.json", "--method", "tendon-force-implicit",
+            "--mesh-intervals", "30"]
+    done = subprocess.run([*base, "-o", "r.json"], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    expected = 2 if usable_cores() >= 2 else 1
+    assert json.loads((tmp_path / "r.json").read_text())["stats"]["group_processes"] == expected
+    refused = subprocess.run([*base, "--group-processes", "0"], cwd=tmp_path, capture_output=True, text=True)
+    assert refused.returncode == 2 and refused.stderr.strip() == "error: --group-processes 0: must be at least 1"
