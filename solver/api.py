@@ -53,7 +53,8 @@ __all__ = [
     "DynamicSettings", "GaitData", "IterationInfo", "Limits", "METABOLIC_MODELS", "MethodSettings",
     "OpenSimUnavailableError",
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
-    "describe_options", "emg_block", "estimate_size", "example", "format_study", "import_opensim", "opensim_available",
+    "describe_options", "emg_block", "estimate_size", "example", "format_study", "id_torques_at", "import_opensim",
+    "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
     "trust_report", "validate", "joint_loads", "joint_loads_of", "opensim_files", "with_joint_loads",
     "write_result_sto", "write_sto", "parse_calibration", "calibrate", "joint_loads_table",
@@ -86,16 +87,21 @@ def validate(problem: Mapping[str, Any] | GaitData, method: str, options: Mappin
     return methods.validate(problem, method, options)
 
 
-def solve_checked(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None) -> Result:
-    """Solve what :func:`validate` returned; ``on_iteration`` sees each IPOPT iteration and may return True to stop."""
-    return methods.solve(data, settings, on_iteration)
+def solve_checked(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None = None,
+                  group_processes: int = 1) -> Result:
+    """Solve what :func:`validate` returned; ``on_iteration`` sees each IPOPT iteration and may return True to stop.
+
+    ``group_processes`` > 1 lets a dynamic method solve up to that many independent groups (both legs) at once, in
+    forked processes, when the machine has the cores and this process has a single thread; the result is the
+    same as one after the other. Use it when nothing else is solving on the machine."""
+    return methods.solve(data, settings, on_iteration, group_processes)
 
 
 def solve(problem: Mapping[str, Any] | GaitData, method: str, options: Mapping[str, Any] | None = None,
-          on_iteration: ProgressCallback | None = None) -> Result:
+          on_iteration: ProgressCallback | None = None, group_processes: int = 1) -> Result:
     """Validate and solve one problem with one method (see :func:`solve_checked`)."""
     data, settings = validate(problem, method, options)
-    return methods.solve(data, settings, on_iteration)
+    return methods.solve(data, settings, on_iteration, group_processes)
 
 
 def trust_report(result: Result, data: GaitData | None, compare_static: bool = True) -> dict[str, Any]:
@@ -160,6 +166,14 @@ def joint_loads_of(result: Result, data: GaitData, settings: MethodSettings) -> 
         return result
     files = ((data.extra.get("metadata") or {}).get("opensim_files") or {})
     return with_joint_loads(result, joint_loads(files, result, joints))
+
+
+def id_torques_at(result: Result, data: GaitData) -> Any:
+    """The ID torques [points, result dofs] (N*m) at the result's times, on the solver's splines of the input
+    (None when the result's times or dofs lie outside the data)."""
+    from .analysis.references import id_torques_at as sample
+
+    return sample(result, data)
 
 
 def parse_calibration(request: Mapping[str, Any]) -> CalibrationRequest:

@@ -19,7 +19,7 @@ from . import docs, errors
 from .bodylimit import BodySizeLimit
 from .headerlimit import HeaderLimit
 from .pages import routes as pages
-from .routes import batches, calibrations, jobs, opensim, service
+from .routes import batches, calibrations, figures, jobs, opensim, service
 
 API_THREADS = 8
 STATIC_DIR = Path(__file__).parent / "static"
@@ -59,6 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     docs.install(app)
     app.include_router(jobs.router)
     app.include_router(batches.router)
+    app.include_router(figures.router)
     app.include_router(calibrations.router)
     app.include_router(opensim.router)
     app.include_router(service.router)
