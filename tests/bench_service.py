@@ -1,10 +1,11 @@
 """Benchmark of the service (prints figures; not collected by pytest).
 
-    python tests/bench_service.py [--requests 1000] [--jobs 120] [--repeats 3]
+    python tests/bench_service.py [--requests 1000] [--jobs 200] [--repeats 3] [--only latency|throughput|overhead]
 
 1. latency (median, p99) of GET /jobs/{id} and POST /jobs with 50 concurrent clients on loopback;
 2. throughput in jobs/min for small problems with 2 workers, on SQLite and on PostgreSQL
-   (MRS_TEST_POSTGRES_URL; skipped when unset);
+   (MRS_TEST_POSTGRES_URL; skipped when unset), against the same solves run directly in one process per core
+   (goal: at least 90%);
 3. overhead of the service (POST, queue, worker, poll, GET result) over a direct ``api.solve`` of
    ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: < 10% + 0.2 s).
 """
@@ -129,6 +130,21 @@ def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> No
               f"{rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request", flush=True)
 
 
+def _solve_small(_: int) -> None:
+    api.solve(SMALL, "static")
+
+
+def direct_throughput(jobs: int) -> float:
+    """Jobs/min of the same static solves run directly, one process per core (a warm pool, as workers are)."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(os.cpu_count() or 1) as pool:
+        pool.map(_solve_small, range(2 * (os.cpu_count() or 1)))  # imports and first-use costs
+        start = time.perf_counter()
+        pool.map(_solve_small, range(jobs), chunksize=1)
+        return 60 * jobs / (time.perf_counter() - start)
+
+
 def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> None:
     with ServiceProcess(database_url, tmp / f"throughput-{label}.log", workers=2, env=BENCH_ENV) as service:
         with service.client() as client:
@@ -144,8 +160,10 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
             listed = client.get("/jobs", params={"status": "succeeded", "limit": 500}).json()
             assert listed["total"] == jobs + 1 and all(j["attempts"] == 1 for j in listed["items"])
             assert set(ids) <= {j["id"] for j in listed["items"]}
+    direct = direct_throughput(jobs)
     print(f"  {label:<10} 2 workers, {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
-          f"{60 * jobs / elapsed:6.0f} jobs/min", flush=True)
+          f"{60 * jobs / elapsed:6.0f} jobs/min; direct, {os.cpu_count()} processes: {direct:6.0f} jobs/min; "
+          f"service/direct {60 * jobs / elapsed / direct:5.1%} (goal >= 90%)", flush=True)
 
 
 def _seconds(a: str, b: str) -> float:
@@ -219,8 +237,10 @@ def _drop_schema(base: str, schema: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--requests", type=int, default=1000, help="requests per latency measurement")
-    parser.add_argument("--jobs", type=int, default=120, help="jobs per throughput measurement")
+    parser.add_argument("--jobs", type=int, default=200, help="jobs per throughput measurement")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of the overhead measurement")
+    parser.add_argument("--only", choices=("latency", "throughput", "overhead"), default=None,
+                        help="run one of the three measurements")
     args = parser.parse_args()
     pg_base = os.environ.get("MRS_TEST_POSTGRES_URL")
     print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
@@ -234,6 +254,8 @@ def main() -> None:
             print("(PostgreSQL skipped: MRS_TEST_POSTGRES_URL is not set)")
         for title, bench, size in (("latency", bench_latency, args.requests),
                                    ("throughput", bench_throughput, args.jobs)):
+            if args.only not in (None, title):
+                continue
             print(f"{title}:")
             for label, make in databases:
                 url, schema = make()
@@ -242,8 +264,9 @@ def main() -> None:
                 finally:
                     if schema:
                         _drop_schema(pg_base, schema)
-        print("overhead:")
-        bench_overhead(tmp, args.repeats)
+        if args.only in (None, "overhead"):
+            print("overhead:")
+            bench_overhead(tmp, args.repeats)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,10 @@ SVG = "{http://www.w3.org/2000/svg}"
 #: Each kind's y label (with its unit) and the id prefix of its one curve per muscle (or per dof).
 EXPECTED = {"activations": ("activation (0-1)", "activation-"), "forces": ("force (N)", "force-"),
             "emg": ("excitation, s·EMG (0-1)", "emg-"), "fiber-lengths": ("fiber length / optimal (-)", "fiber-"),
-            "reserves": ("torque (N·m)", "reserve-")}
+            "reserves": ("torque (N·m)", "reserve-"), "metabolics": ("metabolic rate (W)", "rate-bhargava2004-"),
+            "joint-loads": ("force on the child body, child frame (body weights)", "magnitude-")}
+#: Kinds whose data only some results have (joint loads: OpenSim imports with ground reactions).
+OPTIONAL_DATA = ("joint-loads",)
 
 
 def _svg(content: bytes) -> tuple[list[str], list[str]]:
@@ -50,6 +53,10 @@ def walk() -> tuple[api.GaitData, api.Result]:
 @pytest.mark.parametrize("kind", figures.KINDS)
 def test_every_kind_of_the_synthetic_walk_is_an_svg_with_labels_curves_and_events(walk, kind: str) -> None:
     data, result = walk
+    if kind in OPTIONAL_DATA:
+        with pytest.raises(figures.NoFigureData, match="no joint_loads"):
+            figures.figure_spec(result, data, kind)
+        return
     texts, ids = _svg(figures.render(result, data, kind, "svg"))
     ylabel, prefix = EXPECTED[kind]
     assert "time (s)" in texts and ylabel in texts
@@ -62,6 +69,8 @@ def test_every_kind_of_the_synthetic_walk_is_an_svg_with_labels_curves_and_event
         assert sorted(i for i in ids if i.startswith("ultrasound-")) == ["ultrasound-gastroc_r", "ultrasound-soleus_r"]
     if kind == "reserves":
         assert sorted(i for i in ids if i.startswith("id-")) == sorted("id-" + d for d in result.dofs)
+    if kind == "metabolics":  # the total first, then every muscle under its dof
+        assert "total-bhargava2004" in ids and "all muscles" in texts
     headings = [t for t in texts if t.startswith("crossing ")]
     assert headings == ([] if kind == "reserves" else [f"crossing {d}" for d in result.dofs])
 
@@ -85,6 +94,39 @@ def test_each_muscle_is_grouped_under_the_dof_of_its_largest_moment_arm(walk) ->
         peaks = np.abs(data.moment_arms[:, :, m]).max(axis=0)
         assert placed[name] == data.dofs[int(np.argmax(peaks))]
     assert placed["rect_fem_r"] in ("hip_flexion_r", "knee_angle_r")  # biarticular: one group, not two
+
+
+def test_the_metabolic_total_is_the_sum_of_the_muscles_rates_and_per_kg_with_a_body_mass(walk) -> None:
+    data, result = walk
+    spec = figures.figure_spec(result, data, "metabolics")
+    lines = {li.gid: li.y for g in spec.groups for p in g.panels for li in p.lines}
+    muscles = sum(lines[f"rate-bhargava2004-{m}"] for m in result.muscles)
+    assert np.allclose(lines["total-bhargava2004"], muscles, rtol=1e-12)
+    heavy = api.solve(data, "static", {"emg_weight": 1.0, "body_mass": 70.0,
+                                       "metabolics": ["bhargava2004", "umberger2010"]})
+    spec = figures.figure_spec(heavy, data, "metabolics")
+    totals = {li.gid: li.y for li in spec.groups[0].panels[0].lines}
+    assert sorted(totals) == ["total-bhargava2004", "total-umberger2010"] and spec.ylabel.endswith("total W/kg)")
+    per_muscle = {li.gid: li.y for g in spec.groups[1:] for p in g.panels for li in p.lines}
+    assert np.allclose(totals["total-umberger2010"] * 70.0,
+                       sum(per_muscle[f"rate-umberger2010-{m}"] for m in heavy.muscles), rtol=1e-12)
+
+
+def test_a_joint_loads_figure_draws_each_joint_in_body_weights(walk) -> None:
+    import dataclasses
+
+    data, result = walk
+    time = result.time.tolist()
+    force = np.column_stack([np.sin(result.time), 2.0 + np.cos(result.time), 0.1 * result.time])
+    block = {"time": time, "frame": "child", "body_weight": 700.0, "joints": {"knee_r": {
+        "force_bw": force.tolist(), "force_magnitude_bw": np.linalg.norm(force, axis=1).tolist()}}}
+    loaded = dataclasses.replace(result, extra={**result.extra, "joint_loads": block})
+    texts, ids = _svg(figures.render(loaded, data, "joint-loads", "svg"))
+    assert {"magnitude-knee_r", "fx-knee_r", "fy-knee_r", "fz-knee_r"} <= set(ids) and "knee_r" in texts
+    spec = figures.figure_spec(loaded, data, "joint-loads")
+    lines = {li.gid: li.y for li in spec.groups[0].panels[0].lines}
+    assert np.allclose(lines["magnitude-knee_r"], np.sqrt(lines["fx-knee_r"] ** 2 + lines["fy-knee_r"] ** 2
+                                                   + lines["fz-knee_r"] ** 2))
 
 
 def test_a_dynamic_result_shows_excitations_with_the_activations() -> None:
@@ -146,7 +188,7 @@ def test_every_kind_of_gait2392_walk_is_an_svg_with_one_curve_per_muscle() -> No
     result = api.solve(data, "static")
     assert len(result.muscles) == 43
     for kind in figures.KINDS:
-        if kind == "emg":  # this file has no EMG
+        if kind in ("emg", *OPTIONAL_DATA):  # this file has no EMG; a static solve of a file, no joint loads
             with pytest.raises(figures.NoFigureData):
                 figures.render(result, data, kind)
             continue

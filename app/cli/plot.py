@@ -10,7 +10,7 @@ from .data import EXIT_BAD_INPUT
 from .solve import CliInputError, read_problem
 
 #: The kinds and formats, repeated here so that ``mrs --help`` does not load numpy (see app.figures).
-KINDS = ("activations", "forces", "emg", "fiber-lengths", "reserves")
+KINDS = ("activations", "forces", "emg", "fiber-lengths", "reserves", "metabolics", "joint-loads")
 FORMATS = ("svg", "pdf", "png")
 
 

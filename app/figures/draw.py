@@ -17,7 +17,8 @@ PANEL_INCHES = (1.9, 1.35)
 STYLE = {"model": dict(color="#1f4e9c", lw=1.2), "excitation": dict(color="#7a9cd6", lw=0.9, ls="--"),
          "passive": dict(color="#c07000", lw=0.9, ls="--"), "emg": dict(color="#2b2b2b", lw=0.9, ls=":"),
          "ultrasound": dict(color="#b2182b", lw=1.0, ls="-.", marker="o", ms=1.5, markevery=0.05),
-         "id": dict(color="#2b2b2b", lw=0.9, ls="--")}
+         "id": dict(color="#2b2b2b", lw=0.9, ls="--"), "second": dict(color="#1b7837", lw=1.0, ls="--"),
+         "third": dict(color="#762a83", lw=1.0, ls=":")}
 RC = {"svg.fonttype": "none", "pdf.fonttype": 42, "ps.fonttype": 42, "font.size": 7, "axes.titlesize": 7,
       "axes.labelsize": 7, "xtick.labelsize": 6, "ytick.labelsize": 6, "legend.fontsize": 6,
       "axes.spines.top": False, "axes.spines.right": False, "svg.hashsalt": "mrs"}

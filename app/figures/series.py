@@ -13,7 +13,12 @@ import numpy as np
 from solver import api
 
 #: Every kind of figure, in the order of the CLI's help.
-KINDS = ("activations", "forces", "emg", "fiber-lengths", "reserves")
+KINDS = ("activations", "forces", "emg", "fiber-lengths", "reserves", "metabolics", "joint-loads")
+#: Line roles of the energy models of a metabolics figure, in the order of the block's models.
+MODEL_ROLES = ("model", "second", "third")
+#: The joint-load curves drawn: legend label, SVG id prefix, line role.
+LOAD_COMPONENTS = (("|F|", "magnitude", "model"), ("Fx", "fx", "second"), ("Fy", "fy", "third"),
+                   ("Fz", "fz", "passive"))
 
 
 class NoFigureData(ValueError):
@@ -209,6 +214,10 @@ def figure_spec(result: api.Result, data: api.GaitData | None, kind: str) -> Fig
             return _muscle_figure(result, data, kind, f"Fiber lengths, {name}", "fiber length (m)", lines)
         return _muscle_figure(result, data, kind, f"Normalized fiber lengths, {name}",
                               "fiber length / optimal (-)", lines, bounds=(0.5, 1.5))
+    if kind == "metabolics":
+        return _metabolics_figure(result, data, name)
+    if kind == "joint-loads":
+        return _joint_loads_figure(result, data, name)
     reserves = _column(result, "reserve_torques", "reserve torques")
     tau = None
     if data is not None:
@@ -221,3 +230,46 @@ def figure_spec(result: api.Result, data: api.GaitData | None, kind: str) -> Fig
         panels.append(Panel(dof, tuple(lines)))
     return FigureSpec(kind, f"Reserve torques, {name}", result.time, "time (s)", "torque (N·m)",
                       (Group("", tuple(panels)),), gait_events(data, result.time))
+
+
+def _metabolics_figure(result: api.Result, data: api.GaitData | None, name: str) -> FigureSpec:
+    """Total rate per energy model (per kg when the body mass is known), then each muscle's rate."""
+    block = result.extra.get("metabolics")
+    models = [m for m in (block or {}).get("models", []) if isinstance(block.get(m), dict)]
+    if not models:
+        raise NoFigureData("the result has no metabolics block (option metabolics)")
+    time = np.asarray(block["time"], dtype=float)
+    per_kg = block.get("body_mass") is not None
+    totals = []
+    for k, model in enumerate(models):
+        key = "total_rate_per_kg" if per_kg else "total_rate"
+        totals.append(Line(f"total-{model}", model, np.asarray(block[model][key], dtype=float), MODEL_ROLES[k % 3]))
+    groups = [Group("all muscles", (Panel("total (W/kg)" if per_kg else "total (W)", tuple(totals)),))]
+    rates = {m: api.as_array(block[m]["rate"], (time.size, len(result.muscles))) for m in models}
+    for dof, members in muscle_groups(result, data):
+        panels = tuple(Panel(result.muscles[j], tuple(
+            Line(f"rate-{model}-{result.muscles[j]}", model, rates[model][:, j], MODEL_ROLES[k % 3])
+            for k, model in enumerate(models))) for j in members)
+        groups.append(Group(dof if dof in ("muscles", "other") else f"crossing {dof}", panels))
+    return FigureSpec("metabolics", f"Metabolic rate, {name}", time, "time (s)", "metabolic rate (W; total W/kg)"
+                      if per_kg else "metabolic rate (W)", tuple(groups), gait_events(data, time))
+
+
+def _joint_loads_figure(result: api.Result, data: api.GaitData | None, name: str) -> FigureSpec:
+    """Each joint's reaction force on its child body, in body weights: magnitude and components (child frame)."""
+    block = result.extra.get("joint_loads")
+    joints = (block or {}).get("joints") or {}
+    if not joints:
+        raise NoFigureData("the result has no joint_loads block (option joint_loads, for OpenSim imports)")
+    time = np.asarray(block["time"], dtype=float)
+    panels = []
+    for joint, values in joints.items():
+        force = api.as_array(values["force_bw"], (time.size, 3))
+        magnitude = np.asarray(values["force_magnitude_bw"], dtype=float)
+        series = (magnitude, force[:, 0], force[:, 1], force[:, 2])
+        panels.append(Panel(joint, tuple(Line(f"{gid}-{joint}", label, y, role)
+                                         for (label, gid, role), y in zip(LOAD_COMPONENTS, series))))
+    frame = block.get("frame", "child")
+    return FigureSpec("joint-loads", f"Joint reaction forces, {name}", time, "time (s)",
+                      f"force on the child body, {frame} frame (body weights)",
+                      (Group("", tuple(panels)),), gait_events(data, time))

@@ -23,7 +23,8 @@ router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 FigureKind = Annotated[Literal[figures.KINDS], Query(
     description="activations (with the excitations of a dynamic method), forces (tendon and passive, N), emg "
                 "(excitations with the scaled EMG; needs an emg block), fiber-lengths (over lMopt, with ultrasound "
-                "when measured), reserves (N*m, with the ID torques)")]
+                "when measured), reserves (N*m, with the ID torques), metabolics (W per muscle and in total, per "
+                "model), joint-loads (the reaction forces of the option joint_loads, body weights)")]
 
 SVG_EXAMPLE = ('<?xml version="1.0" encoding="utf-8" standalone="no"?>\n<svg xmlns="http://www.w3.org/2000/svg" '
                'width="828pt" height="720pt">...</svg>\n')
@@ -49,7 +50,8 @@ def _conflict(detail: str) -> HTTPException:
 
 @router.get("/{job_id}/figure.svg", response_class=Response, responses=FIGURE_RESPONSES, summary="Result figure")
 def get_figure(job_id: str, queue: QueueDep, caller: CallerDep, kind: FigureKind = "activations") -> Response:
-    """A finished job's result as an SVG figure of ``kind`` (activations, forces, emg, fiber-lengths, reserves)."""
+    """A finished job's result as an SVG figure of ``kind`` (activations, forces, emg, fiber-lengths, reserves,
+    metabolics, joint-loads)."""
     row, text = queue.result_json(job_id, caller.scope)
     if row is None:
         raise HTTPException(status_code=404, detail=f"job {job_id} not found")
