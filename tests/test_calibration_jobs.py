@@ -69,6 +69,22 @@ def test_a_trial_is_served_in_every_format_with_its_calibrated_muscles(service, 
             assert detail["field"] == "trial" and words in detail["msg"], detail
 
 
+def test_a_trial_is_drawn_as_a_figure_with_its_ultrasound(service, finished) -> None:
+    import xml.etree.ElementTree as ET
+
+    _request, row, _result = finished
+    with service.client() as client:
+        url = f"/jobs/{row['id']}/figure.svg"
+        figure = client.get(url, params={"trial": 1, "kind": "fiber-lengths"})
+        assert figure.status_code == 200 and figure.headers["content-type"].startswith("image/svg+xml"), figure.text
+        ids = {g.get("id") for g in ET.fromstring(figure.content).iter("{http://www.w3.org/2000/svg}g")}
+        assert {"ultrasound-gastroc_r", "ultrasound-soleus_r"} <= ids
+        for params, words in (({}, "give trial=0..1"), ({"trial": 2}, "has 2 trials")):
+            refused = client.get(url, params=params)
+            assert refused.status_code == 422 and refused.json()["detail"][0]["field"] == "trial", refused.text
+            assert words in refused.json()["detail"][0]["msg"]
+
+
 def test_the_report_has_every_trial_with_the_measurement_rows(service, finished) -> None:
     _request, row, _result = finished
     with service.client() as client:

@@ -35,9 +35,18 @@ def result_view(job_id: str, result: dict[str, Any], queue: Queue, format: str, 
 
 def _solution(job_id: str, result: dict[str, Any], queue: Queue, format: str, at: str, trial: int | None
               ) -> tuple[api.Result, api.GaitData | None]:
-    """The solution to show and, when the view needs it, its problem (a calibration's trial with its
-    calibrated muscles)."""
-    needs_data = at == "frames" or format == "sto"
+    try:
+        return solution_of(job_id, result, queue, trial, needs_data=at == "frames" or format == "sto")
+    except api.ProblemError as exc:
+        if exc.field == "trial" and trial is None:
+            raise api.ProblemError("trial", f"{exc.reason} for {format} or at=frames") from None
+        raise
+
+
+def solution_of(job_id: str, result: dict[str, Any], queue: Queue, trial: int | None, needs_data: bool
+                ) -> tuple[api.Result, api.GaitData | None]:
+    """The solution of a stored result and, when ``needs_data``, its problem: the job's own, or for a calibration
+    the ``trial``'s with its calibrated muscles (ProblemError naming ``trial`` when it is missing or wrong)."""
     if result.get("kind") != "calibration":
         if trial is not None:
             raise api.ProblemError("trial", "is only for calibration jobs")
@@ -45,7 +54,7 @@ def _solution(job_id: str, result: dict[str, Any], queue: Queue, format: str, at
     results = result.get("results") or []
     if trial is None:
         raise api.ProblemError("trial", f"a calibration job has {len(results)} trial solutions; give trial=0.."
-                                        f"{len(results) - 1} for {format} or at=frames")
+                                        f"{len(results) - 1}")
     if trial >= len(results):
         raise api.ProblemError("trial", f"is {trial}, but the calibration has {len(results)} trials")
     data = None
