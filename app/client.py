@@ -174,13 +174,19 @@ Progress = Callable[[Union[Job, Batch]], None]
 Waited = TypeVar("Waited", Job, Batch)
 
 
+def _without_monitor(bar: type) -> type:
+    """The tqdm class without its monitor thread: the bar is updated at every poll anyway, and a thread left
+    running would keep a local solve in the same process from forking its groups (see solver.numerics)."""
+    return type(bar.__name__, (bar,), {"monitor_interval": 0})
+
+
 class _TqdmProgress:
     """A tqdm bar: jobs finished of a batch, or a job's IPOPT iterations (when tqdm is installed)."""
 
     def __init__(self) -> None:
         from tqdm.auto import tqdm
 
-        self._tqdm = tqdm
+        self._tqdm = _without_monitor(tqdm)
         self.bar: Any = None
 
     def __call__(self, state: Job | Batch) -> None:
@@ -193,7 +199,7 @@ class _TqdmProgress:
             except ImportError:  # a notebook without ipywidgets: the text bar
                 from tqdm import tqdm
 
-                self.bar = tqdm(**what)
+                self.bar = _without_monitor(tqdm)(**what)
         done = state.done if isinstance(state, Batch) else int((state.progress or {}).get("iteration") or 0)
         self.bar.update(max(0, done - self.bar.n))
         self.bar.set_postfix_str(state.status, refresh=True)

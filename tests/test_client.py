@@ -176,6 +176,12 @@ def test_the_tqdm_bar_counts_a_batchs_finished_jobs(capsys: pytest.CaptureFixtur
                              "progress": done / 3, "jobs": [job]}))
     assert bar.bar.n == 3 and bar.bar.total == 3
     assert "3/3" in capsys.readouterr().err
+    import threading
+
+    from tqdm import TMonitor
+
+    # no monitor thread left behind: a local solve in the same process can still fork its groups
+    assert not [t for t in threading.enumerate() if isinstance(t, TMonitor)]
 
 
 def test_a_calibration_jobs_result_is_one_trial_at_a_time(client: Client) -> None:

@@ -123,8 +123,16 @@ needs_two_cores = pytest.mark.skipif(usable_cores() < 2 or not can_fork(),
                                      reason="solving groups at once needs two cores and a fork")
 
 
+def _single_threaded() -> None:
+    """Fail with the culprits when an earlier test left a thread running (this process could not fork)."""
+    import threading
+
+    assert can_fork(), f"threads left running by earlier tests: {[t.name for t in threading.enumerate()]}"
+
+
 @needs_two_cores
 def test_groups_solved_at_once_give_exactly_the_sequential_result(problem, split):
+    _single_threaded()
     parallel = api.solve(problem, "tendon-force-implicit", OPTIONS, group_processes=2)
     assert parallel.stats.extra["group_processes"] == 2 and split.stats.extra["group_processes"] == 1
     assert parallel.status is split.status and parallel.stats.iterations == split.stats.iterations
@@ -140,6 +148,7 @@ def test_groups_solved_at_once_give_exactly_the_sequential_result(problem, split
 
 @needs_two_cores
 def test_groups_at_once_report_progress_as_one_run_and_stop_together(problem):
+    _single_threaded()
     seen = []
     result = api.solve(problem, "tendon-force-implicit", OPTIONS, on_iteration=seen.append, group_processes=2)
     assert seen and max(i.iteration for i in seen) == result.stats.iterations

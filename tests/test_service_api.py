@@ -299,7 +299,7 @@ def test_every_route_has_a_clean_operation_id(client: TestClient) -> None:
     assert ids == sorted(["create_job", "get_job", "list_jobs", "get_result", "cancel_job", "delete_job",
                           "get_health", "list_methods", "create_import_job", "get_problem", "get_report",
                           "create_calibration", "create_batch", "get_batch", "cancel_batch",
-                          "get_batch_results"])
+                          "get_batch_results", "get_figure", "get_metrics"])
 
 
 def test_the_problem_schema_takes_its_keys_and_limits_from_the_solver(client: TestClient) -> None:
