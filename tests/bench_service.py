@@ -149,19 +149,25 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
     with ServiceProcess(database_url, tmp / f"throughput-{label}.log", workers=2, env=BENCH_ENV) as service:
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
-            warm = client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"]
-            finished_job(client, warm, 60, 0.05)
-            body = json.dumps({"problem": SMALL, "method": "static"}).encode()
+            # Warm-up: enough jobs that every worker's solve process has imported the solver and solved once, as
+            # those of a long-running service have.
+            warm = [client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"] for _ in range(8)]
+            for job_id in warm:
+                finished_job(client, job_id, 60, 0.05)
+            # One batch, as a study is submitted, so that the workers rather than 200 POSTs set the pace.
+            body = json.dumps({"jobs": [{"problem": SMALL, "method": "static"}] * jobs}).encode()
             start = time.perf_counter()
-            ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
-                   for _ in range(jobs)]
-            wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == jobs + 1, 600, 0.05, "the jobs")
+            posted = client.post("/batches", content=body, headers={"content-type": "application/json"})
+            assert posted.status_code == 202, posted.text
+            ids = [job["id"] for job in posted.json()["jobs"]]
+            done = jobs + len(warm)
+            wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == done, 600, 0.05, "the jobs")
             elapsed = time.perf_counter() - start
             listed = client.get("/jobs", params={"status": "succeeded", "limit": 500}).json()
-            assert listed["total"] == jobs + 1 and all(j["attempts"] == 1 for j in listed["items"])
+            assert listed["total"] == done and all(j["attempts"] == 1 for j in listed["items"])
             assert set(ids) <= {j["id"] for j in listed["items"]}
     direct = direct_throughput(jobs)
-    print(f"  {label:<10} 2 workers, {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
+    print(f"  {label:<10} 2 workers, a batch of {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
           f"{60 * jobs / elapsed:6.0f} jobs/min; direct, {os.cpu_count()} processes: {direct:6.0f} jobs/min; "
           f"service/direct {60 * jobs / elapsed / direct:5.1%} (goal >= 90%)", flush=True)
 
