@@ -23,3 +23,21 @@ def finished(queue: Queue, job_id: str) -> dict[str, Any] | None:
     """The job's row once it has finished, else None (a ``wait_for`` predicate)."""
     row = queue.get(job_id)
     return row if row["status"] in FINISHED else None
+
+
+def claim_until_empty(url: str, worker: str, ready, go, out) -> None:  # noqa: ANN001 - multiprocessing primitives
+    """A claimer process: connect, say ready, wait for ``go``, then claim and finish jobs until none is left; puts
+    the ids it claimed, in order, on ``out`` (for the tests of concurrent claiming)."""
+    from app.store.db import make_engine
+
+    engine = make_engine(url, pool_size=2)
+    queue = Queue(engine)
+    queue.counts()  # connected
+    ready.put(worker)
+    go.wait()
+    claimed = []
+    while (claim := queue.claim_next(worker, 60)) is not None:
+        assert queue.finish(claim, worker, "succeeded", {"by": worker}, None)
+        claimed.append(claim.id)
+    engine.dispose()
+    out.put(claimed)

@@ -11,6 +11,8 @@ from sqlalchemy import select
 from app.store.models import Job
 from app.store.queue import NewJob, Queue
 
+from queue_jobs import claim_until_empty
+
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
 
@@ -82,28 +84,12 @@ def test_a_released_job_keeps_its_turn(queue: Queue) -> None:
     assert _claim(queue, 3) == [batch[0], batch[1], single]
 
 
-def _claim_until_empty(url: str, worker: str, ready, go, out) -> None:  # noqa: ANN001 - mp primitives
-    from app.store.db import make_engine
-
-    engine = make_engine(url, pool_size=2)
-    queue = Queue(engine)
-    queue.counts()  # connected
-    ready.put(worker)
-    go.wait()
-    claimed = []
-    while (claim := queue.claim_next(worker, 60)) is not None:
-        assert queue.finish(claim, worker, "succeeded", {"by": worker}, None)
-        claimed.append(claim.id)
-    engine.dispose()
-    out.put(claimed)
-
-
 def test_concurrent_claimers_take_each_job_once_and_in_the_fair_order(queue: Queue, db_url: str) -> None:
     batch = _batch(queue, "alice", 50)
     singles = [_single(queue, "bob"), _single(queue, "carol")]
     ctx = multiprocessing.get_context("spawn")
     ready, go, out = ctx.Queue(), ctx.Event(), ctx.Queue()
-    procs = [ctx.Process(target=_claim_until_empty, args=(db_url, f"w{i}", ready, go, out)) for i in range(3)]
+    procs = [ctx.Process(target=claim_until_empty, args=(db_url, f"w{i}", ready, go, out)) for i in range(3)]
     for p in procs:
         p.start()
     for _ in procs:

@@ -20,6 +20,7 @@ from app.store.models import Base, Job, JobStatus, Maintenance, one_of, utcnow
 from app.store.queue import Queue
 
 from harness import wait_for
+from queue_jobs import claim_until_empty
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
@@ -329,25 +330,11 @@ def test_list_is_newest_first_with_status_filter_and_pages(queue: Queue) -> None
     assert queue.counts() == {"queued": 4, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 1}
 
 
-def _claim_until_empty(url: str, worker: str, ready, go, out) -> None:  # noqa: ANN001 - mp primitives
-    engine = make_engine(url, pool_size=2)
-    queue = Queue(engine)
-    queue.counts()  # connected
-    ready.put(worker)
-    go.wait()
-    claimed = []
-    while (claim := queue.claim_next(worker, 60)) is not None:
-        assert queue.finish(claim, worker, "succeeded", {"by": worker}, None)
-        claimed.append(claim.id)
-    engine.dispose()
-    out.put(claimed)
-
-
 def test_concurrent_claimers_take_each_job_exactly_once(queue: Queue, db_url: str) -> None:
     ids = set(_enqueue(queue, 150))
     ctx = multiprocessing.get_context("spawn")
     ready, go, out = ctx.Queue(), ctx.Event(), ctx.Queue()
-    procs = [ctx.Process(target=_claim_until_empty, args=(db_url, f"w{i}", ready, go, out)) for i in range(4)]
+    procs = [ctx.Process(target=claim_until_empty, args=(db_url, f"w{i}", ready, go, out)) for i in range(4)]
     for p in procs:
         p.start()
     for _ in procs:

@@ -203,8 +203,6 @@ def _submit_batch(client: Client, args: argparse.Namespace, wait: bool) -> int:
 def cmd_submit(args: argparse.Namespace) -> int:
     """`mrs submit`: 0 when the job (every job of a batch) succeeded, or was queued without --wait; 1 when one
     failed; 2 when refused. Several problem files are submitted as one batch."""
-    import httpx
-
     from ..client import Refused
 
     if bool(args.problem) == bool(args.model):
@@ -214,7 +212,8 @@ def cmd_submit(args: argparse.Namespace) -> int:
         print(f"error: {'ik' if not args.ik else 'id'}: is required with --model", file=sys.stderr)
         return EXIT_BAD_INPUT
     wait = args.wait or args.output is not None
-    try:
+
+    def submit() -> int:
         with open_client(args) as client:
             try:
                 if len(args.problem) > 1:
@@ -224,6 +223,18 @@ def cmd_submit(args: argparse.Namespace) -> int:
                 if exc.response.request.method == "POST":
                     return _refused(exc)
                 raise
+
+    return _one_line_errors(args, submit)
+
+
+def _one_line_errors(args: argparse.Namespace, command: Callable[[], int]) -> int:
+    """Run a client command; its bad input, a timeout or an unreachable server become one line and an exit code."""
+    import httpx
+
+    from ..client import Refused
+
+    try:
+        return command()
     except CliInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -275,11 +286,9 @@ def _summary(result: dict[str, Any]) -> None:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """`mrs demo`: post a shipped example, wait, print a summary; exit codes as `mrs submit`'s."""
-    import httpx
-
     from ..client import Refused
 
-    try:
+    def demo() -> int:
         problem, options = _demo_problem(args), _demo_options(args.options)
         with open_client(args, timeout=30) as client:
             try:
@@ -292,16 +301,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
             print(f"job {job.id} {job.status}" + (f": {job.error}" if job.error else ""))
             if job.has_result:
                 _summary(client.result_json(job))
-    except CliInputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except TimeoutError as exc:
-        print(f"error: timeout: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    except (httpx.HTTPError, Refused) as exc:
-        print(f"error: server: {server_url(args)}: {unreachable(exc)}", file=sys.stderr)
-        return EXIT_FAILED
-    return 0 if job.status == "succeeded" else EXIT_FAILED
+        return 0 if job.status == "succeeded" else EXIT_FAILED
+
+    return _one_line_errors(args, demo)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

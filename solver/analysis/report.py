@@ -15,6 +15,7 @@ import numpy as np
 from ..model.problem import GaitData
 from ..model.settings import DYNAMIC_FORMULATIONS
 from ..result import Result
+from .check_rows import check_row
 from .report_energy import KNEE_CONTACT_BW, WALKING_RATE, joint_load_checks, metabolic_checks
 
 VERDICTS = ("ok", "warn", "fail")
@@ -37,16 +38,6 @@ THRESHOLDS: dict[str, Any] = {
     "metabolic_rate_walking": WALKING_RATE,  # mean muscle metabolic rate, W/kg body mass: warn outside
     "knee_contact_bw": KNEE_CONTACT_BW,  # peak knee contact force in walking, body weights: warn outside
 }
-
-
-def _check(name: str, value: Any, threshold: Any, verdict: str, sentence: str, subject: str | None = None,
-           **details: Any) -> dict[str, Any]:
-    """One check as plain data."""
-    out = {"name": name, "subject": subject, "value": value, "threshold": threshold, "verdict": verdict,
-           "sentence": sentence}
-    if details:
-        out["details"] = details
-    return out
 
 
 def _grade(value: float, warn: float, fail: float | None = None) -> str:
@@ -111,7 +102,7 @@ def _convergence(result: Result) -> dict[str, Any]:
     ok = result.converged
     sentence = (f"The solver converged ({message})." if ok else
                 f"The solver did not converge ({status}: {message}); this is its last iterate, not a solution.")
-    return _check("convergence", status, "converged", "ok" if ok else "fail", sentence,
+    return check_row("convergence", status, "converged", "ok" if ok else "fail", sentence,
                   message=message, iterations=iterations, solver_status=result.solver_status)
 
 
@@ -130,7 +121,7 @@ def _torque_balance(d: _Data) -> list[dict[str, Any]]:
                     f"({peak:.1f} N*m)." if verdict == "ok" else
                     f"At {dof}, muscles plus reserve miss the ID torque by {abs(err[worst_at]):.2f} N*m "
                     f"({value:.1%} of its peak) at {_fmt_time(d.time[worst_at])}.")
-        out.append(_check("torque_balance", value, [warn, fail], verdict, sentence, dof,
+        out.append(check_row("torque_balance", value, [warn, fail], verdict, sentence, dof,
                           max_error=float(abs(err[worst_at])), at=float(d.time[worst_at]), peak_id_torque=peak))
     return out
 
@@ -152,7 +143,7 @@ def _reserve_share(d: _Data) -> list[dict[str, Any]]:
                     f"{peak_reserve:.1f} N*m ({peak_reserve / peak_id:.1%} of the peak ID torque) at {when}.")
         if verdict != "ok":
             sentence += " The muscles cannot produce this torque: check strength, moment arms or the ID torque."
-        out.append(_check("reserve_share", share, [warn, fail], verdict, sentence, dof,
+        out.append(check_row("reserve_share", share, [warn, fail], verdict, sentence, dof,
                           peak_reserve=peak_reserve, peak_ratio=peak_reserve / peak_id, peak_times=times))
     return out
 
@@ -172,7 +163,7 @@ def _saturation(d: _Data) -> list[dict[str, Any]]:
                     f"{names}; the model may be too weak for this motion.")
     else:
         sentence = f"No muscle stays at activation >= {level} for more than {warn:.0%} of the time."
-    return [_check("saturated_muscles", value, [warn, fail], verdict, sentence, muscles=hits)]
+    return [check_row("saturated_muscles", value, [warn, fail], verdict, sentence, muscles=hits)]
 
 
 def _fibers(d: _Data) -> list[dict[str, Any]]:
@@ -188,14 +179,14 @@ def _fibers(d: _Data) -> list[dict[str, Any]]:
                         f"small: {names}.")
         else:
             sentence = f"Every fiber stays within {lo}-{hi} optimal fiber lengths."
-        out.append(_check("fiber_lengths", len(bad), [lo, hi], "warn" if bad else "ok", sentence, muscles=bad))
+        out.append(check_row("fiber_lengths", len(bad), [lo, hi], "warn" if bad else "ok", sentence, muscles=bad))
     if d.norm_velocities is not None:
         bound = THRESHOLDS["fiber_velocity"]
         peak = np.nanmax(np.abs(d.norm_velocities), axis=0)
         bad_v = {n: round(float(v), 3) for n, v in zip(d.muscles, peak) if v >= bound}
         sentence = (f"{len(bad_v)} muscle(s) reach the maximum contraction velocity: {', '.join(list(bad_v)[:5])}."
                     if bad_v else "No fiber reaches its maximum contraction velocity.")
-        out.append(_check("fiber_velocities", len(bad_v), bound, "warn" if bad_v else "ok", sentence,
+        out.append(check_row("fiber_velocities", len(bad_v), bound, "warn" if bad_v else "ok", sentence,
                           muscles=bad_v))
     return out
 
@@ -211,7 +202,7 @@ def _passive(result: Result, d: _Data) -> list[dict[str, Any]]:
                 f"lengths (or solve with passive_fiber_forces: false)." if bad else
                 f"Passive fiber force is under {limit:.0%} of every muscle's tendon force.")
     value = max((float(s) for s in shares if s is not None), default=0.0)
-    return [_check("passive_forces", value, limit, "warn" if bad else "ok", sentence, muscles=bad)]
+    return [check_row("passive_forces", value, limit, "warn" if bad else "ok", sentence, muscles=bad)]
 
 
 def _negative_force(d: _Data) -> list[dict[str, Any]]:
@@ -223,7 +214,7 @@ def _negative_force(d: _Data) -> list[dict[str, Any]]:
     bad = {n: round(float(r), 4) for n, r in zip(d.muscles, relative) if -r > warn}
     sentence = (f"{len(bad)} tendon(s) push (negative force down to {value:.1%} of Fmax): "
                 f"{', '.join(list(bad)[:5])}." if bad else "No tendon pushes (no negative tendon force).")
-    return [_check("negative_tendon_force", value, [warn, fail], _grade(value, warn, fail), sentence, muscles=bad)]
+    return [check_row("negative_tendon_force", value, [warn, fail], _grade(value, warn, fail), sentence, muscles=bad)]
 
 
 def _edges(d: _Data) -> list[dict[str, Any]]:
@@ -241,7 +232,7 @@ def _edges(d: _Data) -> list[dict[str, Any]]:
                 f"{windows[1][0]:.2f}-{windows[1][1]:.2f} s) are edge effects of the boundaries; read them with care.")
     if peaks:
         sentence += f" {len(peaks)} muscle(s) peak there: {', '.join(peaks[:5])}."
-    return [_check("edge_effects", len(peaks), edge, "warn" if peaks else "ok", sentence, windows=windows,
+    return [check_row("edge_effects", len(peaks), edge, "warn" if peaks else "ok", sentence, windows=windows,
                    muscles=peaks)]
 
 
@@ -251,7 +242,7 @@ def _static_agreement(d: _Data, static: Result | None) -> list[dict[str, Any]]:
     warn, fail = THRESHOLDS["static_agreement"]
     if (static is None or static.tendon_forces is None or not static.converged
             or any(n not in static.muscles for n in d.muscles)):
-        return [_check("static_agreement", None, [warn, fail], "warn",
+        return [check_row("static_agreement", None, [warn, fail], "warn",
                        "Static optimization did not give a solution to compare these forces with.")]
     st, names, forces = static.time, list(static.muscles), static.tendon_forces
     ref = np.column_stack([np.interp(d.time, st, forces[:, names.index(n)]) for n in d.muscles])
@@ -266,7 +257,7 @@ def _static_agreement(d: _Data, static: Result | None) -> list[dict[str, Any]]:
                 f"most in {most}.")
     if verdict != "ok":
         sentence += " Activation and tendon dynamics explain some difference; this much deserves a look."
-    return [_check("static_agreement", value, [warn, fail], verdict, sentence,
+    return [check_row("static_agreement", value, [warn, fail], verdict, sentence,
                    per_muscle={d.muscles[i]: round(float(per_muscle[i]), 4) for i in order})]
 
 
@@ -288,7 +279,7 @@ def _emg(result: Result) -> list[dict[str, Any]]:
     sentence += "." if mean >= low and not against else (
         "; track it (emg_weight) or check the channel-to-muscle mapping and the EMG's processing.")
     verdict = "warn" if mean < low or against else "ok"
-    return [_check("emg_agreement", round(mean, 4), [low, opposite], verdict, sentence, per_muscle={
+    return [check_row("emg_agreement", round(mean, 4), [low, opposite], verdict, sentence, per_muscle={
         n: round(v, 4) for n, v in r.items()})]
 
 
@@ -312,7 +303,7 @@ def _ultrasound(result: Result) -> list[dict[str, Any]]:
         sentence += "." if verdict == "ok" else (
             "; its generic parameters may not fit this subject: calibrate them (POST /calibrations) "
             "or track the measurement (ultrasound_weight).")
-        out.append(_check("ultrasound_agreement", round(rms, 3), [warn, fail], verdict, sentence, name,
+        out.append(check_row("ultrasound_agreement", round(rms, 3), [warn, fail], verdict, sentence, name,
                           r=r, mean_difference_mm=shift))
     return out
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..result import Result
+from .check_rows import check_row
 
 #: Mean muscle metabolic rate per kg body mass plausible for level walking (W/kg): below, above.
 WALKING_RATE = (2.0, 4.5)
@@ -17,15 +18,6 @@ WALKING_SOURCE = ("level walking at usual speeds: about 3 W/kg net measured (Wat
                   "muscle-model estimates Koelewijn et al. 2019 compare")
 #: Peak knee contact force in walking, body weights (instrumented knees: Kutzner et al. 2010, J Biomech 43: 2164).
 KNEE_CONTACT_BW = (2.0, 5.0)
-
-
-def _check(name: str, value: Any, threshold: Any, verdict: str, sentence: str, subject: str | None = None,
-           **details: Any) -> dict[str, Any]:
-    out = {"name": name, "subject": subject, "value": value, "threshold": threshold, "verdict": verdict,
-           "sentence": sentence}
-    if details:
-        out["details"] = details
-    return out
 
 
 def metabolic_checks(result: Result) -> list[dict[str, Any]]:
@@ -40,7 +32,7 @@ def metabolic_checks(result: Result) -> list[dict[str, Any]]:
         rate = summary.get("mean_rate_per_kg")
         if not isinstance(rate, (int, float)):
             total = summary.get("total_mean_rate")
-            out.append(_check("metabolic_rate", total, None, "ok",
+            out.append(check_row("metabolic_rate", total, None, "ok",
                               f"The muscles' mean {model} metabolic rate is {total:.1f} W over the window; give "
                               "a body mass (option body_mass or metadata.body_mass) to compare it per kilogram "
                               "with walking." if isinstance(total, (int, float)) else
@@ -55,7 +47,7 @@ def metabolic_checks(result: Result) -> list[dict[str, Any]]:
                          f"({WALKING_SOURCE}). If this is walking, check the body mass, the reserves, the "
                          "passive forces and whether the problem holds both legs' muscles (one leg gives about "
                          "half).")
-        out.append(_check("metabolic_rate", round(float(rate), 4), [low, high], "ok" if inside else "warn",
+        out.append(check_row("metabolic_rate", round(float(rate), 4), [low, high], "ok" if inside else "warn",
                           sentence, model, source=WALKING_SOURCE, body_mass=block.get("body_mass")))
     return out
 
@@ -77,6 +69,6 @@ def joint_load_checks(result: Result) -> list[dict[str, Any]]:
                     + " (instrumented knees in walking, Kutzner et al. 2010)"
                     + ("." if inside else "; if this is walking, check the reserves, the external loads and the "
                                           "body mass."))
-        out.append(_check("knee_contact", round(float(peak), 4), [low, high], "ok" if inside else "warn", sentence,
+        out.append(check_row("knee_contact", round(float(peak), 4), [low, high], "ok" if inside else "warn", sentence,
                           joint, source="Kutzner et al. 2010, J Biomech 43: 2164-2173"))
     return out
