@@ -25,9 +25,9 @@ def finished(queue: Queue, job_id: str) -> dict[str, Any] | None:
     return row if row["status"] in FINISHED else None
 
 
-def claim_until_empty(url: str, worker: str, ready, go, out) -> None:  # noqa: ANN001 - multiprocessing primitives
+def _claim_until_empty(url: str, worker: str, ready, go, out) -> None:  # noqa: ANN001 - multiprocessing primitives
     """A claimer process: connect, say ready, wait for ``go``, then claim and finish jobs until none is left; puts
-    the ids it claimed, in order, on ``out`` (for the tests of concurrent claiming)."""
+    the ids it claimed, in order, on ``out``."""
     from app.store.db import make_engine
 
     engine = make_engine(url, pool_size=2)
@@ -41,3 +41,23 @@ def claim_until_empty(url: str, worker: str, ready, go, out) -> None:  # noqa: A
         claimed.append(claim.id)
     engine.dispose()
     out.put(claimed)
+
+
+def race_claimers(url: str, n: int) -> list[list[str]]:
+    """Start ``n`` claimer processes on the database at ``url``, let them race from the same moment until the
+    queue is empty, and return each one's claimed job ids in order (each process must exit cleanly)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    ready, go, out = ctx.Queue(), ctx.Event(), ctx.Queue()
+    procs = [ctx.Process(target=_claim_until_empty, args=(url, f"w{i}", ready, go, out)) for i in range(n)]
+    for p in procs:
+        p.start()
+    for _ in procs:
+        ready.get(timeout=60)
+    go.set()
+    results = [out.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(timeout=30)
+        assert p.exitcode == 0
+    return results

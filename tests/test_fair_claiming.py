@@ -4,14 +4,13 @@ one job of another key's 50-job batch; priorities go first; concurrent claimers 
 from __future__ import annotations
 
 import json
-import multiprocessing
 
 from sqlalchemy import select
 
 from app.store.models import Job
 from app.store.queue import NewJob, Queue
 
-from queue_jobs import claim_until_empty
+from queue_jobs import race_claimers
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
@@ -87,18 +86,7 @@ def test_a_released_job_keeps_its_turn(queue: Queue) -> None:
 def test_concurrent_claimers_take_each_job_once_and_in_the_fair_order(queue: Queue, db_url: str) -> None:
     batch = _batch(queue, "alice", 50)
     singles = [_single(queue, "bob"), _single(queue, "carol")]
-    ctx = multiprocessing.get_context("spawn")
-    ready, go, out = ctx.Queue(), ctx.Event(), ctx.Queue()
-    procs = [ctx.Process(target=claim_until_empty, args=(db_url, f"w{i}", ready, go, out)) for i in range(3)]
-    for p in procs:
-        p.start()
-    for _ in procs:
-        ready.get(timeout=60)
-    go.set()
-    results = [out.get(timeout=120) for _ in procs]
-    for p in procs:
-        p.join(timeout=30)
-        assert p.exitcode == 0
+    results = race_claimers(db_url, 3)  # all claimers race from the same moment
     claimed = [job_id for part in results for job_id in part]
     assert sorted(claimed) == sorted(batch + singles)
     with queue.engine.connect() as conn:
@@ -107,7 +95,7 @@ def test_concurrent_claimers_take_each_job_once_and_in_the_fair_order(queue: Que
     assert set(attempts) == {1}
     for single in singles:  # claimed in the first round: before all but the claimers' first few batch jobs
         before = sum(1 for job_id in batch if started[job_id] < started[single])
-        assert before <= len(procs), (single, before)
+        assert before <= len(results), (single, before)
 
 
 def test_migration_0007_keeps_the_queued_jobs_first_in_line_and_downgrades(blank_db_url: str) -> None:

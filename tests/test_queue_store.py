@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
 from datetime import timedelta
 
 import pytest
@@ -20,7 +19,7 @@ from app.store.models import Base, Job, JobStatus, Maintenance, one_of, utcnow
 from app.store.queue import Queue
 
 from harness import wait_for
-from queue_jobs import claim_until_empty
+from queue_jobs import race_claimers
 
 SUMMARY = {"name": "t", "frames": 4, "dofs": 1, "muscles": 1}
 
@@ -332,18 +331,7 @@ def test_list_is_newest_first_with_status_filter_and_pages(queue: Queue) -> None
 
 def test_concurrent_claimers_take_each_job_exactly_once(queue: Queue, db_url: str) -> None:
     ids = set(_enqueue(queue, 150))
-    ctx = multiprocessing.get_context("spawn")
-    ready, go, out = ctx.Queue(), ctx.Event(), ctx.Queue()
-    procs = [ctx.Process(target=claim_until_empty, args=(db_url, f"w{i}", ready, go, out)) for i in range(4)]
-    for p in procs:
-        p.start()
-    for _ in procs:
-        ready.get(timeout=60)
-    go.set()  # all claimers race from the same moment
-    results = [out.get(timeout=120) for _ in procs]
-    for p in procs:
-        p.join(timeout=30)
-        assert p.exitcode == 0
+    results = race_claimers(db_url, 4)  # all claimers race from the same moment
     claimed = [job_id for part in results for job_id in part]
     assert len(claimed) == len(set(claimed)) == len(ids) and set(claimed) == ids
     with queue.engine.connect() as conn:
