@@ -97,20 +97,36 @@ def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: st
                          owner=owner, stored_bytes=job.stored_bytes, priority=priority)
 
 
+def check_batch(settings: Settings, size: int, priority: int = 0, name: str | None = None, admin: bool = True,
+                field: str = "jobs") -> None:
+    """Refuse a batch's own fields before its jobs are checked: its priority, its name, and a size outside
+    1..``MRS_MAX_BATCH_JOBS`` (``api.ProblemError`` on ``field``, the request's list of jobs or trials)."""
+    check_priority(priority, admin)
+    if name is not None:
+        request_checks.check_text(name, "name", name=True)
+    if not 1 <= size <= settings.max_batch_jobs:
+        raise api.ProblemError(field, f"must hold 1 to {settings.max_batch_jobs} {field} (MRS_MAX_BATCH_JOBS), "
+                                      f"got {size}")
+
+
+def enqueue_batch(queue: Queue, settings: Settings, checked: list[NewJob], owner: str | None = None,
+                  priority: int = 0, name: str | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Queue a batch's validated jobs at once. The quotas count jobs: the key must be under its active-job cap
+    when it submits, and the batch may then take it past the cap (its jobs wait their turns in the queue); the
+    storage quota counts every job's bytes."""
+    if owner is not None:
+        quota.check(queue, settings, owner, sum(job.stored_bytes for job in checked), jobs=len(checked))
+    return queue.enqueue_batch(checked, owner=owner, priority=priority, name=name)
+
+
 def submit_batch(queue: Queue, settings: Settings, jobs: list[dict[str, Any]], owner: str | None = None,
                  priority: int = 0, name: str | None = None, admin: bool = True
                  ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Validate every job of a batch (each ``{problem, method, options, name}``), then queue them all at once.
 
     Nothing is queued when any job is refused (``api.ProblemError`` on ``jobs[i].<field>``, fields of the request
-    body). The quotas count jobs: the key must be under its active-job cap when it submits, and the batch may then
-    take it past the cap (its jobs wait their turns in the queue); the storage quota counts every job's bytes."""
-    check_priority(priority, admin)
-    if name is not None:
-        request_checks.check_text(name, "name", name=True)
-    if not 1 <= len(jobs) <= settings.max_batch_jobs:
-        raise api.ProblemError("jobs", f"must hold 1 to {settings.max_batch_jobs} jobs (MRS_MAX_BATCH_JOBS), "
-                                       f"got {len(jobs)}")
+    body). Quotas as :func:`enqueue_batch`."""
+    check_batch(settings, len(jobs), priority, name, admin)
     checked = []
     for i, job in enumerate(jobs):
         if job.get("name") is not None:
@@ -122,9 +138,7 @@ def submit_batch(queue: Queue, settings: Settings, jobs: list[dict[str, Any]], o
             field = exc.field if exc.field in ("method", "problem", "options") or exc.field.startswith(
                 "options.") else f"problem.{exc.field}"
             raise api.ProblemError(f"jobs[{i}].{field}", exc.reason) from None
-    if owner is not None:
-        quota.check(queue, settings, owner, sum(job.stored_bytes for job in checked), jobs=len(checked))
-    return queue.enqueue_batch(checked, owner=owner, priority=priority, name=name)
+    return enqueue_batch(queue, settings, checked, owner, priority, name)
 
 
 def submit_calibration(queue: Queue, settings: Settings, request: dict[str, Any], max_attempts: int | None = None,
@@ -161,12 +175,12 @@ def submit_calibration(queue: Queue, settings: Settings, request: dict[str, Any]
                          kind="calibration")
 
 
-def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[str, str]],
-                  choices: Mapping[str, Any], method: str, options: Mapping[str, Any] | None = None,
-                  max_attempts: int | None = None, owner: str | None = None) -> dict[str, Any]:
-    """Queue an import job: the OpenSim files (role -> (file name, text)) and choices are stored; a worker
-    imports, then solves. The method and options are checked now; the problem is ``{}`` until imported.
-    """
+def checked_import(settings: Settings, files: Mapping[str, tuple[str, str]], choices: Mapping[str, Any],
+                   method: str, options: Mapping[str, Any] | None = None, max_attempts: int | None = None,
+                   name: str | None = None) -> NewJob:
+    """Validate an import request into the job to queue: the OpenSim files (role -> (file name, text)) and choices
+    are stored for a worker to import, then solve. The method and options are checked now; the problem is ``{}``
+    until imported. ``name`` is the job's name in a batch. Raises ``api.ProblemError``."""
     options = dict(options or {})
     request_checks.check_value(options, "options")
     check_time_limit(options, settings.max_time_limit)
@@ -176,10 +190,18 @@ def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[st
     uploads = {"files": {role: text for role, (_name, text) in files.items()},
                "names": {role: name for role, (name, _text) in files.items()},
                "choices": {k: v for k, v in choices.items() if v is not None}}
-    name = choices.get("name") or Path(files["ik"][0]).stem
-    summary = {"name": name, "frames": 0, "dofs": 0, "muscles": 0}
+    summary = {"name": choices.get("name") or Path(files["ik"][0]).stem, "frames": 0, "dofs": 0, "muscles": 0}
     stored = sum(len(text) for text in uploads["files"].values())
+    return NewJob({}, method, checked.to_dict(), summary, max_attempts or settings.max_attempts, uploads=uploads,
+                  stored_bytes=stored, name=name)
+
+
+def submit_import(queue: Queue, settings: Settings, files: Mapping[str, tuple[str, str]],
+                  choices: Mapping[str, Any], method: str, options: Mapping[str, Any] | None = None,
+                  max_attempts: int | None = None, owner: str | None = None) -> dict[str, Any]:
+    """Validate an import request (:func:`checked_import`) and queue it for ``owner``; returns the job row."""
+    job = checked_import(settings, files, choices, method, options, max_attempts)
     if owner is not None:
-        quota.check(queue, settings, owner, stored)
-    return queue.enqueue({}, method, checked.to_dict(), summary, max_attempts=max_attempts or settings.max_attempts,
-                         uploads=uploads, owner=owner, stored_bytes=stored)
+        quota.check(queue, settings, owner, job.stored_bytes)
+    return queue.enqueue(job.problem, job.method, job.options, job.summary, max_attempts=job.max_attempts,
+                         uploads=job.uploads, owner=owner, stored_bytes=job.stored_bytes)

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import inspect
 import json
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_type_hints
 
-from fastapi import APIRouter, File, Form, HTTPException, Response, UploadFile
+from fastapi import APIRouter, File, Form, HTTPException, Response, UploadFile, params
 from fastapi.responses import JSONResponse
 
 from solver import api
@@ -22,11 +23,23 @@ router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
 _422 = {422: {"model": ErrorResponse, "description": "invalid form; `field` names the form field"}}
 _501 = {501: {"model": ErrorResponse, "description": "this service cannot import OpenSim files (no opensim extra)"}}
 
-OptionalUpload = Annotated[UploadFile | None, File(description="EMG envelopes (.mot/.sto), one column per channel")]
 Names = Annotated[str | None, Form(description="comma-separated names")]
+#: The uploaded files of an import, by form field (the roles the worker's importer takes).
+FILE_ROLES = ("model", "ik", "id", "emg", "ultrasound", "grf", "external_loads")
+#: The text fields whose values are names (checked as text; the comma-separated ones split into lists).
+_NAME_FIELDS = ("name", "dofs", "muscles", "emg_map", "us_map")
+_LISTS = ("dofs", "muscles", "emg_map", "us_map")
 
 
-def _text(role: str, upload: UploadFile) -> tuple[str, str]:
+def require_opensim() -> None:
+    """Refuse an import with 501 on a service without the opensim extra (before the form is read)."""
+    if not api.opensim_available():
+        raise HTTPException(status_code=501, detail="this service cannot import OpenSim files: its opensim extra "
+                                                    "is not installed (pip install '.[opensim]'); GET /methods "
+                                                    "says opensim_import: false")
+
+
+def read_upload(role: str, upload: UploadFile) -> tuple[str, str]:
     """An uploaded file's name and text; refused (ProblemError on the role) when it is not UTF-8 text."""
     request_checks.check_text(upload.filename or role, role, name=True)
     try:
@@ -35,11 +48,19 @@ def _text(role: str, upload: UploadFile) -> tuple[str, str]:
         raise api.ProblemError(role, f"{upload.filename or role} is not a text file (UTF-8)") from None
 
 
-def _names(value: str | None) -> list[str] | None:
-    return [n.strip() for n in value.split(",") if n.strip()] if value else None
+def import_choices(form: dict[str, Any]) -> dict[str, Any]:
+    """The importer's choices from the typed text fields (names checked as one-line text, lists split)."""
+    for field in _NAME_FIELDS:
+        if form.get(field) is not None:
+            request_checks.check_text(form[field], field, name=field == "name")
+    choices = {key: form.get(key) for key in ("side", "start", "end", "us_unit", "name")}
+    choices.update({key: [n.strip() for n in form[key].split(",") if n.strip()] if form.get(key) else None
+                    for key in _LISTS})
+    return choices
 
 
-def _options(text: str) -> dict[str, Any]:
+def parse_options(text: str) -> dict[str, Any]:
+    """The ``options`` field (JSON text) as an object; ProblemError on ``options`` otherwise."""
     try:
         options = json.loads(text or "{}")
     except json.JSONDecodeError as exc:
@@ -59,12 +80,13 @@ def create_import_job(
     id: Annotated[UploadFile, File(description="inverse dynamics (.sto)")],  # noqa: A002 - the form field
     method: Annotated[str, Form(description=f"one of {', '.join(api.METHODS)}")],
     options: Annotated[str, Form(description="method options as JSON text")] = "{}",
-    emg: OptionalUpload = None,
+    emg: Annotated[UploadFile | None, File(description="EMG envelopes (.mot/.sto), one column per channel")] = None,
     grf: Annotated[UploadFile | None, File(description="ground reaction forces (.mot), for the option "
                                                       "joint_loads")] = None,
     external_loads: Annotated[UploadFile | None, File(description="OpenSim ExternalLoads (.xml) applying grf "
                                                                  "(its datafile is the grf upload)")] = None,
-    ultrasound: OptionalUpload = None,
+    ultrasound: Annotated[UploadFile | None, File(description="ultrasound fiber lengths (.mot/.sto), one column "
+                                                             "per muscle")] = None,
     side: Annotated[Literal["r", "l", "both"] | None, Form(description="leg(s) for the default dofs")] = None,
     dofs: Names = None,
     start: Annotated[float | None, Form(description="first time (s)")] = None,
@@ -76,31 +98,38 @@ def create_import_job(
                       ] = None,
     us_unit: Annotated[Literal["m", "mm", "cm"], Form(description="unit of the ultrasound fiber lengths")] = "m",
     name: Annotated[str | None, Form(description="the problem's name (default: the IK file's stem)")] = None,
-    max_attempts: Annotated[int | None, Form(ge=1, le=100)] = None,
+    max_attempts: Annotated[int | None, Form(ge=1, le=100, description="claims allowed before a job whose "
+                                                                        "workers keep dying fails")] = None,
 ) -> JobOut | JSONResponse:
     """Store the files with a queued job; a worker imports them (OpenSim never runs in the API), then solves.
     GET /jobs/{id}/problem returns the imported problem; an import error fails the job with its reason."""
-    if not api.opensim_available():
-        raise HTTPException(status_code=501, detail="this service cannot import OpenSim files: its opensim extra "
-                                                    "is not installed (pip install '.[opensim]'); GET /methods "
-                                                    "says opensim_import: false")
+    require_opensim()
     try:
-        for field, text in (("name", name), ("dofs", dofs), ("muscles", muscles), ("emg_map", emg_map),
-                            ("us_map", us_map)):
-            if text is not None:
-                request_checks.check_text(text, field, name=field == "name")
-        files = {role: _text(role, upload) for role, upload in
+        form = {"side": side, "dofs": dofs, "start": start, "end": end, "muscles": muscles, "emg_map": emg_map,
+                "us_map": us_map, "us_unit": us_unit, "name": name}
+        choices = import_choices(form)
+        files = {role: read_upload(role, upload) for role, upload in
                  (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound), ("grf", grf),
                   ("external_loads", external_loads))
                  if upload is not None}
-        choices = {"side": side, "dofs": _names(dofs), "start": start, "end": end, "muscles": _names(muscles),
-                   "emg_map": _names(emg_map), "us_map": _names(us_map), "us_unit": us_unit, "name": name}
-        row = submission.submit_import(queue, settings, files, choices, method, _options(options), max_attempts,
-                                 owner=caller.key_id)
+        row = submission.submit_import(queue, settings, files, choices, method, parse_options(options), max_attempts,
+                                       owner=caller.key_id)
     except api.ProblemError as exc:
         return field_error(exc.field, exc.reason, "problem_error")
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
+
+
+def form_fields() -> dict[str, tuple[Any, Any]]:
+    """POST /jobs/import's form fields as :func:`create_import_job` declares them: name -> (annotated type,
+    default or ``...``), files (``params.File``) and text fields alike, so other routes take the same form."""
+    hints = get_type_hints(create_import_job, include_extras=True)
+    fields = {}
+    for name, parameter in inspect.signature(create_import_job).parameters.items():
+        if any(isinstance(m, params.Form) for m in getattr(hints[name], "__metadata__", ())):
+            default = ... if parameter.default is inspect.Parameter.empty else parameter.default
+            fields[name] = (hints[name], default)
+    return fields
 
 
 @router.get("/{job_id}/problem", responses={200: {"description": "the job's problem (gait data)", "content": {
