@@ -298,7 +298,7 @@ def test_every_route_has_a_clean_operation_id(client: TestClient) -> None:
     ids = sorted(op["operationId"] for path in spec["paths"].values() for op in path.values())
     assert ids == sorted(["create_job", "get_job", "list_jobs", "get_result", "cancel_job", "delete_job",
                           "get_health", "list_methods", "create_import_job", "get_problem", "get_report",
-                          "create_calibration", "create_batch", "get_batch", "cancel_batch",
+                          "create_calibration", "create_batch", "create_import_batch", "get_batch", "cancel_batch",
                           "get_batch_results", "get_figure", "get_metrics"])
 
 

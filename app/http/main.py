@@ -19,7 +19,7 @@ from . import docs, errors
 from .bodylimit import BodySizeLimit
 from .headerlimit import HeaderLimit
 from .pages import routes as pages
-from .routes import batches, calibrations, figures, jobs, opensim, service
+from .routes import batch_imports, batches, calibrations, figures, jobs, opensim, service
 
 API_THREADS = 8
 STATIC_DIR = Path(__file__).parent / "static"
@@ -58,6 +58,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     errors.install(app)
     docs.install(app)
     app.include_router(jobs.router)
+    app.include_router(batch_imports.router)  # before /batches/{id}, which would take /batches/import
     app.include_router(batches.router)
     app.include_router(figures.router)
     app.include_router(calibrations.router)
