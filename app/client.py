@@ -286,20 +286,42 @@ class Client:
 
         ``choices`` are the import's fields: ``side``, ``dofs``, ``muscles``, ``emg_map``, ``us_map`` (lists or
         comma-separated text), ``start``, ``end``, ``name``, ``us_unit``, ``max_attempts``."""
-        form: dict[str, str] = {"method": method, "options": json.dumps(dict(options or {}))}
-        for key, value in choices.items():
-            if value is not None:
-                form[key] = ",".join(value) if isinstance(value, (list, tuple)) else str(value)
+        form = {key: _form_text(value) for key, value in
+                {"method": method, "options": dict(options or {}), **choices}.items() if value is not None}
+        paths = {"model": model, "ik": ik, "id": id, "emg": emg, "ultrasound": ultrasound, "grf": grf,
+                 "external_loads": external_loads}
         with ExitStack() as stack:
-            files = {}
-            for role, path in (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound),
-                               ("grf", grf), ("external_loads", external_loads)):
-                if path is not None:
-                    try:
-                        files[role] = (Path(path).name, stack.enter_context(open(path, "rb")))
-                    except OSError as exc:
-                        raise FileNotFoundError(f"{role}: cannot read {str(path)!r}: {exc.strerror}") from None
+            files = _open_files(stack, {role: path for role, path in paths.items() if path is not None})
             return Job.from_json(self._call("POST", "/jobs/import", (202,), data=form, files=files).json())
+
+    def import_opensim_batch(self, model: str | Path | None, trials: Sequence[Mapping[str, Any] | Sequence[Any]],
+                             method: str = "static", options: Mapping[str, Any] | None = None,
+                             name: str | None = None, priority: int = 0, **choices: Any) -> Batch:
+        """Upload the OpenSim files of several trials in one request: one import job per trial, one batch (every
+        trial is checked before any is queued). The model is sent once.
+
+        ``trials``: per trial an ``(ik, id)`` pair, or a mapping with its files ``ik``, ``id`` (optional ``emg``,
+        ``ultrasound``, ``grf``, ``model``) and any field of its own (``name``, ``start``, ``end``, ``method``,
+        ``options``, ``side``, ...). ``method``, ``options`` and ``choices`` (:meth:`import_opensim`'s, and
+        ``external_loads``) are every trial's unless the trial gives its own; ``name`` names the batch."""
+        form = {key: _form_text(value) for key, value in
+                {"method": method, "options": dict(options or {}), "name": name, "priority": priority or None,
+                 **{k: v for k, v in choices.items() if k not in _FILE_ROLES}}.items() if value is not None}
+        paths = {role: choices[role] for role in _FILE_ROLES if choices.get(role) is not None}
+        if model is not None:
+            paths["model"] = model
+        for i, trial in enumerate(trials):
+            fields = dict(trial) if isinstance(trial, Mapping) else dict(zip(("ik", "id"), trial))
+            for key, value in fields.items():
+                if value is None:
+                    continue
+                if key in _FILE_ROLES:
+                    paths[f"trials[{i}].{key}"] = value
+                else:
+                    form[f"trials[{i}].{key}"] = _form_text(value)
+        with ExitStack() as stack:
+            files = _open_files(stack, paths)
+            return Batch.from_json(self._call("POST", "/batches/import", (202,), data=form, files=files).json())
 
     # --- following -------------------------------------------------------------------------------------------------
 
@@ -372,6 +394,28 @@ class Client:
     def delete(self, job: Job | str) -> None:
         """Remove a finished job and its result."""
         self._call("DELETE", f"/jobs/{_id(job)}", (204,))
+
+
+#: The form fields of POST /jobs/import (and of a trial of POST /batches/import) that are files.
+_FILE_ROLES = ("model", "ik", "id", "emg", "ultrasound", "grf", "external_loads")
+
+
+def _form_text(value: Any) -> str:
+    """A form field's text: JSON for an object (options), comma-separated for a list (dofs, maps)."""
+    if isinstance(value, Mapping):
+        return json.dumps(dict(value))
+    return ",".join(value) if isinstance(value, (list, tuple)) else str(value)
+
+
+def _open_files(stack: ExitStack, paths: Mapping[str, str | Path]) -> list[tuple[str, tuple[str, Any]]]:
+    """The files to upload, form field -> path, opened in ``stack``; FileNotFoundError names the field."""
+    files = []
+    for field_name, path in paths.items():
+        try:
+            files.append((field_name, (Path(path).name, stack.enter_context(open(path, "rb")))))
+        except OSError as exc:
+            raise FileNotFoundError(f"{field_name}: cannot read {str(path)!r}: {exc.strerror}") from None
+    return files
 
 
 def _id(what: Job | Batch | str) -> str:

@@ -1,9 +1,12 @@
 """OpenSim in and out through a real `mrs serve`: .sto export, results on the frames, the problem route,
-multipart import jobs (OpenSim in the worker's fresh interpreter), and `mrs submit` end to end."""
+multipart import jobs (OpenSim in the worker's fresh interpreter) one at a time or as a batch of trials, and
+`mrs submit` end to end."""
 
 from __future__ import annotations
 
+import csv
 import importlib.util
+import io
 import json
 import os
 import subprocess
@@ -13,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.client import Client
 from solver import api
 from solver.io.opensim import run_fresh_python
 
@@ -229,3 +233,48 @@ def test_import_form_is_checked_before_queueing(service, tmp_path):
     assert bad_options.status_code == 422 and bad_options.json()["detail"][0]["field"] == "options"
     assert bad_method.status_code == 422 and bad_method.json()["detail"][0]["field"] == "method"
     assert no_emg.status_code == 422 and no_emg.json()["detail"][0]["field"] == "emg_map"
+
+
+@needs_opensim
+@pytest.mark.shared_data
+def test_a_batch_of_two_imported_trials_succeeds_and_its_zip_holds_both(service, tmp_path):
+    if not OPENSIM.is_dir():
+        pytest.skip(f"the shared OpenSim files are not at {OPENSIM}")
+    reference = load_shared("gait10dof18musc_walk_r.json")
+    start, end = reference["gait_events"]["right_heel_strike"]
+    trials = [{"ik": GAIT10["ik"], "id": GAIT10["id"], "name": "walk-r", "side": "r", "start": start, "end": end},
+              {"ik": GAIT10["ik"], "id": GAIT10["id"], "name": "walk-l", "side": "l"}]
+    with Client(service.url) as client:
+        batch = client.import_opensim_batch(GAIT10["model"], trials, "static", name="subject01")
+        assert batch.total == 2 and [job.name for job in batch.jobs] == ["walk-r", "walk-l"]
+        batch = client.wait(batch, timeout=600, poll=0.2, progress=None)
+        assert batch.status == "succeeded", [job.error for job in batch.jobs]
+        right, left = (client.http.get(f"/jobs/{job.id}/problem").json() for job in batch.jobs)
+        archive = client.batch_results(batch, tmp_path / "study")
+    assert right["dofs"] == reference["dofs"] and len(right["time"]) == len(reference["time"])
+    assert np.allclose(right["moment_arms"], reference["moment_arms"], rtol=1e-6, atol=1e-9)
+    assert left["dofs"] == ["hip_flexion_l", "knee_angle_l", "ankle_angle_l"] and left["name"] == "walk-l"
+    assert {"001-walk-r/result.json", "002-walk-l/result.json", "002-walk-l/activations.sto"} <= set(
+        archive.namelist())
+    rows = list(csv.DictReader(io.StringIO(archive.read("trials.csv").decode())))
+    assert {row["trial"] for row in rows} == {"001-walk-r", "002-walk-l"}
+    assert (tmp_path / "study" / "001-walk-r" / "muscles.csv").is_file()
+
+
+@needs_opensim
+@pytest.mark.shared_data
+def test_mrs_submit_with_ik_and_id_repeated_is_one_batch_of_imports(service, tmp_path):
+    if not OPENSIM.is_dir():
+        pytest.skip(f"the shared OpenSim files are not at {OPENSIM}")
+    model, ik, id_file = (str(GAIT10[role]) for role in ("model", "ik", "id"))
+    out = tmp_path / "study"
+    done = _mrs("submit", "--model", model, "--ik", ik, "--id", id_file, "--ik", ik, "--id", id_file,
+                "--method", "static", "--start", "0.6", "--end", "1.0", "--server", service.url, "--poll", "0.2",
+                "-o", f"{out}/")
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.splitlines()[0].endswith("queued: static on 2 trials")
+    assert sorted(p.name for p in out.iterdir()) == ["001-subject01_walk_IK", "002-subject01_walk_IK", "batch.json",
+                                                     "trials.csv"]
+    uneven = _mrs("submit", "--model", model, "--ik", ik, "--id", id_file, "--ik", ik, "--method", "static",
+                  "--server", service.url)
+    assert uneven.returncode == 2 and uneven.stderr.strip() == "error: id: give one --id per trial (2 --ik), got 1"

@@ -28,6 +28,8 @@ if TYPE_CHECKING:  # httpx and the client load only when a command talks to a se
 
 #: Import fields sent as form fields with the files (the flags of the same names).
 IMPORT_FIELDS = ("side", "start", "end")
+#: A trial's recordings: the flag (its attribute) -> the upload's form field.
+TRIAL_FILES = {"ik": "ik", "id": "id", "emg": "emg", "us": "ultrasound", "grf": "grf"}
 #: The service when neither --server nor MRS_SERVER names one (what `mrs serve` listens on by default).
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 #: Exit code when the service cannot be reached, failed (5xx) or the job did not succeed.
@@ -89,14 +91,41 @@ def _import_choices(args: argparse.Namespace) -> dict[str, Any]:
     return choices
 
 
+def _trials(args: argparse.Namespace) -> list[dict[str, str]]:
+    """Each trial's recordings, form field -> path, from the repeated flags: one --ik and one --id per trial, and
+    one --emg, --us or --grf per trial when any is given (CliInputError naming the flag otherwise)."""
+    trials: list[dict[str, str]] = [{} for _ in args.ik]
+    for flag, role in TRIAL_FILES.items():
+        paths = getattr(args, flag, None) or []
+        if paths and len(paths) != len(trials):
+            raise CliInputError(f"{role}: give one --{flag} per trial ({len(trials)} --ik), got {len(paths)}")
+        for trial, path in zip(trials, paths):
+            trial[role] = path
+    return trials
+
+
 def _post(client: Client, args: argparse.Namespace, options: dict[str, Any]) -> Job:
-    """Submit one problem file, or the OpenSim files for import."""
+    """Submit one problem file, or the OpenSim files of one trial for import."""
     if args.problem:
         return client.submit(read_problem(args.problem[0]), args.method, options)
+    [trial] = _trials(args)
     try:
-        return client.import_opensim(args.model, args.ik, args.id, args.method, options, emg=getattr(args, "emg", None),
-                                     ultrasound=getattr(args, "us", None), grf=getattr(args, "grf", None),
+        return client.import_opensim(args.model, trial["ik"], trial["id"], args.method, options, emg=trial.get("emg"),
+                                     ultrasound=trial.get("ultrasound"), grf=trial.get("grf"),
                                      external_loads=getattr(args, "external_loads", None), **_import_choices(args))
+    except FileNotFoundError as exc:
+        raise CliInputError(str(exc)) from None
+
+
+def _post_batch(client: Client, args: argparse.Namespace, options: dict[str, Any]) -> Batch:
+    """Submit the problem files, or each trial's OpenSim files with the one model, as one batch."""
+    if args.problem:
+        problems = [read_problem(path) for path in args.problem]
+        return client.batch(problems, args.method, options, names=[Path(p).stem for p in args.problem])
+    try:
+        return client.import_opensim_batch(args.model, _trials(args), args.method, options,
+                                           external_loads=getattr(args, "external_loads", None),
+                                           **_import_choices(args))
     except FileNotFoundError as exc:
         raise CliInputError(str(exc)) from None
 
@@ -182,9 +211,9 @@ def _submit_one(client: Client, args: argparse.Namespace, wait: bool) -> int:
 def _submit_batch(client: Client, args: argparse.Namespace, wait: bool) -> int:
     if args.output == "-":
         raise CliInputError("output: a batch's results are files: give a directory (-o DIR/)")
-    problems = [read_problem(path) for path in args.problem]
-    batch = client.batch(problems, args.method, collect_options(args), names=[Path(p).stem for p in args.problem])
-    print(f"batch {batch.id} {batch.status}: {args.method} on {batch.total} problems", file=sys.stderr)
+    batch = _post_batch(client, args, collect_options(args))
+    print(f"batch {batch.id} {batch.status}: {args.method} on {batch.total} {'trials' if args.model else 'problems'}",
+          file=sys.stderr)
     if not wait:
         print(batch.id)
         return 0
@@ -202,7 +231,7 @@ def _submit_batch(client: Client, args: argparse.Namespace, wait: bool) -> int:
 
 def cmd_submit(args: argparse.Namespace) -> int:
     """`mrs submit`: 0 when the job (every job of a batch) succeeded, or was queued without --wait; 1 when one
-    failed; 2 when refused. Several problem files are submitted as one batch."""
+    failed; 2 when refused. Several problem files, or several trials (--ik/--id repeated), are one batch."""
     from ..client import Refused
 
     if bool(args.problem) == bool(args.model):
@@ -216,7 +245,7 @@ def cmd_submit(args: argparse.Namespace) -> int:
     def submit() -> int:
         with open_client(args) as client:
             try:
-                if len(args.problem) > 1:
+                if len(args.problem) > 1 or len(args.ik or []) > 1:
                     return _submit_batch(client, args, wait)
                 return _submit_one(client, args, wait)
             except Refused as exc:
@@ -310,11 +339,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``mrs submit`` and ``mrs demo`` to the ``mrs`` parser."""
     from .solve import add_option_flags
 
-    submit = sub.add_parser("submit", help="submit a problem, several as one batch, or OpenSim files to a running "
-                                           "service")
+    submit = sub.add_parser("submit", help="submit a problem, several as one batch, or OpenSim files (several "
+                                           "trials as one batch) to a running service")
     submit.add_argument("problem", nargs="*", help="gait-data JSON file(s): several are one batch, each job named "
-                                                   "by its file's stem (or give --model, --ik, --id)")
-    import_arguments(submit, required=False)
+                                                   "by its file's stem (or give --model, --ik, --id; --ik and --id "
+                                                   "once per trial for a batch of imports, each job named by its IK "
+                                                   "file's stem)")
+    import_arguments(submit, required=False, trials=True)
     add_method_argument(submit, required=True)
     add_option_flags(submit, ())
     add_server_arguments(submit)

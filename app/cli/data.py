@@ -48,11 +48,15 @@ def cmd_example(args: argparse.Namespace) -> int:
     return 0
 
 
-def import_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
-    """The OpenSim inputs and the import's choices (shared by `mrs import` and `mrs submit`)."""
+def import_arguments(parser: argparse.ArgumentParser, required: bool = True, trials: bool = False) -> None:
+    """The OpenSim inputs and the import's choices (shared by `mrs import` and `mrs submit`). With ``trials``
+    the recordings of a trial (--ik, --id, --emg, --us, --grf) may be repeated, once per trial in order."""
+    each = {"action": "append"} if trials else {}
+    again = "; once per trial, in the order of --ik, for a batch" if trials else ""
     parser.add_argument("--model", required=required, help="OpenSim model (.osim)")
-    parser.add_argument("--ik", required=required, help="inverse kinematics (.mot)")
-    parser.add_argument("--id", required=required, help="inverse dynamics (.sto)")
+    parser.add_argument("--ik", required=required, help="inverse kinematics (.mot)" + (
+        "; repeat --ik and --id once per trial for a batch of imports (one model)" if trials else ""), **each)
+    parser.add_argument("--id", required=required, help=f"inverse dynamics (.sto){again}", **each)
     parser.add_argument("--side", choices=("r", "l", "both"), default=None,
                         help="hip_flexion, knee_angle, ankle_angle of the right, left or both legs (default r)")
     parser.add_argument("--dofs", nargs="+", default=None, metavar="COORDINATE", help="coordinates instead of --side")
@@ -60,16 +64,18 @@ def import_arguments(parser: argparse.ArgumentParser, required: bool = True) -> 
     parser.add_argument("--end", type=float, default=None, help="last time (s) of the window")
     parser.add_argument("--muscles", nargs="+", default=None, metavar="MUSCLE",
                         help="muscles (default: every muscle with a moment arm over 0.1 mm about a chosen dof)")
-    parser.add_argument("--emg", default=None, help="EMG envelopes (.mot/.sto), one column per channel")
+    parser.add_argument("--emg", default=None, help=f"EMG envelopes (.mot/.sto), one column per channel{again}",
+                        **each)
     parser.add_argument("--emg-map", nargs="+", default=[], metavar="CHANNEL=MUSCLE",
                         help="the muscle each EMG channel measures, CHANNEL=M1+M2 for several (default: columns "
                              "named as muscles)")
-    parser.add_argument("--us", default=None, help="ultrasound fiber lengths (.mot/.sto), one column per muscle")
+    parser.add_argument("--us", default=None, help=f"ultrasound fiber lengths (.mot/.sto), one column per muscle"
+                                                   f"{again}", **each)
     parser.add_argument("--us-map", nargs="+", default=[], metavar="COLUMN=MUSCLE",
                         help="the muscle each fiber-length column measures (default: columns named as muscles)")
     parser.add_argument("--us-unit", choices=("m", "mm", "cm"), default="m", help="unit of the fiber lengths (m)")
-    parser.add_argument("--grf", default=None, help="ground reaction forces (.mot) of the trial, for joint loads "
-                                                    "(option joint_loads)")
+    parser.add_argument("--grf", default=None, help=f"ground reaction forces (.mot) of the trial, for joint loads "
+                                                    f"(option joint_loads){again}", **each)
     parser.add_argument("--external-loads", default=None, metavar="LOADS.xml",
                         help="OpenSim ExternalLoads file applying --grf to the model's bodies (with --grf)")
 
