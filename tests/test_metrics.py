@@ -89,7 +89,18 @@ def test_metrics_answer_503_when_the_database_is_gone(sqlite_url: str, tmp_path)
 
 @pytest.mark.parametrize("value, bounds", [(0.05, 15), (4.0, 10), (1e6, 1)])
 def test_a_histogram_observation_counts_in_every_bucket_at_or_above_it(value: float, bounds: int) -> None:
+    """One observation writes its own bucket's row; the exposed cumulative buckets count it in every bucket at or
+    above it, added to the cumulative rows an older database holds."""
     from app.store import counters
 
     increments = counters.observation(counters.SOLVE_SECONDS, value, {"method": "static"})
-    assert sum(1 for (name, _), _v in increments.items() if name.endswith("_bucket")) == bounds
+    assert sum(1 for (name, _), _v in increments.items() if name.endswith("_in_bucket")) == 1
+    stored: dict[str, dict[str, float]] = {}
+    for (name, labels), v in increments.items():
+        stored.setdefault(name, {})[labels] = v
+    buckets = counters.cumulative_buckets(counters.SOLVE_SECONDS, stored)["static"]
+    assert sum(1 for _le, count in buckets if count == 1) == bounds and buckets[-1] == ("+Inf", 1.0)
+    older = {"mrs_solve_seconds_bucket": {counters.labels_key({"method": "static", "le": le}): 2.0
+                                          for le, _ in buckets}}
+    both = counters.cumulative_buckets(counters.SOLVE_SECONDS, {**stored, **older})["static"]
+    assert [count for _le, count in both] == [count + 2.0 for _le, count in buckets]

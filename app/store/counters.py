@@ -3,11 +3,14 @@ solve-seconds and iteration histograms per method. The queue adds to them in the
 count, so a count is never lost nor doubled; ``GET /metrics`` reads them (app/http/metrics.py).
 
 A row is (name, labels, value) with ``labels`` the canonical JSON of its Prometheus labels; a histogram is stored
-as Prometheus exposes it: cumulative ``<name>_bucket`` rows with an ``le`` label, ``<name>_sum`` and
-``<name>_count``."""
+as ``<name>_in_bucket`` rows with an ``le`` label that count the observations of that bucket alone (so one
+observation writes one bucket row, not one per bucket above it), ``<name>_sum`` and ``<name>_count``;
+:func:`cumulative_buckets` turns them into the cumulative buckets Prometheus exposes. Cumulative ``<name>_bucket``
+rows (as a database of migration 0008 may hold) are added to them."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from typing import Any, Iterable, Mapping
@@ -31,7 +34,12 @@ BUCKETS: dict[str, tuple[float, ...]] = {
 
 def labels_key(labels: Mapping[str, str] | None = None) -> str:
     """The canonical JSON of a label set (sorted keys), the table's second key."""
-    return json.dumps(dict(sorted((labels or {}).items())), separators=(",", ":"))
+    return _canonical(tuple(sorted((labels or {}).items())))
+
+
+@functools.lru_cache(maxsize=1024)
+def _canonical(items: tuple[tuple[str, str], ...]) -> str:
+    return json.dumps(dict(items), separators=(",", ":"))
 
 
 def _le(bound: float) -> str:
@@ -39,11 +47,29 @@ def _le(bound: float) -> str:
 
 
 def observation(name: str, value: float, labels: Mapping[str, str]) -> dict[tuple[str, str], float]:
-    """The increments that one histogram observation makes: every bucket whose bound it is within, sum, count."""
-    out = {(f"{name}_sum", labels_key(labels)): float(value), (f"{name}_count", labels_key(labels)): 1.0}
-    for bound in (*BUCKETS[name], math.inf):
-        if value <= bound:
-            out[(f"{name}_bucket", labels_key({**labels, "le": _le(bound)}))] = 1.0
+    """The increments that one histogram observation makes: its own bucket (the lowest bound at or above it), sum,
+    count."""
+    bound = next(b for b in (*BUCKETS[name], math.inf) if value <= b)
+    return {(f"{name}_sum", labels_key(labels)): float(value), (f"{name}_count", labels_key(labels)): 1.0,
+            (f"{name}_in_bucket", labels_key({**labels, "le": _le(bound)})): 1.0}
+
+
+def cumulative_buckets(name: str, stored: Mapping[str, Mapping[str, float]]) -> dict[str, list[tuple[str, float]]]:
+    """Per method, the histogram's cumulative (le, count) buckets in bound order, from the stored rows."""
+    bounds = [_le(b) for b in (*BUCKETS[name], math.inf)]
+    own: dict[str, dict[str, float]] = {}
+    cumulative: dict[str, dict[str, float]] = {}
+    for suffix, into in (("_in_bucket", own), ("_bucket", cumulative)):
+        for key, value in stored.get(f"{name}{suffix}", {}).items():
+            labels = json.loads(key)
+            into.setdefault(labels["method"], {})[labels["le"]] = value
+    out: dict[str, list[tuple[str, float]]] = {}
+    for method in sorted({*own, *cumulative}):
+        running, buckets = 0.0, []
+        for le in bounds:
+            running += own.get(method, {}).get(le, 0.0)
+            buckets.append((le, running + cumulative.get(method, {}).get(le, 0.0)))
+        out[method] = buckets
     return out
 
 
@@ -64,11 +90,16 @@ def add(conn: Connection, increments: Mapping[tuple[str, str], float] | Iterable
     if not items:
         return
     rows = [{"name": n, "labels": lab, "value": v} for (n, lab), v in items.items()]
-    dialect = postgresql if conn.dialect.name == "postgresql" else sqlite
+    conn.execute(_upsert(conn.dialect.name), rows)
+
+
+@functools.lru_cache(maxsize=None)
+def _upsert(dialect_name: str) -> Any:
+    """The dialect's INSERT ... ON CONFLICT that adds to a counter (built once: it runs in every claim and finish)."""
+    dialect = postgresql if dialect_name == "postgresql" else sqlite
     stmt = dialect.insert(Counter)
-    stmt = stmt.on_conflict_do_update(index_elements=["name", "labels"],
+    return stmt.on_conflict_do_update(index_elements=["name", "labels"],
                                       set_={"value": Counter.value + stmt.excluded.value})
-    conn.execute(stmt, rows)
 
 
 def read(engine: Engine) -> dict[str, dict[str, float]]:

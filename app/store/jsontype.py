@@ -20,10 +20,15 @@ DEFAULT_MIN_COMPRESS = 4096
 
 def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
     """Tagged bytes of ``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
+    return encode_sized(value, min_compress)[0]
+
+
+def encode_sized(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> tuple[bytes, int]:
+    """The tagged bytes of ``value`` and the length of its JSON text (what a quota counts), serialized once."""
     raw = json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
     if len(raw) >= min_compress:
-        return COMPRESSED + zlib.compress(raw, 6)
-    return PLAIN + raw
+        return COMPRESSED + zlib.compress(raw, 6), len(raw)
+    return PLAIN + raw, len(raw)
 
 
 def json_text(blob: bytes) -> bytes:

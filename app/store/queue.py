@@ -18,7 +18,7 @@ whose clock is off can neither expire nor extend a lease wrongly. The retention 
 
 from __future__ import annotations
 
-import json
+import functools
 import math
 import re
 import uuid
@@ -30,6 +30,8 @@ from sqlalchemy import (
     ColumnElement,
     DateTime,
     Engine,
+    Interval,
+    LargeBinary,
     String,
     and_,
     bindparam,
@@ -48,7 +50,7 @@ from sqlalchemy import (
 )
 
 from . import counters
-from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
+from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON, encode_sized
 from .models import FINISHED, UNFINISHED, Batch, Job, JobStatus, Maintenance, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
@@ -125,6 +127,45 @@ class Queue:
         # clock has millisecond precision
         return type_coerce(func.strftime("%Y-%m-%d %H:%M:%f000", "now", f"{plus_seconds:+.3f} seconds"),
                            DateTime(timezone=True))
+
+    def _db_later(self, name: str) -> ColumnElement[datetime]:
+        """The database's clock plus the seconds bound as ``name`` (see :meth:`_later`): :meth:`db_now` for a
+        statement built once and executed many times."""
+        if self.postgres:
+            return func.now() + bindparam(name, type_=Interval())
+        return type_coerce(func.strftime("%Y-%m-%d %H:%M:%f000", "now", bindparam(name, type_=String())),
+                           DateTime(timezone=True))
+
+    def _later(self, seconds: float) -> timedelta | str:
+        """The value of a :meth:`_db_later` parameter for ``seconds``."""
+        return timedelta(seconds=seconds) if self.postgres else f"{seconds:+.3f} seconds"
+
+    @functools.cached_property
+    def _hot(self) -> dict[str, Any]:
+        """The statements a worker runs for every job, built once: building one costs more CPU than running it."""
+        held = (Job.id == bindparam("held_id"), Job.worker_id == bindparam("worker"),
+                Job.attempts == bindparam("held_attempt"), Job.status == JobStatus.running)
+        oldest = (select(Job.id).where(Job.status == JobStatus.queued)
+                  .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(1))
+        if self.postgres:
+            oldest = oldest.with_for_update(skip_locked=True)
+        now = self.db_now()
+        claim = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
+                 .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=bindparam("worker"),
+                         started_at=now, heartbeat_at=now, lease_expires_at=self._db_later("lease"), progress=None)
+                 .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested,
+                            Job.uploads, Job.kind))
+        progress = bindparam("new_progress", type_=Job.progress.type)
+        touch = (update(Job).where(*held).values(heartbeat_at=now, lease_expires_at=self._db_later("lease"))
+                 .returning(Job.cancel_requested))
+        finish = (update(Job).where(*held)
+                  .values(status=bindparam("new_status", type_=Job.status.type), error=bindparam("new_error"),
+                          finished_at=now, lease_expires_at=None, has_result=bindparam("new_has_result"),
+                          stored_bytes=Job.stored_bytes + bindparam("size"),
+                          result=bindparam("blob", type_=LargeBinary())).returning(Job.id))
+        return {"has_queued": select(Job.id).where(Job.status == JobStatus.queued).limit(1), "claim": claim,
+                "touch": touch, "touch_progress": touch.values(progress=progress),
+                "finish": finish, "finish_progress": finish.values(progress=progress)}
 
     # --- producers and readers -------------------------------------------------------------------
 
@@ -317,23 +358,13 @@ class Queue:
     def has_queued(self) -> bool:
         """A cheap read (no write lock) so idle workers can poll often without contending."""
         with self.engine.connect() as conn:
-            return conn.execute(select(Job.id).where(Job.status == JobStatus.queued).limit(1)).first() is not None
+            return conn.execute(self._hot["has_queued"]).first() is not None
 
     def claim_next(self, worker_id: str, lease_seconds: float) -> Claim | None:
         """Atomically take the next queued job in the fair order (highest priority, lowest turn, oldest), or None
         when the queue is empty."""
-        now = self.db_now()
-        oldest = (select(Job.id).where(Job.status == JobStatus.queued)
-                  .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(1))
-        if self.postgres:
-            oldest = oldest.with_for_update(skip_locked=True)
-        stmt = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
-                .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=worker_id, started_at=now,
-                        heartbeat_at=now, lease_expires_at=self.db_now(lease_seconds), progress=None)
-                .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested,
-                           Job.uploads, Job.kind))
         with self.engine.begin() as conn:
-            row = conn.execute(stmt).first()
+            row = conn.execute(self._hot["claim"], {"worker": worker_id, "lease": self._later(lease_seconds)}).first()
             if row is not None:
                 counters.add(conn, [(counters.CLAIMS, counters.labels_key())])
         if row is None:
@@ -349,12 +380,12 @@ class Queue:
     def touch(self, claim: Claim, worker_id: str, lease_seconds: float,
               progress: dict[str, Any] | None = None) -> bool | None:
         """Renew the lease (and store progress); returns cancel_requested, or None if the lease was lost."""
-        values: dict[str, Any] = dict(heartbeat_at=self.db_now(), lease_expires_at=self.db_now(lease_seconds))
+        params: dict[str, Any] = {"held_id": claim.id, "worker": worker_id, "held_attempt": claim.attempt,
+                                  "lease": self._later(lease_seconds)}
         if progress is not None:
-            values["progress"] = _finite(progress)
+            params["new_progress"] = _finite(progress)
         with self.engine.begin() as conn:
-            row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt)).values(**values)
-                               .returning(Job.cancel_requested)).first()
+            row = conn.execute(self._hot["touch" if progress is None else "touch_progress"], params).first()
         return None if row is None else bool(row.cancel_requested)
 
     def set_problem(self, claim: Claim, worker_id: str, problem: dict[str, Any], summary: dict[str, Any]) -> bool:
@@ -369,15 +400,14 @@ class Queue:
                progress: dict[str, Any] | None = None) -> bool:
         """Record the outcome if this worker still holds the job; False means someone else owns it now."""
         assert status in FINISHED
-        values: dict[str, Any] = dict(status=status, error=error, finished_at=self.db_now(), lease_expires_at=None,
-                                      has_result=result is not None,
-                                      stored_bytes=Job.stored_bytes + (len(json.dumps(result)) if result else 0),
-                                      result=literal(result, self._blob))
+        blob, size = (None, 0) if result is None else encode_sized(result, self._blob.min_compress)
+        params: dict[str, Any] = {"held_id": claim.id, "worker": worker_id, "held_attempt": claim.attempt,
+                                  "new_status": status, "new_error": error, "new_has_result": result is not None,
+                                  "size": size, "blob": blob}
         if progress is not None:
-            values["progress"] = _finite(progress)
+            params["new_progress"] = _finite(progress)
         with self.engine.begin() as conn:
-            row = conn.execute(update(Job).where(*self._held(claim.id, worker_id, claim.attempt)).values(**values)
-                               .returning(Job.id)).first()
+            row = conn.execute(self._hot["finish" if progress is None else "finish_progress"], params).first()
             if row is not None:
                 counters.add(conn, counters.solve_observations(claim.method, result))
         return row is not None
