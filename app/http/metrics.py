@@ -63,14 +63,8 @@ class Snapshot:
 
 def _histogram(name: str, text: str, stored: dict[str, dict[str, float]]) -> HistogramMetricFamily:
     family = HistogramMetricFamily(name, text, labels=["method"])
-    buckets: dict[str, list[tuple[str, float]]] = {}
-    for key, value in stored.get(f"{name}_bucket", {}).items():
-        labels = json.loads(key)
-        buckets.setdefault(labels["method"], []).append((labels["le"], value))
     sums = {json.loads(k)["method"]: v for k, v in stored.get(f"{name}_sum", {}).items()}
-    for method in sorted(buckets):
-        seen = dict(buckets[method])
-        cumulative = [(le, seen.get(le, 0.0)) for le in (*(counters._le(b) for b in counters.BUCKETS[name]), "+Inf")]
+    for method, cumulative in counters.cumulative_buckets(name, stored).items():
         family.add_metric([method], cumulative, sum_value=sums.get(method, 0.0))
     return family
 

@@ -42,8 +42,13 @@ STOP_GRACE_SECONDS = 1.0
 ITERATING_GRACE_SECONDS = 3.0
 #: A child that answered (IPOPT stopped at an iteration) gets this long to send its last iterate.
 STOPPING_GRACE_SECONDS = 10.0
-#: A child serves at most this many jobs, then a fresh one takes over (bounds what a job can leave behind).
-JOBS_PER_CHILD = 50
+#: A child serves at most this many jobs, then a fresh one takes over (bounds what a job can leave behind; a fresh
+#: child costs about a second of CPU for its imports, which must stay small beside the jobs it serves).
+JOBS_PER_CHILD = 1000
+#: The child passes on at most one IPOPT iteration per this many seconds (and the last one before its answer): the
+#: worker writes progress every ``MRS_PROGRESS_SECONDS`` anyway, and a message per iteration of a 10 ms job costs more
+#: than the job.
+ITERATION_MESSAGE_SECONDS = 0.05
 #: How often the worker looks at the pipe, samples the child's address space and asks ``check`` whether to stop.
 TICK_SECONDS = 0.1
 #: A child that dies with its address space last seen above this share of the memory limit ran out of memory.
@@ -158,22 +163,38 @@ def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 
 
 def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any], kind: str = "solve",
                group_processes: int = 1) -> None:
+    unsent: list[api.IterationInfo] = []  # the newest iteration not passed on yet (at most one)
+    sent_at = [-ITERATION_MESSAGE_SECONDS]
+
     def on_iteration(info: api.IterationInfo) -> bool:
-        conn.send(("iteration", info.to_dict()))
+        now = time.monotonic()
+        unsent[:] = [info]
+        if now - sent_at[0] >= ITERATION_MESSAGE_SECONDS:
+            send_unsent()
+            sent_at[0] = now
         if conn.poll():  # any message from the worker means stop
+            send_unsent()
             conn.send(("stopping",))
             return True
         return False
+
+    def send_unsent() -> None:
+        if unsent:
+            conn.send(("iteration", unsent.pop().to_dict()))
 
     try:
         if kind == "calibration":  # the stored request, with the job's time limit
             limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
             request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
-            conn.send(("result", with_reports(api.calibrate(request, on_iteration=on_iteration))))
+            calibration = with_reports(api.calibrate(request, on_iteration=on_iteration))
+            send_unsent()
+            conn.send(("result", calibration))
             return
         data, settings = api.validate(problem, method, options)
-        result = api.solve_checked(data, settings, on_iteration=on_iteration, group_processes=group_processes)
-        conn.send(("result", with_report(result, data)))
+        result = with_report(api.solve_checked(data, settings, on_iteration=on_iteration,
+                                               group_processes=group_processes), data)
+        send_unsent()
+        conn.send(("result", result))
     except api.ProblemError as exc:
         conn.send(("problem_error", exc.field, exc.reason))
     except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job

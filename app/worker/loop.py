@@ -301,12 +301,14 @@ class Worker:
         handled = 0
         self.solves.start()
         log.info("worker %s: started on %s", self.id, self.engine.dialect.name)
+        claimed = False  # right after a job the queue is likely not empty: claim without asking first
         try:
             while not self._stop.is_set() and (max_jobs is None or handled < max_jobs):
                 try:
                     self._sweep()
                     claim = (self.queue.claim_next(self.id, self.settings.lease_seconds)
-                             if self.queue.has_queued() else None)
+                             if claimed or self.queue.has_queued() else None)
+                    claimed = claim is not None
                 except Exception:  # noqa: BLE001 - database unavailable: wait and retry
                     log.exception("worker %s: cannot reach the database", self.id)
                     self._stop.wait(min(5.0, 10 * self.settings.poll_seconds))

@@ -8,7 +8,7 @@ import numpy as np
 from .. import methods
 from ..model.problem import GaitData, ProblemError
 from ..model.settings import DYNAMIC_FORMULATIONS, MAX_MESH_INTERVALS, STATIC, settings_for
-from ..numerics.splines import sample_inputs
+from ..numerics.splines import sample_torques
 from ..result import Result
 
 #: Settings a static comparison inherits from the result (the rest: static's defaults).
@@ -22,7 +22,7 @@ def id_torques_at(result: Result, data: GaitData) -> np.ndarray | None:
         return None
     if times.min() < data.time[0] - 1e-9 or times.max() > data.time[-1] + 1e-9:
         return None
-    sampled = sample_inputs(data, np.clip(times, data.time[0], data.time[-1])).joint_torques
+    sampled = sample_torques(data, np.clip(times, data.time[0], data.time[-1]))
     return sampled[:, [list(data.dofs).index(d) for d in result.dofs]]
 
 

@@ -10,6 +10,9 @@ import numpy as np
 from .progress import IterationInfo, ProgressCallback
 
 
+_F, _G = ca.nlpsol_out().index("f"), ca.nlpsol_out().index("g")
+
+
 class IterationCallback(ca.Callback):
     """CasADi callback that forwards IPOPT iterations to a ProgressCallback."""
 
@@ -46,8 +49,8 @@ class IterationCallback(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg: list[Any]) -> list[Any]:
-        g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
-        f = float(arg[ca.nlpsol_out().index("f")])
+        g = np.asarray(arg[_G]).ravel()
+        f = float(arg[_F])
         violation = 0.0
         if g.size:
             violation = float(max(np.max(self._lbg - g, initial=0.0), np.max(g - self._ubg, initial=0.0)))

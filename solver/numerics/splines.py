@@ -49,6 +49,11 @@ def sample_inputs(data: GaitData, times: np.ndarray) -> SampledInputs:
     )
 
 
+def sample_torques(data: GaitData, times: np.ndarray) -> np.ndarray:
+    """The ID torques [K, D] at ``times`` on the same spline as :func:`sample_inputs` (without the muscles' inputs)."""
+    return CubicSpline(data.time, data.joint_torques, axis=0)(np.asarray(times, dtype=float))
+
+
 def uniform_mesh(data: GaitData, intervals: int) -> np.ndarray:
     """``intervals + 1`` evenly spaced mesh points over the data's time window."""
     return np.linspace(data.time[0], data.time[-1], intervals + 1)
