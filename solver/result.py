@@ -75,6 +75,15 @@ FIELD_KEYS = ("method", "status", "converged", "message", "solver_status", "obje
 def jsonable(value: Any) -> Any:
     """Arrays to nested lists, non-finite floats to None (JSON has no NaN)."""
     if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":  # the common case, converted in C
+            finite = np.isfinite(value)
+            if finite.all():
+                return value.tolist()
+            with_none = value.astype(object)
+            with_none[~finite] = None
+            return with_none.tolist()
+        if value.dtype.kind in "iub":
+            return value.tolist()
         return jsonable(value.tolist())
     if isinstance(value, (list, tuple)):
         return [jsonable(v) for v in value]

@@ -41,7 +41,7 @@ WALK_R = shared_path("gait10dof18musc_walk_r.json")
 SMALL = api.example(n_frames=21, muscles=3)
 #: The shipped defaults (the tests use shorter leases); the figures are for these.
 BENCH_ENV = {"MRS_LEASE_SECONDS": "30", "MRS_HEARTBEAT_SECONDS": "5", "MRS_SWEEP_SECONDS": "2",
-             "MRS_POLL_SECONDS": "0.1", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
+             "MRS_POLL_SECONDS": "0.025", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
 
 
 def pct(values: list[float], q: float) -> float:

@@ -16,6 +16,9 @@ from sqlalchemy.types import TypeDecorator
 PLAIN = b"j"
 COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
+#: zlib level 1: a solver's floats compress about as well at 6 (6% larger) at a seventh of the CPU, which a worker
+#: pays for every result it stores.
+COMPRESS_LEVEL = 1
 
 
 def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
@@ -27,7 +30,7 @@ def encode_sized(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> tuple[
     """The tagged bytes of ``value`` and the length of its JSON text (what a quota counts), serialized once."""
     raw = json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
     if len(raw) >= min_compress:
-        return COMPRESSED + zlib.compress(raw, 6), len(raw)
+        return COMPRESSED + zlib.compress(raw, COMPRESS_LEVEL), len(raw)
     return PLAIN + raw, len(raw)
 
 
