@@ -7,7 +7,7 @@
    (MRS_TEST_POSTGRES_URL; skipped when unset), against the same solves run directly in one process per core
    (goal: at least 90%);
 3. overhead of the service (POST, queue, worker, poll, GET result) over a direct ``api.solve`` of
-   ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: < 10% + 0.2 s).
+   ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: at most 0.1 s per job).
 """
 
 from __future__ import annotations
@@ -212,12 +212,12 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                     parts.append((_seconds(job["created_at"], job["started_at"]),
                                   _seconds(job["started_at"], job["finished_at"]), fetched["stats"]["total_seconds"]))
     d, s = statistics.median(direct), statistics.median(served)
-    goal = 0.10 * d + 0.2
+    goal = 0.1
     print(f"  {WALK_R.name}, {method} (default options), median of {repeats} alternating runs:")
     print(f"    direct api.solve          {d:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in direct)})")
     print(f"    through the service       {s:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in served)})")
     print(f"    overhead                  {s - d:7.3f} s = {100 * (s - d) / d:5.1f}%   "
-          f"(goal < 10% + 0.2 s = {goal:.3f} s: {'met' if s - d < goal else 'NOT met'})")
+          f"(goal <= {goal:.1f} s: {'met' if s - d <= goal else 'NOT met'})")
     waits, works, solves = (statistics.median(p[i] for p in parts) for i in range(3))
     print(f"    service breakdown (medians): queued {waits:.3f} s, worker {works:.3f} s "
           f"(of which solver {solves:.3f} s), POST + polling + result fetch {s - waits - works:.3f} s", flush=True)
