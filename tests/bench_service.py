@@ -7,7 +7,7 @@
    (MRS_TEST_POSTGRES_URL; skipped when unset), against the same solves run directly in one process per core
    (goal: at least 90%);
 3. overhead of the service (POST, queue, worker, poll, GET result) over a direct ``api.solve`` of
-   ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: < 10% + 0.2 s).
+   ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: at most 0.1 s per job).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ WALK_R = shared_path("gait10dof18musc_walk_r.json")
 SMALL = api.example(n_frames=21, muscles=3)
 #: The shipped defaults (the tests use shorter leases); the figures are for these.
 BENCH_ENV = {"MRS_LEASE_SECONDS": "30", "MRS_HEARTBEAT_SECONDS": "5", "MRS_SWEEP_SECONDS": "2",
-             "MRS_POLL_SECONDS": "0.1", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
+             "MRS_POLL_SECONDS": "0.025", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
 
 
 def pct(values: list[float], q: float) -> float:
@@ -212,12 +212,12 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                     parts.append((_seconds(job["created_at"], job["started_at"]),
                                   _seconds(job["started_at"], job["finished_at"]), fetched["stats"]["total_seconds"]))
     d, s = statistics.median(direct), statistics.median(served)
-    goal = 0.10 * d + 0.2
+    goal = 0.1
     print(f"  {WALK_R.name}, {method} (default options), median of {repeats} alternating runs:")
     print(f"    direct api.solve          {d:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in direct)})")
     print(f"    through the service       {s:7.3f} s   (runs: {', '.join(f'{x:.3f}' for x in served)})")
     print(f"    overhead                  {s - d:7.3f} s = {100 * (s - d) / d:5.1f}%   "
-          f"(goal < 10% + 0.2 s = {goal:.3f} s: {'met' if s - d < goal else 'NOT met'})")
+          f"(goal <= {goal:.1f} s: {'met' if s - d <= goal else 'NOT met'})")
     waits, works, solves = (statistics.median(p[i] for p in parts) for i in range(3))
     print(f"    service breakdown (medians): queued {waits:.3f} s, worker {works:.3f} s "
           f"(of which solver {solves:.3f} s), POST + polling + result fetch {s - waits - works:.3f} s", flush=True)
