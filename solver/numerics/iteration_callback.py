@@ -9,7 +9,6 @@ import numpy as np
 
 from .progress import IterationInfo, ProgressCallback
 
-
 _F, _G = ca.nlpsol_out().index("f"), ca.nlpsol_out().index("g")
 
 
