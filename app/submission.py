@@ -14,6 +14,7 @@ from solver import api
 
 from . import quota, request_checks
 from .config import Settings
+from .store.jsontype import JSONText
 from .store.queue import NewJob, Queue
 
 #: The priorities a job or batch may have; higher is claimed first.
@@ -80,8 +81,9 @@ def checked_job(settings: Settings, problem: dict[str, Any], method: str, option
                                                       "--external-loads ...), not a problem file")
     check_size(data, checked, settings.max_job_variables)
     summary = problem_summary(data)
-    return NewJob(problem, method, checked.to_dict(), summary, max_attempts or settings.max_attempts,
-                  stored_bytes=len(json.dumps(problem)), name=name)
+    text = JSONText.of(problem)  # stored as it is: serialized once for its size and the row
+    return NewJob(text, method, checked.to_dict(), summary, max_attempts or settings.max_attempts,
+                  stored_bytes=len(text), name=name)
 
 
 def submit(queue: Queue, settings: Settings, problem: dict[str, Any], method: str,

@@ -18,9 +18,19 @@ COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
 
 
+class JSONText(bytes):
+    """A value already serialized as compact JSON (:meth:`of`), stored as it is: a caller that needs the text
+    anyway (e.g. for its size) does not serialize the value twice."""
+
+    @classmethod
+    def of(cls, value: Any) -> "JSONText":
+        """``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
+        return cls(json.dumps(value, separators=(",", ":"), allow_nan=False).encode())
+
+
 def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
-    """Tagged bytes of ``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
-    raw = json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
+    """Tagged bytes of ``value`` (or of a :class:`JSONText` as it is) as compact JSON."""
+    raw = value if isinstance(value, JSONText) else JSONText.of(value)
     if len(raw) >= min_compress:
         return COMPRESSED + zlib.compress(raw, 6)
     return PLAIN + raw

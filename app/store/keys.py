@@ -7,12 +7,17 @@ import secrets
 import uuid
 from typing import Any
 
-from sqlalchemy import Engine, insert, select, update
+from sqlalchemy import Engine, bindparam, insert, select, update
 
 from .models import ApiKey, utcnow
 
 #: Tokens start with this, so a leaked one is recognizable (e.g. by secret scanners).
 TOKEN_PREFIX = "mrs_"
+
+#: The per-request reads, built once (a request only binds the hash).
+_ANY_ACTIVE = select(ApiKey.id).where(ApiKey.revoked_at.is_(None)).limit(1)
+_ACTIVE_BY_HASH = select(*ApiKey.__table__.c).where(ApiKey.token_sha256 == bindparam("sha256"),
+                                                    ApiKey.revoked_at.is_(None))
 
 
 def token_hash(token: str) -> str:
@@ -54,11 +59,10 @@ class KeyStore:
     def any_active(self) -> bool:
         """Whether any key is active (none: the service is open)."""
         with self.engine.connect() as conn:
-            return conn.execute(select(ApiKey.id).where(ApiKey.revoked_at.is_(None)).limit(1)).first() is not None
+            return conn.execute(_ANY_ACTIVE).first() is not None
 
     def lookup(self, token: str) -> dict[str, Any] | None:
         """The active key whose token this is, or None."""
         with self.engine.connect() as conn:
-            row = conn.execute(select(*ApiKey.__table__.c).where(
-                ApiKey.token_sha256 == token_hash(token), ApiKey.revoked_at.is_(None))).mappings().first()
+            row = conn.execute(_ACTIVE_BY_HASH, {"sha256": token_hash(token)}).mappings().first()
         return _public(row) if row else None

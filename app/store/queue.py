@@ -48,7 +48,7 @@ from sqlalchemy import (
 )
 
 from . import counters
-from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON
+from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON, JSONText
 from .models import FINISHED, UNFINISHED, Batch, Job, JobStatus, Maintenance, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
@@ -90,15 +90,40 @@ def _mine(job_id: str, scope: str | None, table: type[Job] | type[Batch] = Job) 
     return (table.id == job_id,) if scope is None else (table.id == job_id, table.owner == scope)
 
 
-def _owned_by(owner: str | None) -> ColumnElement[bool]:
-    return Job.owner.is_(None) if owner is None else Job.owner == owner
+class _OneJob:
+    """A read of one job by id, of anyone's or of one owner's, built once: a request only binds ``id`` (and
+    ``owner``), so it pays neither the statement's construction nor its cache key (most of a poll's query cost)."""
+
+    def __init__(self, *columns: Any) -> None:
+        anyone = select(*JOB_COLUMNS, *columns).where(Job.id == bindparam("id"))
+        self.anyone, self.owned = anyone, anyone.where(Job.owner == bindparam("owner"))
+
+    def row(self, engine: Engine, job_id: str, scope: str | None) -> dict[str, Any] | None:
+        """The job's row (None when missing, not ``scope``'s, or the id is malformed)."""
+        if not _JOB_ID.fullmatch(job_id):
+            return None
+        stmt, params = (self.anyone, {"id": job_id}) if scope is None else (self.owned, {"id": job_id, "owner": scope})
+        with engine.connect() as conn:
+            row = conn.execute(stmt, params).mappings().first()
+        return dict(row) if row else None
+
+
+_JOB = _OneJob()
+_JOB_RESULT = _OneJob(type_coerce(Job.result, CompressedJSON(parse=False)).label("result"))
+_QUEUED_AT = (Job.status == JobStatus.queued, Job.priority == bindparam("priority"))
+#: The queue head's turn, and an owner's last queued turn (an open service's jobs have no owner), at a priority.
+_HEAD_TURN = select(func.min(Job.turn)).where(*_QUEUED_AT)
+_OWN_TURN = select(func.max(Job.turn)).where(*_QUEUED_AT, Job.owner == bindparam("owner"))
+_UNOWNED_TURN = select(func.max(Job.turn)).where(*_QUEUED_AT, Job.owner.is_(None))
+_ACTIVE = select(func.count()).select_from(Job).where(Job.owner == bindparam("owner"), Job.status.in_(UNFINISHED))
+_STORED = select(func.coalesce(func.sum(Job.stored_bytes), 0)).where(Job.owner == bindparam("owner"))
 
 
 @dataclass(frozen=True)
 class NewJob:
-    """A validated job to queue (see :meth:`Queue.enqueue`)."""
+    """A validated job to queue (see :meth:`Queue.enqueue`); the problem may come serialized already."""
 
-    problem: dict[str, Any]
+    problem: dict[str, Any] | JSONText
     method: str
     options: dict[str, Any]
     summary: dict[str, Any]
@@ -116,6 +141,9 @@ class Queue:
         self.engine = engine
         self._blob = CompressedJSON(compress_min_bytes)  # writes honour MRS_COMPRESS_MIN_BYTES
         self.postgres = engine.dialect.name == "postgresql"
+        self._insert_jobs = (insert(Job).values(problem=bindparam("problem_blob", type_=self._blob),
+                                                uploads=bindparam("uploads_blob", type_=self._blob))
+                             .returning(*JOB_COLUMNS, sort_by_parameter_order=True))
 
     def db_now(self, plus_seconds: float = 0.0) -> ColumnElement[datetime]:
         """The database's clock plus ``plus_seconds``, as SQL (stored as the DateTime columns store a datetime)."""
@@ -128,7 +156,7 @@ class Queue:
 
     # --- producers and readers -------------------------------------------------------------------
 
-    def enqueue(self, problem: dict[str, Any], method: str, options: dict[str, Any], summary: dict[str, Any],
+    def enqueue(self, problem: dict[str, Any] | JSONText, method: str, options: dict[str, Any], summary: dict[str, Any],
                 max_attempts: int = 3, uploads: dict[str, Any] | None = None, owner: str | None = None,
                 stored_bytes: int = 0, kind: str = "solve", priority: int = 0) -> dict[str, Any]:
         """Store a validated job as ``queued`` for ``owner`` (an API key id); returns its row (without blobs)."""
@@ -150,9 +178,9 @@ class Queue:
     def _next_turn(self, conn: Any, owner: str | None, priority: int) -> int:
         """The turn after which ``owner``'s next job goes: the larger of the head's turn minus one and the owner's
         last queued turn (among queued jobs of ``priority``)."""
-        level = (Job.status == JobStatus.queued, Job.priority == priority)
-        head = conn.execute(select(func.min(Job.turn)).where(*level)).scalar_one()
-        own = conn.execute(select(func.max(Job.turn)).where(*level, _owned_by(owner))).scalar_one()
+        head = conn.execute(_HEAD_TURN, {"priority": priority}).scalar_one()
+        own = (conn.execute(_UNOWNED_TURN, {"priority": priority}) if owner is None
+               else conn.execute(_OWN_TURN, {"priority": priority, "owner": owner})).scalar_one()
         return max(0 if head is None else int(head) - 1, -1 if own is None else int(own))
 
     def _insert(self, conn: Any, jobs: list[NewJob], owner: str | None, priority: int,
@@ -166,10 +194,7 @@ class Queue:
             max_attempts=job.max_attempts, cancel_requested=False, created_at=now, owner=owner,
             stored_bytes=job.stored_bytes, priority=priority, turn=base + i, batch_id=batch_id, name=job.name)
             for i, job in enumerate(jobs, start=1)]
-        stmt = (insert(Job).values(problem=bindparam("problem_blob", type_=self._blob),
-                                   uploads=bindparam("uploads_blob", type_=self._blob))
-                .returning(*JOB_COLUMNS, sort_by_parameter_order=True))
-        return [dict(row) for row in conn.execute(stmt, params).mappings().all()]
+        return [dict(row) for row in conn.execute(self._insert_jobs, params).mappings().all()]
 
     def batch(self, batch_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
         """The batch (None when missing or not ``scope``'s) and its jobs in submission order."""
@@ -197,9 +222,7 @@ class Queue:
 
     def get(self, job_id: str, scope: str | None = None) -> dict[str, Any] | None:
         """The job (None when missing or not ``scope``'s: an owner id, None for every job)."""
-        with self.engine.connect() as conn:
-            row = conn.execute(select(*JOB_COLUMNS).where(*_mine(job_id, scope))).mappings().first()
-        return dict(row) if row else None
+        return _JOB.row(self.engine, job_id, scope)
 
     def list(self, statuses: Iterable[JobStatus] = (), limit: int = 50, offset: int = 0,
              scope: str | None = None) -> tuple[list[dict[str, Any]], int]:
@@ -221,12 +244,9 @@ class Queue:
 
     def result_json(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, bytes | None]:
         """The job row and its result's JSON text (None when there is no result)."""
-        with self.engine.connect() as conn:
-            result_text = type_coerce(Job.result, CompressedJSON(parse=False)).label("result")
-            row = conn.execute(select(*JOB_COLUMNS, result_text).where(*_mine(job_id, scope))).mappings().first()
-        if row is None:
+        data = _JOB_RESULT.row(self.engine, job_id, scope)
+        if data is None:
             return None, None
-        data = dict(row)
         return data, data.pop("result")
 
     def problem(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
@@ -241,10 +261,8 @@ class Queue:
     def usage(self, owner: str) -> tuple[int, int]:
         """``owner``'s queued plus running jobs and stored bytes (for the quotas)."""
         with self.engine.connect() as conn:
-            active = conn.execute(select(func.count()).select_from(Job).where(
-                Job.owner == owner, Job.status.in_(UNFINISHED))).scalar_one()
-            stored = conn.execute(select(func.coalesce(func.sum(Job.stored_bytes), 0))
-                                  .where(Job.owner == owner)).scalar_one()
+            active = conn.execute(_ACTIVE, {"owner": owner}).scalar_one()
+            stored = conn.execute(_STORED, {"owner": owner}).scalar_one()
         return int(active), int(stored)
 
     def delete_finished_before(self, cutoff: datetime | ColumnElement[datetime]) -> int:
