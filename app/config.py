@@ -44,6 +44,9 @@ class Settings(BaseSettings):
                                         "runs a single worker (`mrs serve --workers 1`, `mrs worker`), else 1")
     max_job_variables: int = Field(2_000_000, ge=1, description="largest accepted problem, in NLP variables plus "
                                                                "constraint rows (estimated at submission)")
+    key_cache_seconds: float = Field(2.0, ge=0, description="how long an API process trusts its last look-up of "
+                                     "an API key, and of whether any key exists: a key created or revoked takes "
+                                     "effect within this time (0: look up on every request)")
     max_active_jobs_per_key: int = Field(100, ge=1, description="queued plus running jobs one API key may have")
     max_batch_jobs: int = Field(1000, ge=1, description="most jobs one batch may hold (POST /batches)")
     max_stored_bytes_per_key: ByteSize = Field(ByteSize(1024**3), description="problem and result bytes one API "

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import event, select
 
 from app.config import Settings
 from app.http.main import create_app
@@ -24,9 +25,10 @@ BODY = {"problem": PROBLEM, "method": "static"}
 
 @pytest.fixture
 def app_and_keys(db_url: str):
+    """The API with no key cache (so a key created or revoked counts at once), and a key store to change keys."""
     engine = make_engine(db_url, pool_size=1)
     store = KeyStore(engine)
-    with TestClient(create_app(Settings(database_url=db_url))) as client:
+    with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=0))) as client:
         yield client, store
     engine.dispose()
 
@@ -94,6 +96,50 @@ def test_a_revoked_key_is_refused(app_and_keys) -> None:
     store.create("bob")
     assert store.revoke(key["id"]) and not store.revoke(key["id"])
     assert client.get("/jobs", headers=_auth(token)).status_code == 401
+
+
+def _key_queries(client: TestClient) -> list[str]:
+    """The statements on the API's engine that read the keys table, as they run (the list grows)."""
+    seen: list[str] = []
+
+    def record(_conn, _cursor, statement: str, *_args) -> None:  # noqa: ANN001 - DBAPI objects
+        if "api_keys" in statement:
+            seen.append(statement)
+
+    event.listen(client.app.state.keys.engine, "before_cursor_execute", record)
+    return seen
+
+
+def test_an_api_process_looks_a_key_up_once_per_key_cache_time(db_url: str) -> None:
+    store = KeyStore(make_engine(db_url, pool_size=1))
+    _a, alice = store.create("alice")
+    with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=60))) as client:
+        queries = _key_queries(client)
+        assert all(client.get("/jobs", headers=_auth(alice)).status_code == 200 for _ in range(10))
+        assert len(queries) == 1
+        assert all(client.get("/jobs", headers=_auth("mrs_wrong")).status_code == 401 for _ in range(3))
+        assert len(queries) == 4  # unknown tokens are not remembered, so a new key works at once
+        assert all(client.get("/jobs").status_code == 401 for _ in range(3))  # whether any key exists: once
+        assert len(queries) == 5
+    store.engine.dispose()
+
+
+def test_a_revoked_key_or_a_first_key_takes_effect_within_the_key_cache_time(db_url: str) -> None:
+    store = KeyStore(make_engine(db_url, pool_size=1))
+    _b, bob = store.create("bob")
+    key, alice = store.create("alice")
+    with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=0.3))) as client:
+        assert client.get("/jobs", headers=_auth(alice)).status_code == 200
+        store.revoke(key["id"])
+        time.sleep(0.4)
+        assert client.get("/jobs", headers=_auth(alice)).status_code == 401
+    store.revoke(_b["id"])
+    with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=0.3))) as client:
+        assert client.get("/jobs").status_code == 200  # open: no active key
+        store.create("carol")
+        time.sleep(0.4)
+        assert client.get("/jobs").status_code == 401
+    store.engine.dispose()
 
 
 def _mrs(*args: str) -> subprocess.CompletedProcess:

@@ -15,7 +15,7 @@ from fastapi import Depends, HTTPException, Request
 from fastapi.security import APIKeyCookie, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.exc import SQLAlchemyError
 
-from ..store.keys import KeyStore
+from .keycache import KeyCache
 from .schemas import ErrorResponse
 
 COOKIE_NAME = "mrs_key"
@@ -46,17 +46,19 @@ def _unauthorized(reason: str) -> HTTPException:
     return HTTPException(status_code=401, detail=reason, headers={"WWW-Authenticate": "Bearer"})
 
 
-def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-               cookie: Annotated[str | None, Depends(_cookie)]) -> Caller:
-    """The caller of this request; 401 when keys exist and none (or an unknown one) is given."""
-    keys: KeyStore = request.app.state.keys
+async def get_caller(request: Request,
+                     bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+                     cookie: Annotated[str | None, Depends(_cookie)]) -> Caller:
+    """The caller of this request; 401 when keys exist and none (or an unknown one) is given. Async, and answered
+    from the key cache while it is fresh, so that a request usually waits for no thread and no query here."""
+    keys: KeyCache = request.app.state.key_cache
     token = bearer.credentials if bearer is not None else cookie
     if token:
-        key = keys.lookup(token)
+        key = await keys.lookup(token)
         if key is None:
             raise _unauthorized("unknown or revoked API key")
         return Caller(key_id=key["id"], admin=bool(key["admin"]), name=key["name"])
-    if keys.any_active():
+    if await keys.any_active():
         raise _unauthorized("an API key is required: send Authorization: Bearer <token> (see `mrs keys create`)")
     return Caller(key_id=None, admin=True)
 
@@ -64,12 +66,13 @@ def get_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials 
 CallerDep = Annotated[Caller, Depends(get_caller)]
 
 
-def get_optional_caller(request: Request, bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-                        cookie: Annotated[str | None, Depends(_cookie)]) -> Caller | None:
+async def get_optional_caller(request: Request,
+                              bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+                              cookie: Annotated[str | None, Depends(_cookie)]) -> Caller | None:
     """The caller of an open route (``/health``): as :func:`get_caller`, but None (anonymous) instead of a 401,
     and when the key store cannot be read (the route itself then says the database is down)."""
     try:
-        return get_caller(request, bearer, cookie)
+        return await get_caller(request, bearer, cookie)
     except (HTTPException, SQLAlchemyError):
         return None
 

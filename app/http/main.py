@@ -18,6 +18,7 @@ from ..store.queue import Queue
 from . import docs, errors
 from .bodylimit import BodySizeLimit
 from .headerlimit import HeaderLimit
+from .keycache import KeyCache
 from .pages import routes as pages
 from .routes import batches, calibrations, figures, jobs, opensim, service
 
@@ -48,6 +49,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.queue = Queue(engine, settings.compress_min_bytes)
         app.state.settings = settings
         app.state.keys = KeyStore(engine)
+        app.state.key_cache = KeyCache(app.state.keys, settings.key_cache_seconds)
         try:
             yield
         finally:

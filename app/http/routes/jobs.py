@@ -6,6 +6,7 @@ import json
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, HTTPException, Query, Response
+from starlette.concurrency import run_in_threadpool
 
 from ... import submission
 from ...report_cache import job_report
@@ -48,10 +49,11 @@ def _not_found(job_id: str) -> HTTPException:
 
 @router.post("", status_code=202, response_model=JobOut,
              responses={**_422, 413: {"model": ErrorResponse}, **QUOTA_RESPONSE}, summary="Submit a solve")
-def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response) -> JobOut:
+async def create_job(job: NewJob, queue: QueueDep, settings: SettingsDep, caller: CallerDep,
+                     response: Response) -> JobOut:
     """Validate the problem, method and options, then queue the job (202 with its Location)."""
-    row = submission.submit(queue, settings, job.problem, job.method, job.options, job.max_attempts,
-                            owner=caller.key_id, priority=job.priority, admin=caller.admin)
+    row = await run_in_threadpool(submission.submit, queue, settings, job.problem, job.method, job.options,
+                                  job.max_attempts, owner=caller.key_id, priority=job.priority, admin=caller.admin)
     response.headers["Location"] = f"/jobs/{row['id']}"
     return JobOut.from_row(row)
 
@@ -65,21 +67,21 @@ def list_jobs(queue: QueueDep, caller: CallerDep, status: StatusFilter = None, l
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=_404, summary="Job status")
-def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
+async def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
     """Status, timestamps, attempts, error and (while running) IPOPT progress."""
-    row = queue.get(job_id, caller.scope)
+    row = await run_in_threadpool(queue.get, job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
     return JobOut.from_row(row)
 
 
 @router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409, **_422}, summary="Job result")
-def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json",
-               table: ResultTable = None, at: SampledAt = "grid", trial: TrialIndex = None) -> Response:
+async def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json",
+                     table: ResultTable = None, at: SampledAt = "grid", trial: TrialIndex = None) -> Response:
     """The result (also for failed and cancelled jobs that kept one); 409 while queued or running.
 
     A calibration job's result is the calibration; ``trial`` selects one trial's solution (every format)."""
-    row, text = queue.result_json(job_id, caller.scope)
+    row, text = await run_in_threadpool(queue.result_json, job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
     if text is None:
@@ -87,7 +89,7 @@ def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFo
         raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}{why}")
     if format == "json" and at == "grid" and trial is None:
         return Response(content=text, media_type="application/json")
-    return result_view(job_id, json.loads(text), queue, format, table, at, trial)
+    return await run_in_threadpool(lambda: result_view(job_id, json.loads(text), queue, format, table, at, trial))
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses={**_404, **_409}, summary="Cancel a job")
