@@ -20,6 +20,8 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="address `mrs serve` listens on")
     port: int = Field(8000, description="port `mrs serve` listens on")
     workers: int = Field(1, ge=0, description="worker processes started by `mrs serve`")
+    api_processes: int | None = Field(None, ge=1, le=64, description="processes `mrs serve` serves the API with, "
+                                      "on one listening socket; none: the machine's cores, at most 4")
     allow_open: bool = Field(False, description="let `mrs serve` listen on a non-loopback address with no API key")
     max_body_bytes: int = Field(20 * 1024 * 1024, ge=1024, description="largest accepted request body")
     max_header_bytes: int = Field(64 * 1024, ge=1024, description="largest accepted request line plus header fields")

@@ -1,6 +1,7 @@
 """Benchmark of the service (prints figures; not collected by pytest).
 
     python tests/bench_service.py [--requests 1000] [--jobs 200] [--repeats 3] [--only latency|throughput|overhead]
+                                  [--api-processes N]
 
 1. latency (median, p99) of GET /jobs/{id} and POST /jobs with 50 concurrent clients on loopback;
 2. throughput in jobs/min for small problems with 2 workers, on SQLite and on PostgreSQL
@@ -32,6 +33,7 @@ import uuid  # noqa: E402
 
 from sqlalchemy import create_engine, make_url, text  # noqa: E402
 
+from app.cli.api_processes import default_count  # noqa: E402
 from solver import api  # noqa: E402
 
 from harness import ServiceProcess, cpu_seconds, finished_job, wait_for  # noqa: E402
@@ -42,6 +44,10 @@ SMALL = api.example(n_frames=21, muscles=3)
 #: The shipped defaults (the tests use shorter leases); the figures are for these.
 BENCH_ENV = {"MRS_LEASE_SECONDS": "30", "MRS_HEARTBEAT_SECONDS": "5", "MRS_SWEEP_SECONDS": "2",
              "MRS_POLL_SECONDS": "0.1", "MRS_PROGRESS_SECONDS": "0.25", "MRS_SHUTDOWN_GRACE_SECONDS": "10"}
+
+
+#: API processes of the benchmarked service (--api-processes; else the service's default).
+API_PROCESSES = default_count()
 
 
 def pct(values: list[float], q: float) -> float:
@@ -113,19 +119,24 @@ def _load(url: str, method: str, path_of, body: bytes | None, clients: int, tota
 
 def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> None:
     with ServiceProcess(database_url, tmp / f"latency-{label}.log", workers=0, env=BENCH_ENV) as service:
+        pids = service.wait_api_processes(API_PROCESSES)
         body = json.dumps({"problem": SMALL, "method": "static"}).encode()
         with service.client() as client:
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                    for _ in range(50)]
-        cpu = cpu_seconds(service.pid)
+
+        def api_cpu() -> float:  # every API process's: `mrs serve` and the extra ones
+            return sum(cpu_seconds(pid) for pid in pids)
+
+        cpu = api_cpu()
         post, wall = _load(service.url, "POST", lambda i: "/jobs", body, 50, requests)
-        post_rate, post_cpu = len(post) / wall, cpu_seconds(service.pid) - cpu
-        cpu = cpu_seconds(service.pid)
+        post_rate, post_cpu = len(post) / wall, api_cpu() - cpu
+        cpu = api_cpu()
         get, wall = _load(service.url, "GET", lambda i: f"/jobs/{ids[i % len(ids)]}", None, 50, requests)
-        get_rate, get_cpu = len(get) / wall, cpu_seconds(service.pid) - cpu
+        get_rate, get_cpu = len(get) / wall, api_cpu() - cpu
     for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu),
                                     ("GET /jobs/{id}", get, get_rate, get_cpu)):
-        print(f"  {label:<10} {name:<15} 50 clients, {len(values)} requests: "
+        print(f"  {label:<10} {name:<15} 50 clients, {API_PROCESSES} API processes, {len(values)} requests: "
               f"median {1e3 * statistics.median(values):6.1f} ms, p99 {1e3 * pct(values, 99):6.1f} ms, "
               f"{rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request", flush=True)
 
@@ -247,7 +258,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of the overhead measurement")
     parser.add_argument("--only", choices=("latency", "throughput", "overhead"), default=None,
                         help="run one of the three measurements")
+    parser.add_argument("--api-processes", type=int, default=None,
+                        help="the service's MRS_API_PROCESSES (default: its own, one per core up to 4)")
     args = parser.parse_args()
+    global API_PROCESSES
+    if args.api_processes is not None:
+        BENCH_ENV["MRS_API_PROCESSES"] = str(args.api_processes)
+        API_PROCESSES = args.api_processes
     pg_base = os.environ.get("MRS_TEST_POSTGRES_URL")
     print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, "
           f"load average before start {os.getloadavg()[0]:.2f}")

@@ -141,6 +141,23 @@ class ServiceProcess(_Process):
     def client(self, **kwargs: Any) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30, **kwargs)
 
+    def api_pids(self) -> list[int]:
+        """The processes serving the API now: `mrs serve` itself and the extra API processes it started."""
+        return [self.pid, *(pid for pid in child_pids(self.pid) if "--api-socket-fd" in command_line(pid))]
+
+    def wait_api_processes(self, n: int, timeout: float = 60.0) -> list[int]:
+        """Wait until ``n`` processes serve the API, each accepting connections (its event loop watches the
+        listening socket: Linux's epoll fdinfo); their pids."""
+
+        def accepting(pid: int) -> bool:
+            if pid == self.pid:
+                return True  # /health answered
+            fd = re.search(r"--api-socket-fd (\d+)", command_line(pid))
+            return fd is not None and int(fd.group(1)) in epoll_watched(pid)
+
+        return wait_for(lambda: len(pids := self.api_pids()) == n and all(map(accepting, pids)) and pids,
+                        timeout, 0.1, f"{n} API processes")
+
 
 class WorkerProcess(_Process):
     """A standalone `mrs worker`."""
@@ -159,6 +176,43 @@ class WorkerProcess(_Process):
         """The pid of the solve process this worker sent its ``nth`` job to, waiting up to 60 s for that job."""
         return wait_for(lambda: len(pids := self.solve_pids()) >= nth and pids[nth - 1], 60, 0.02,
                         "the solve process")
+
+
+def child_pids(pid: int) -> list[int]:
+    """The pids of the processes whose parent is ``pid`` (Linux /proc)."""
+    children = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    children.append(int(entry.name))
+            except (OSError, IndexError, ValueError):
+                pass  # gone meanwhile
+    return children
+
+
+def epoll_watched(pid: int) -> set[int]:
+    """The file descriptors process ``pid``'s epoll instances watch (Linux /proc fdinfo)."""
+    watched: set[int] = set()
+    try:
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                if os.readlink(fd) == "anon_inode:[eventpoll]":
+                    text = Path(f"/proc/{pid}/fdinfo/{fd.name}").read_text()
+                    watched.update(int(n) for n in re.findall(r"tfd:\s*(\d+)", text))
+            except OSError:
+                pass
+    except OSError:
+        pass
+    return watched
+
+
+def command_line(pid: int) -> str:
+    """Process ``pid``'s arguments joined by spaces ("" once it is gone)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
 
 
 def cpu_seconds(pid: int) -> float:

@@ -5,10 +5,13 @@ prints latency, throughput and jobs lost (must be 0).
 ``poll``: while every worker solves a long job, each client polls 5 times a second (GET a running job, GET a
 finished job's result, and one request in ten a POST of a small job); prints the latency p50/p99 of all requests
 and of each kind. ``--solve-nice`` sets the service's MRS_SOLVE_NICE, to compare solving at the API's priority;
-``--idle`` polls with no solve running (small POSTs still queue, but are quick), the baseline.
+``--idle`` polls with no solve running (small POSTs still queue, but are quick), the baseline. ``--api-processes``
+sets the service's MRS_API_PROCESSES; the poll scenario also prints the CPU time the API processes spent per request
+(a figure the load of other processes on the machine changes little, unlike the latencies).
 
     PYTHONPATH=. python tests/soak.py --seconds 120 --clients 50 --workers 2
     PYTHONPATH=. python tests/soak.py --scenario poll --seconds 60 --clients 50 --workers 2 [--solve-nice 0] [--idle]
+                                      [--api-processes N]
 Not collected by pytest (no test_ prefix). Traffic goes to 127.0.0.1 only; every loop is bounded in time.
 """
 
@@ -29,9 +32,10 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).parent))
+from app.cli.api_processes import default_count  # noqa: E402
 from solver import api  # noqa: E402
 
-from harness import ServiceProcess, finished_job, wait_for  # noqa: E402
+from harness import ServiceProcess, cpu_seconds, finished_job, wait_for  # noqa: E402
 from shared_data import shared_path  # noqa: E402
 
 TERMINAL = {"succeeded", "failed", "cancelled"}
@@ -192,6 +196,7 @@ def _percentiles(values: list[float]) -> str:
 
 def run_poll(args: argparse.Namespace, service: ServiceProcess) -> int:
     """The poll scenario (see the module's docstring)."""
+    api_pids = service.wait_api_processes(args.api_processes or default_count())
     small = {"problem": api.example(), "method": "static", "options": {}}
     with service.client() as client:
         done = client.post("/jobs", json=small).json()["id"]
@@ -206,6 +211,7 @@ def run_poll(args: argparse.Namespace, service: ServiceProcess) -> int:
             running = [i for i in ids if client.get(f"/jobs/{i}").json()["status"] == "running"]
     start = time.monotonic()
     until = start + args.seconds
+    cpu = sum(cpu_seconds(pid) for pid in api_pids)
     ctx = multiprocessing.get_context("fork")
     out: multiprocessing.Queue = ctx.Queue()
     shares = [range(p, args.clients, args.client_processes) for p in range(args.client_processes)]
@@ -220,6 +226,8 @@ def run_poll(args: argparse.Namespace, service: ServiceProcess) -> int:
     for proc in procs:
         proc.join(timeout=30)
     elapsed = time.monotonic() - start
+    cpu = sum(cpu_seconds(pid) for pid in api_pids) - cpu
+    load = os.getloadavg()[0]
     with service.client() as client:
         still = [i for i in running if client.get(f"/jobs/{i}").json()["status"] == "running"]
         for job_id in ids:
@@ -229,6 +237,8 @@ def run_poll(args: argparse.Namespace, service: ServiceProcess) -> int:
           f"workers {args.workers} solving {what} "
           f"(still solving at the end: {len(still)} of {len(running)}), MRS_SOLVE_NICE {args.solve_nice}, "
           f"{elapsed:.0f} s, {len(every) / elapsed:.0f} requests/s")
+    print(f"API processes {len(api_pids)}: server CPU {1e3 * cpu / len(every):.2f} ms/request; load average at the "
+          f"end {load:.2f} on {os.cpu_count()} cores")
     print(f"all requests            {_percentiles(every)}")
     for kind in sorted(latencies):
         print(f"{kind:23s} {_percentiles(latencies[kind])}")
@@ -245,9 +255,13 @@ def main() -> int:
     parser.add_argument("--client-processes", type=int, default=1,
                         help="poll: processes the clients are spread over (threads of one process share its GIL)")
     parser.add_argument("--idle", action="store_true", help="poll: no long solves (the baseline of the same requests)")
+    parser.add_argument("--api-processes", type=int, default=None,
+                        help="the service's MRS_API_PROCESSES (default: its own, one per core up to 4)")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="mrs-soak-"))
     env = {"MRS_MAX_ATTEMPTS": "10"}
+    if args.api_processes is not None:
+        env["MRS_API_PROCESSES"] = str(args.api_processes)
     if args.solve_nice is not None:
         env["MRS_SOLVE_NICE"] = str(args.solve_nice)
     service = ServiceProcess(f"sqlite:///{folder / 'soak.db'}", folder / "serve.log", workers=args.workers, env=env)

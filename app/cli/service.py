@@ -8,7 +8,9 @@ import signal
 import sys
 from typing import TYPE_CHECKING, Any
 
-if TYPE_CHECKING:  # pydantic-settings loads only when a command runs
+if TYPE_CHECKING:  # pydantic-settings and uvicorn load only when a command runs
+    import uvicorn
+
     from ..config import Settings
 
 
@@ -16,7 +18,7 @@ def _settings(args: argparse.Namespace) -> Settings:
     """The settings from the environment, with this command's flags on top."""
     from ..config import Settings
 
-    overrides = {key: getattr(args, key) for key in ("database_url", "host", "port", "workers")
+    overrides = {key: getattr(args, key) for key in ("database_url", "host", "port", "workers", "api_processes")
                  if getattr(args, key, None) is not None}
     return Settings(**overrides)
 
@@ -60,41 +62,80 @@ def open_access_refusal(settings: Settings, allow_open: bool | None) -> str | No
             "(MRS_ALLOW_OPEN=1) to serve without access control.")
 
 
-def cmd_serve(args: argparse.Namespace) -> int:
+def _api_server(settings: Settings, args: argparse.Namespace) -> uvicorn.Server:
+    """uvicorn serving the API: httptools with a bound on the request head (it would buffer a header of any size)."""
     import uvicorn
 
     from ..http.main import create_app
     from ..http.protocol import limited_protocol
+
+    config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
+                            http=limited_protocol(settings.max_header_bytes),
+                            log_level=args.log_level.lower(), access_log=args.access_log)
+    return uvicorn.Server(config)
+
+
+def _terminate(_signum: int, _frame: Any) -> None:
+    raise SystemExit(0)
+
+
+def _serve_extra(args: argparse.Namespace, settings: Settings) -> int:
+    """One extra API process of a `mrs serve` (its hidden ``--api-socket-fd``): serve on the inherited socket until
+    SIGTERM, or until the parent is gone."""
+    import socket
+    import threading
+
+    from .api_processes import stop_with_parent
+
+    server = _api_server(settings, args)
+    sock = socket.socket(fileno=args.api_socket_fd)
+    parent_gone = threading.Event()
+    if args.parent_pid is not None:
+        stop_with_parent(args.parent_pid, parent_gone, lambda: setattr(server, "should_exit", True))
+    try:
+        server.run(sockets=[sock])
+    except KeyboardInterrupt:
+        pass
+    finally:
+        parent_gone.set()
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
     from ..store.migrate import upgrade
     from ..worker.processes import WorkerPool
+    from .api_processes import ApiProcesses, default_count
 
     _logging(args.log_level)
     settings = _settings(args)
+    # uvicorn restores and re-raises the handler it found; make SIGTERM end serve() through `finally`.
+    signal.signal(signal.SIGTERM, _terminate)
+    if args.api_socket_fd is not None:
+        return _serve_extra(args, settings)
     upgrade(settings.database_url)
     refusal = open_access_refusal(settings, args.allow_open)
     if refusal:
         print(refusal, file=sys.stderr)
         return 2
     n_workers = 0 if args.no_worker else settings.workers
-
-    def terminate(_signum: int, _frame: Any) -> None:
-        raise SystemExit(0)
-
-    # uvicorn restores and re-raises the handler it found; make SIGTERM end serve() through `finally`.
-    signal.signal(signal.SIGTERM, terminate)
+    n_api = settings.api_processes or default_count()
+    server = _api_server(settings, args)
+    sock = server.config.bind_socket()  # this process and the extra API processes accept on it
+    extra = (ApiProcesses(n_api - 1, sock, settings.database_url, args.log_level, args.access_log)
+             if n_api > 1 else None)
     pool = (WorkerPool(n_workers, settings.database_url, settings.shutdown_grace_seconds, log_level=args.log_level)
             if n_workers else None)
     try:
         if pool is not None:
             pool.start()
-        # httptools with a bound on the request head (it would buffer a header of any size)
-        config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
-                                http=limited_protocol(settings.max_header_bytes),
-                                log_level=args.log_level.lower(), access_log=args.access_log)
-        uvicorn.Server(config).run()
+        if extra is not None:
+            extra.start()
+        server.run(sockets=[sock])
     except KeyboardInterrupt:
         pass
     finally:
+        if extra is not None:
+            extra.stop()
         if pool is not None:
             pool.stop()
     return 0
@@ -138,10 +179,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--port", type=int, default=None, help="listen port (default 8000, MRS_PORT)")
     serve.add_argument("--workers", type=int, default=None, help="worker processes to start (default 1, MRS_WORKERS)")
     serve.add_argument("--no-worker", action="store_true", help="start no worker (run `mrs worker` elsewhere)")
+    serve.add_argument("--api-processes", type=int, default=None,
+                       help="processes serving the API on the one port, so that requests use every core (default: "
+                            "the cores, at most 4; MRS_API_PROCESSES); 1 serves in this process only")
     serve.add_argument("--log-level", default="info", help="debug, info, warning, error")
     serve.add_argument("--access-log", action="store_true", help="log every request")
     serve.add_argument("--allow-open", action="store_true", default=None,
                        help="listen on a non-loopback address although no API key exists (MRS_ALLOW_OPEN)")
+    serve.add_argument("--api-socket-fd", type=int, default=None, help=argparse.SUPPRESS)
+    serve.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
     _database_arg(serve)
     serve.set_defaults(func=cmd_serve)
 
