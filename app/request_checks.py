@@ -65,7 +65,12 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
             check_value(item, _join(path, key), depth + 1)
     elif isinstance(value, list):
         for index, item in enumerate(value):
-            check_value(item, _join(path, index), depth + 1)
+            kind = type(item)
+            if kind is float:  # most of a problem: checked here, its path made only for an error
+                if not math.isfinite(item):
+                    raise api.ProblemError(_join(path, index), f"must be a finite number, got {item!r}")
+            elif kind is not int or abs(item) > 2**63:
+                check_value(item, _join(path, index), depth + 1)
 
 
 def check_text(text: str, field: str, name: bool = False) -> None:
