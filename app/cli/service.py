@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -63,7 +64,8 @@ def open_access_refusal(settings: Settings, allow_open: bool | None) -> str | No
 
 
 def _api_server(settings: Settings, args: argparse.Namespace) -> uvicorn.Server:
-    """uvicorn serving the API: httptools with a bound on the request head (it would buffer a header of any size)."""
+    """uvicorn serving the API: httptools with a bound on the request head (it would buffer a header of any size);
+    the objects made so far frozen out of the garbage collector's full collections."""
     import uvicorn
 
     from ..http.main import create_app
@@ -72,6 +74,10 @@ def _api_server(settings: Settings, args: argparse.Namespace) -> uvicorn.Server:
     config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port,
                             http=limited_protocol(settings.max_header_bytes),
                             log_level=args.log_level.lower(), access_log=args.access_log)
+    # What the process holds now (modules, the app, its schemas: about 130 000 objects) lives as long as it does.
+    # Frozen, a full collection scans only the objects made since, instead of pausing the process for about 100 ms
+    # to scan them all, a pause every request in flight would wait out.
+    gc.freeze()
     return uvicorn.Server(config)
 
 
