@@ -252,6 +252,29 @@ def test_finished_result_as_json_and_tidy_csv(client: TestClient, sqlite_url: st
     assert client.delete(f"/jobs/{job_id}").status_code == 204
 
 
+def test_a_compressed_result_goes_out_as_stored_to_a_client_that_accepts_deflate(client: TestClient,
+                                                                                   sqlite_url: str) -> None:
+    job_id = _post(client).json()["id"]
+    engine = make_engine(sqlite_url)
+    queue = Queue(engine)  # compresses blobs from 4096 bytes on, as the service does
+    claim = queue.claim_next("test-worker", 60)
+    result = api.solve(claim.problem, claim.method, claim.options).to_dict()
+    assert queue.finish(claim, "test-worker", "succeeded", result, None)
+    stored = queue.result_blob(job_id)[1]
+    engine.dispose()
+    assert stored[:1] == b"z"
+    path = f"/jobs/{job_id}/result"
+    for accept in ("gzip, deflate", "deflate;q=0.5", "*"):
+        squeezed = client.get(path, headers={"Accept-Encoding": accept})
+        assert squeezed.headers["content-encoding"] == "deflate" and squeezed.headers["vary"] == "Accept-Encoding"
+        assert int(squeezed.headers["content-length"]) == len(stored) - 1, accept  # the stored zlib stream
+        assert squeezed.json() == json.loads(json.dumps(result)), accept  # httpx inflates it
+    for accept in ("identity", "gzip", "deflate;q=0", "br, gzip;q=1"):
+        plain = client.get(path, headers={"Accept-Encoding": accept})
+        assert "content-encoding" not in plain.headers and plain.headers["vary"] == "Accept-Encoding", accept
+        assert json.loads(plain.content) == squeezed.json()
+
+
 def test_health_reports_database_queue_and_workers(client: TestClient) -> None:
     _post(client)
     health = client.get("/health")

@@ -11,12 +11,36 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 from solver import api
 
 from ..report_cache import problem_data
+from ..store.jsontype import deflated, json_text
 from ..store.queue import Queue
 from .result_formats import CSV_TABLES, STO_TABLES, result_csv, result_sto
 
 
 def _attachment(name: str) -> dict[str, str]:
     return {"Content-Disposition": f'attachment; filename="{name}"'}
+
+
+def accepts_deflate(accept_encoding: str) -> bool:
+    """Whether an ``Accept-Encoding`` header allows the ``deflate`` coding (named, or ``*``, with a q above 0)."""
+    for item in accept_encoding.split(","):
+        coding, _, params = item.partition(";")
+        if coding.strip().lower() in ("deflate", "*"):
+            weight = params.strip().lower()
+            try:
+                return not weight.startswith("q=") or float(weight[2:]) > 0
+            except ValueError:
+                return False
+    return False
+
+
+def stored_json(blob: bytes, accept_encoding: str) -> Response:
+    """A result's JSON as stored: a compressed one as it is, with ``Content-Encoding: deflate``, to a client that
+    accepts it (no decompression in the API, and a third of the bytes on the wire), else its text."""
+    body = deflated(blob)
+    if body is not None and accepts_deflate(accept_encoding):
+        return Response(content=body, media_type="application/json",
+                        headers={"Content-Encoding": "deflate", "Vary": "Accept-Encoding"})
+    return Response(content=json_text(blob), media_type="application/json", headers={"Vary": "Accept-Encoding"})
 
 
 def result_view(job_id: str, result: dict[str, Any], queue: Queue, format: str, table: str | None,

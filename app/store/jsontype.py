@@ -47,6 +47,12 @@ def json_text(blob: bytes) -> bytes:
     raise ValueError(f"unknown blob tag {tag!r}")
 
 
+def deflated(blob: bytes) -> bytes | None:
+    """The zlib stream of a compressed blob, which is HTTP's ``deflate`` content coding, or None for a plain one."""
+    blob = bytes(blob)
+    return blob[1:] if blob[:1] == COMPRESSED else None
+
+
 class CompressedJSON(TypeDecorator):
     """A JSON value in a binary column, compressed from ``min_compress`` bytes on.
 

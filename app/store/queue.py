@@ -30,6 +30,7 @@ from sqlalchemy import (
     ColumnElement,
     DateTime,
     Engine,
+    LargeBinary,
     String,
     and_,
     bindparam,
@@ -48,7 +49,7 @@ from sqlalchemy import (
 )
 
 from . import counters
-from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON, JSONText
+from .jsontype import DEFAULT_MIN_COMPRESS, CompressedJSON, JSONText, json_text
 from .models import FINISHED, UNFINISHED, Batch, Job, JobStatus, Maintenance, Worker, utcnow
 
 #: Columns of a job without its problem and result blobs.
@@ -109,7 +110,7 @@ class _OneJob:
 
 
 _JOB = _OneJob()
-_JOB_RESULT = _OneJob(type_coerce(Job.result, CompressedJSON(parse=False)).label("result"))
+_JOB_RESULT = _OneJob(type_coerce(Job.result, LargeBinary).label("result"))  # as stored
 _QUEUED_AT = (Job.status == JobStatus.queued, Job.priority == bindparam("priority"))
 #: The queue head's turn, and an owner's last queued turn (an open service's jobs have no owner), at a priority.
 _HEAD_TURN = select(func.min(Job.turn)).where(*_QUEUED_AT)
@@ -244,6 +245,12 @@ class Queue:
 
     def result_json(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, bytes | None]:
         """The job row and its result's JSON text (None when there is no result)."""
+        row, blob = self.result_blob(job_id, scope)
+        return row, None if blob is None else json_text(blob)
+
+    def result_blob(self, job_id: str, scope: str | None = None) -> tuple[dict[str, Any] | None, bytes | None]:
+        """The job row and its result as stored (tagged bytes: :mod:`app.store.jsontype`; None when there is no
+        result), for a caller that can pass a compressed result on as it is."""
         data = _JOB_RESULT.row(self.engine, job_id, scope)
         if data is None:
             return None, None

@@ -5,16 +5,17 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Body, HTTPException, Query, Response
+from fastapi import APIRouter, Body, HTTPException, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from ... import submission
 from ...report_cache import job_report
+from ...store.jsontype import json_text
 from ...store.models import UNFINISHED, JobStatus
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..result_formats import CSV_TABLES, STO_TABLES
-from ..result_views import result_view
+from ..result_views import result_view, stored_json
 from ..schemas import JOB_CREATE_EXAMPLES, QUOTA_RESPONSE, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
@@ -76,20 +77,22 @@ async def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
 
 
 @router.get("/{job_id}/result", responses={**RESULT_RESPONSE, **_404, **_409, **_422}, summary="Job result")
-async def get_result(job_id: str, queue: QueueDep, caller: CallerDep, format: ResultFormat = "json",
+async def get_result(job_id: str, queue: QueueDep, caller: CallerDep, request: Request, format: ResultFormat = "json",
                      table: ResultTable = None, at: SampledAt = "grid", trial: TrialIndex = None) -> Response:
     """The result (also for failed and cancelled jobs that kept one); 409 while queued or running.
 
-    A calibration job's result is the calibration; ``trial`` selects one trial's solution (every format)."""
-    row, text = await run_in_threadpool(queue.result_json, job_id, caller.scope)
+    A calibration job's result is the calibration; ``trial`` selects one trial's solution (every format). The
+    JSON comes compressed (``Content-Encoding: deflate``) to a client that accepts it."""
+    row, blob = await run_in_threadpool(queue.result_blob, job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
-    if text is None:
+    if blob is None:
         why = "; no result yet" if row["status"] in UNFINISHED else " and has no result"
         raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}{why}")
     if format == "json" and at == "grid" and trial is None:
-        return Response(content=text, media_type="application/json")
-    return await run_in_threadpool(lambda: result_view(job_id, json.loads(text), queue, format, table, at, trial))
+        return stored_json(blob, request.headers.get("accept-encoding", ""))
+    return await run_in_threadpool(lambda: result_view(job_id, json.loads(json_text(blob)), queue, format, table,
+                                                       at, trial))
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses={**_404, **_409}, summary="Cancel a job")
