@@ -16,6 +16,10 @@ from sqlalchemy.types import TypeDecorator
 PLAIN = b"j"
 COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
+#: zlib's fastest level: a 61-frame problem (25 KB of JSON) in 0.4 ms instead of level 6's 0.9 ms, and its result
+#: (60 KB) in 0.9 ms instead of 3.5 ms, for 7-11% more bytes; the API compresses every problem it queues, a worker
+#: every result.
+LEVEL = 1
 
 
 class JSONText(bytes):
@@ -32,7 +36,7 @@ def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
     """Tagged bytes of ``value`` (or of a :class:`JSONText` as it is) as compact JSON."""
     raw = value if isinstance(value, JSONText) else JSONText.of(value)
     if len(raw) >= min_compress:
-        return COMPRESSED + zlib.compress(raw, 6)
+        return COMPRESSED + zlib.compress(raw, LEVEL)
     return PLAIN + raw
 
 
