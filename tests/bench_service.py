@@ -3,7 +3,9 @@
     python tests/bench_service.py [--requests 1000] [--jobs 200] [--repeats 3] [--only latency|throughput|overhead]
                                   [--api-processes N]
 
-1. latency (median, p99) of GET /jobs/{id} and POST /jobs with 50 concurrent clients on loopback;
+1. latency (median, p99) and the API processes' CPU time per request of POST /jobs, GET /jobs/{id} and GET
+   /jobs/{id}/result (a 61-frame static result, sent compressed as httpx and browsers accept it) with 50
+   concurrent clients on loopback;
 2. throughput in jobs/min for small problems with 2 workers, on SQLite and on PostgreSQL
    (MRS_TEST_POSTGRES_URL; skipped when unset), against the same solves run directly in one process per core
    (goal: at least 90%);
@@ -56,7 +58,7 @@ def pct(values: list[float], q: float) -> float:
 
 
 def _client_process(host: str, port: int, method: str, paths: list[str], body: bytes | None, threads: int,
-                    go, out) -> None:  # noqa: ANN001 - multiprocessing primitives
+                    go, out, headers: dict[str, str]) -> None:  # noqa: ANN001 - multiprocessing primitives
     """``threads`` clients, each with its own keep-alive connection, sharing this process's requests."""
     import http.client
     import threading
@@ -64,7 +66,7 @@ def _client_process(host: str, port: int, method: str, paths: list[str], body: b
     latencies: list[float] = []
     lock = threading.Lock()
     todo = iter(paths)
-    headers = {"content-type": "application/json"} if body else {}
+    headers = {**headers, **({"content-type": "application/json"} if body else {})}
 
     def client() -> None:
         conn = http.client.HTTPConnection(host, port, timeout=60)
@@ -93,7 +95,8 @@ def _client_process(host: str, port: int, method: str, paths: list[str], body: b
     out.put(latencies)
 
 
-def _load(url: str, method: str, path_of, body: bytes | None, clients: int, total: int) -> tuple[list[float], float]:
+def _load(url: str, method: str, path_of, body: bytes | None, clients: int, total: int,
+          headers: dict[str, str] | None = None) -> tuple[list[float], float]:
     """``clients`` concurrent keep-alive clients (threads spread over 5 processes, so the load generator is
     light: the stdlib client costs a fraction of a millisecond per request); returns latencies and wall time."""
     import multiprocessing
@@ -104,7 +107,8 @@ def _load(url: str, method: str, path_of, body: bytes | None, clients: int, tota
     n_procs = 5
     paths = [path_of(i) for i in range(total)]
     procs = [ctx.Process(target=_client_process, args=(host, int(port), method, paths[k::n_procs], body,
-                                                       clients // n_procs, go, out)) for k in range(n_procs)]
+                                                       clients // n_procs, go, out, headers or {}))
+             for k in range(n_procs)]
     for p in procs:
         p.start()
     time.sleep(0.5)
@@ -122,23 +126,42 @@ def bench_latency(label: str, database_url: str, tmp: Path, requests: int) -> No
         pids = service.wait_api_processes(API_PROCESSES)
         body = json.dumps({"problem": SMALL, "method": "static"}).encode()
         with service.client() as client:
+            done = [client.post("/jobs", json={"problem": api.example(), "method": "static"}).json()["id"]
+                    for _ in range(10)]
+            _finish_here(database_url, done)  # the first queued, so the first claimed
             ids = [client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                    for _ in range(50)]
 
         def api_cpu() -> float:  # every API process's: `mrs serve` and the extra ones
             return sum(cpu_seconds(pid) for pid in pids)
 
-        cpu = api_cpu()
-        post, wall = _load(service.url, "POST", lambda i: "/jobs", body, 50, requests)
-        post_rate, post_cpu = len(post) / wall, api_cpu() - cpu
-        cpu = api_cpu()
-        get, wall = _load(service.url, "GET", lambda i: f"/jobs/{ids[i % len(ids)]}", None, 50, requests)
-        get_rate, get_cpu = len(get) / wall, api_cpu() - cpu
-    for name, values, rate, cpu in (("POST /jobs", post, post_rate, post_cpu),
-                                    ("GET /jobs/{id}", get, get_rate, get_cpu)):
+        figures = []
+        for name, method, path_of, sent, headers in (
+                ("POST /jobs", "POST", lambda i: "/jobs", body, {}),
+                ("GET /jobs/{id}", "GET", lambda i: f"/jobs/{ids[i % len(ids)]}", None, {}),
+                ("GET .../result", "GET", lambda i: f"/jobs/{done[i % len(done)]}/result", None,
+                 {"accept-encoding": "gzip, deflate"})):
+            cpu = api_cpu()
+            values, wall = _load(service.url, method, path_of, sent, 50, requests, headers)
+            figures.append((name, values, len(values) / wall, api_cpu() - cpu))
+    for name, values, rate, cpu in figures:
         print(f"  {label:<10} {name:<15} 50 clients, {API_PROCESSES} API processes, {len(values)} requests: "
               f"median {1e3 * statistics.median(values):6.1f} ms, p99 {1e3 * pct(values, 99):6.1f} ms, "
               f"{rate:5.0f} req/s, server CPU {1e3 * cpu / len(values):4.2f} ms/request", flush=True)
+
+
+def _finish_here(database_url: str, job_ids: list[str]) -> None:
+    """Play the worker in this process: solve and finish the queued jobs ``job_ids`` (and no other)."""
+    from app.store.db import make_engine
+    from app.store.queue import Queue
+
+    engine = make_engine(database_url, pool_size=1)
+    queue = Queue(engine)
+    for _ in job_ids:
+        claim = queue.claim_next("bench", 60)
+        assert claim is not None and claim.id in job_ids, claim
+        assert queue.finish(claim, "bench", "succeeded", api.solve(claim.problem, claim.method).to_dict(), None)
+    engine.dispose()
 
 
 def _solve_small(_: int) -> None:
