@@ -16,21 +16,32 @@ from sqlalchemy.types import TypeDecorator
 PLAIN = b"j"
 COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
-#: zlib level 1: a solver's floats compress about as well at 6 (6% larger) at a seventh of the CPU, which a worker
-#: pays for every result it stores.
-COMPRESS_LEVEL = 1
+#: zlib's fastest level: a 61-frame problem (25 KB of JSON) in 0.4 ms instead of level 6's 0.9 ms, and its result
+#: (60 KB) in 0.9 ms instead of 3.5 ms, for 7-11% more bytes; the API compresses every problem it queues, a worker
+#: every result.
+LEVEL = 1
+
+
+class JSONText(bytes):
+    """A value already serialized as compact JSON (:meth:`of`), stored as it is: a caller that needs the text
+    anyway (e.g. for its size) does not serialize the value twice."""
+
+    @classmethod
+    def of(cls, value: Any) -> "JSONText":
+        """``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
+        return cls(json.dumps(value, separators=(",", ":"), allow_nan=False).encode())
 
 
 def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
-    """Tagged bytes of ``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
+    """Tagged bytes of ``value`` (or of a :class:`JSONText` as it is) as compact JSON."""
     return encode_sized(value, min_compress)[0]
 
 
 def encode_sized(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> tuple[bytes, int]:
     """The tagged bytes of ``value`` and the length of its JSON text (what a quota counts), serialized once."""
-    raw = json.dumps(value, separators=(",", ":"), allow_nan=False).encode()
+    raw = value if isinstance(value, JSONText) else JSONText.of(value)
     if len(raw) >= min_compress:
-        return COMPRESSED + zlib.compress(raw, COMPRESS_LEVEL), len(raw)
+        return COMPRESSED + zlib.compress(raw, LEVEL), len(raw)
     return PLAIN + raw, len(raw)
 
 
@@ -43,6 +54,12 @@ def json_text(blob: bytes) -> bytes:
     if tag == PLAIN:
         return body
     raise ValueError(f"unknown blob tag {tag!r}")
+
+
+def deflated(blob: bytes) -> bytes | None:
+    """The zlib stream of a compressed blob, which is HTTP's ``deflate`` content coding, or None for a plain one."""
+    blob = bytes(blob)
+    return blob[1:] if blob[:1] == COMPRESSED else None
 
 
 class CompressedJSON(TypeDecorator):
