@@ -15,6 +15,7 @@ import numpy as np
 
 from ..model.settings import SolverOptions
 from ..result import SolveStatus
+from .heap import reused_heap
 from .iteration_callback import IterationCallback
 from .progress import ProgressCallback
 
@@ -123,7 +124,8 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g}, options)
     build_seconds = time.perf_counter() - started
     started = time.perf_counter()
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    with reused_heap():  # MUMPS reuses its workspace instead of faulting in fresh pages at each factorization
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     solve_seconds = time.perf_counter() - started
     stats = solver.stats()
     ipopt_status = str(stats.get("return_status", "unknown"))
