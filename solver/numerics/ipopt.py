@@ -119,7 +119,7 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     options: dict[str, Any] = {"ipopt": ipopt_options(settings, ipopt_extra), "print_time": False,
                                "error_on_fail": False, **(nlpsol_extra or {})}
     if on_iteration is not None:
-        options["iteration_callback"] = IterationCallback(x.numel(), g.numel(), lbg, ubg, on_iteration,
+        options["iteration_callback"] = IterationCallback(g.numel(), lbg, ubg, on_iteration,
                                                           objective_scale)
     solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g}, options)
     build_seconds = time.perf_counter() - started
