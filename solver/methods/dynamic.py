@@ -170,8 +170,15 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
                      np.concatenate([guess.ravel(order="F"), start]),
                      np.concatenate([lower.ravel(order="F"), low]), np.concatenate([upper.ravel(order="F"), high]),
                      problem.nlp.lbg, problem.nlp.ubg, settings, on_iteration, objective_scale=problem.objective_scale,
-                     ipopt_extra=start_options(settings.initial_guess),
+                     ipopt_extra={**start_options(settings.initial_guess), **KKT_ORDERING},
                      nlpsol_extra=problem.derivatives.options())
+
+
+#: MUMPS's fill-reducing ordering for one trial's KKT system: QAMD (approximate minimum degree; quasi-dense rows,
+#: such as an EMG scale factor's, set apart). The points are chained in time, and on gait2392 (one leg, 200
+#: intervals) it leaves 4.0 M entries in the factors where METIS, MUMPS's own choice, leaves 4.3 M, and orders
+#: in 0.06 s instead of 0.45 s. (A calibration's trials share their globals; there METIS leaves fewer.)
+KKT_ORDERING = {"mumps_pivot_order": 6}
 
 
 def start_options(initial_guess: str) -> dict[str, Any]:
