@@ -15,6 +15,7 @@ import numpy as np
 
 from ..model.settings import SolverOptions
 from ..result import SolveStatus
+from .heap import reused_heap
 from .iteration_callback import IterationCallback
 from .progress import ProgressCallback
 
@@ -118,12 +119,13 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     options: dict[str, Any] = {"ipopt": ipopt_options(settings, ipopt_extra), "print_time": False,
                                "error_on_fail": False, **(nlpsol_extra or {})}
     if on_iteration is not None:
-        options["iteration_callback"] = IterationCallback(x.numel(), g.numel(), lbg, ubg, on_iteration,
+        options["iteration_callback"] = IterationCallback(g.numel(), lbg, ubg, on_iteration,
                                                           objective_scale)
     solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g}, options)
     build_seconds = time.perf_counter() - started
     started = time.perf_counter()
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    with reused_heap():  # MUMPS reuses its workspace instead of faulting in fresh pages at each factorization
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     solve_seconds = time.perf_counter() - started
     stats = solver.stats()
     ipopt_status = str(stats.get("return_status", "unknown"))
