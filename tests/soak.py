@@ -149,6 +149,8 @@ def poll_loop(url: str, until: float, latencies: dict[str, list[float]], lock: t
               running: list[str], finished: str, small: dict) -> None:
     """One client of the poll scenario: 5 requests a second, paced by the clock (not by the answers)."""
     rng = random.Random(seed)
+    # encoded once: the 25 KB of JSON would cost the load generator milliseconds per POST, timed as the service's
+    post = {"content": json.dumps(small).encode(), "headers": {"content-type": "application/json"}}
     with httpx.Client(base_url=url, timeout=60) as client:
         next_at = time.monotonic() + rng.uniform(0, 1 / POLL_RATE)
         while next_at < until:
@@ -156,7 +158,7 @@ def poll_loop(url: str, until: float, latencies: dict[str, list[float]], lock: t
             next_at += 1 / POLL_RATE
             draw = rng.random()
             if draw < POST_SHARE:
-                kind, method, path, kw = "POST /jobs", "POST", "/jobs", {"json": small}
+                kind, method, path, kw = "POST /jobs", "POST", "/jobs", post
             elif draw < (1 + POST_SHARE) / 2:
                 kind, method, path, kw = "GET /jobs/{id}", "GET", f"/jobs/{rng.choice(running)}", {}
             else:
