@@ -75,8 +75,8 @@ def _api_server(settings: Settings, args: argparse.Namespace) -> uvicorn.Server:
                             http=limited_protocol(settings.max_header_bytes),
                             log_level=args.log_level.lower(), access_log=args.access_log)
     # What the process holds now (modules, the app, its schemas: about 130 000 objects) lives as long as it does.
-    # Frozen, a full collection scans only the objects made since, instead of pausing the process for about 100 ms
-    # to scan them all, a pause every request in flight would wait out.
+    # Frozen, a full collection scans only the objects made since, instead of pausing the process to scan them all
+    # (gc.collect() took about 100 ms on a shared 2-core machine), a pause every request in flight waits out.
     gc.freeze()
     return uvicorn.Server(config)
 
