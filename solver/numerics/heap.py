@@ -2,7 +2,7 @@
 
 MUMPS allocates its factorization workspace anew at every factorization. glibc serves blocks that large
 with ``mmap``, so each factorization maps fresh pages that the kernel must zero and fault in, one by one:
-on gait2392 that is about a tenth of a dynamic solve's CPU time (system time, page faults). With ``mmap``
+on gait2392 that was about 7% of a dynamic solve's CPU time (system time, page faults). With ``mmap``
 off and no trimming of the heap's top, a freed workspace stays in the heap and the next factorization
 reuses it. The settings hold only while the block runs; afterwards they are restored and the free memory
 is handed back to the system (``malloc_trim``). Where the C library is not glibc nothing changes.

@@ -14,8 +14,8 @@ class IterationCallback(ca.Callback):
     """CasADi callback that forwards IPOPT iterations to a ProgressCallback.
 
     It takes only the objective and the constraints (CasADi passes the other outputs empty, uncopied) and
-    finds the largest bound violation in CasADi, so an iteration costs well under a millisecond on 70,000
-    constraints (the conversion of g to NumPy alone took several)."""
+    finds the largest bound violation in CasADi: about a millisecond an iteration on 70,000 constraints, where
+    the conversion of g to NumPy alone took several."""
 
     def __init__(self, n_g: int, lbg: np.ndarray, ubg: np.ndarray, callback: ProgressCallback,
                  objective_scale: float = 1.0) -> None:
