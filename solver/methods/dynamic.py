@@ -175,9 +175,9 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
 
 
 #: MUMPS's fill-reducing ordering for one trial's KKT system: QAMD (approximate minimum degree; quasi-dense rows,
-#: such as an EMG scale factor's, set apart). The points are chained in time, and on gait2392 (one leg, 200
-#: intervals) it leaves 4.0 M entries in the factors where METIS, MUMPS's own choice, leaves 4.3 M, and orders
-#: in 0.06 s instead of 0.45 s. (A calibration's trials share their globals; there METIS leaves fewer.)
+#: such as an EMG scale factor's, set apart). The points are chained in time: on gait2392 (one leg, 200
+#: intervals) it orders in 0.06 s where METIS, MUMPS's own choice, takes 0.45 s, and its factors do about the
+#: same work (4.0 instead of 4.3 M entries). A calibration's trials share their globals; there METIS leaves fewer.
 KKT_ORDERING = {"mumps_pivot_order": 6}
 
 
