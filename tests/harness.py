@@ -9,8 +9,9 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import httpx
 
@@ -225,3 +226,27 @@ def finished_job(client: httpx.Client, job_id: str, timeout: float, interval: fl
     """Poll ``GET /jobs/{job_id}`` until the job has finished; its row."""
     return wait_for(lambda: (job := client.get(f"/jobs/{job_id}").json())["status"] in FINISHED and job,
                     timeout, interval, f"job {job_id}")
+
+
+@contextmanager
+def keyed_app(db_url: str, **settings: Any) -> Iterator[tuple[Any, Any]]:
+    """An in-process API (a ``TestClient``) on ``db_url`` with ``settings``, and a key store to create and revoke
+    keys with."""
+    from fastapi.testclient import TestClient
+
+    from app.config import Settings
+    from app.http.main import create_app
+    from app.store.db import make_engine
+    from app.store.keys import KeyStore
+
+    engine = make_engine(db_url, pool_size=1)
+    try:
+        with TestClient(create_app(Settings(database_url=db_url, **settings))) as client:
+            yield client, KeyStore(engine)
+    finally:
+        engine.dispose()
+
+
+def bearer(token: str) -> dict[str, str]:
+    """The Authorization header of an API key."""
+    return {"Authorization": f"Bearer {token}"}

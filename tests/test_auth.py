@@ -19,6 +19,8 @@ from app.store.models import ApiKey
 from app.store.queue import Queue
 from solver import api
 
+from harness import bearer, keyed_app
+
 PROBLEM = api.example(n_frames=21, muscles=3)
 BODY = {"problem": PROBLEM, "method": "static"}
 
@@ -26,15 +28,8 @@ BODY = {"problem": PROBLEM, "method": "static"}
 @pytest.fixture
 def app_and_keys(db_url: str):
     """The API with no key cache (so a key created or revoked counts at once), and a key store to change keys."""
-    engine = make_engine(db_url, pool_size=1)
-    store = KeyStore(engine)
-    with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=0))) as client:
-        yield client, store
-    engine.dispose()
-
-
-def _auth(token: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"}
+    with keyed_app(db_url, key_cache_seconds=0) as client_and_store:
+        yield client_and_store
 
 
 def test_open_without_keys_then_closed_once_a_key_exists(app_and_keys) -> None:
@@ -43,8 +38,8 @@ def test_open_without_keys_then_closed_once_a_key_exists(app_and_keys) -> None:
     _key, token = store.create("alice")
     response = client.get("/jobs")
     assert response.status_code == 401 and response.headers["www-authenticate"] == "Bearer"
-    assert client.get("/jobs", headers=_auth("mrs_wrong")).status_code == 401
-    assert client.get("/jobs", headers=_auth(token)).status_code == 200
+    assert client.get("/jobs", headers=bearer("mrs_wrong")).status_code == 401
+    assert client.get("/jobs", headers=bearer(token)).status_code == 200
     assert client.get("/health").status_code == 200  # health stays open for load balancers
 
 
@@ -62,28 +57,28 @@ def test_each_key_sees_and_changes_only_its_own_jobs_on_every_route(app_and_keys
     _a, alice = store.create("alice")
     _b, bob = store.create("bob")
     _c, admin = store.create("root", admin=True)
-    mine = client.post("/jobs", json=BODY, headers=_auth(alice)).json()["id"]
-    theirs = client.post("/jobs", json=BODY, headers=_auth(bob)).json()["id"]
-    listed = client.get("/jobs", headers=_auth(alice)).json()
+    mine = client.post("/jobs", json=BODY, headers=bearer(alice)).json()["id"]
+    theirs = client.post("/jobs", json=BODY, headers=bearer(bob)).json()["id"]
+    listed = client.get("/jobs", headers=bearer(alice)).json()
     assert [j["id"] for j in listed["items"]] == [mine] and listed["total"] == 1
     for method, path in (("GET", f"/jobs/{theirs}"), ("GET", f"/jobs/{theirs}/result"),
                          ("POST", f"/jobs/{theirs}/cancel"), ("DELETE", f"/jobs/{theirs}")):
-        response = client.request(method, path, headers=_auth(alice))
+        response = client.request(method, path, headers=bearer(alice))
         assert response.status_code == 404, (method, path, response.text)
-    assert client.get(f"/jobs/{theirs}", headers=_auth(bob)).json()["status"] == "queued"  # untouched
-    assert client.get(f"/jobs/{mine}/result", headers=_auth(alice)).status_code == 409
-    assert client.post(f"/jobs/{mine}/cancel", headers=_auth(alice)).json()["status"] == "cancelled"
-    assert client.delete(f"/jobs/{mine}", headers=_auth(alice)).status_code == 204
-    everyone = client.get("/jobs", headers=_auth(admin)).json()
+    assert client.get(f"/jobs/{theirs}", headers=bearer(bob)).json()["status"] == "queued"  # untouched
+    assert client.get(f"/jobs/{mine}/result", headers=bearer(alice)).status_code == 409
+    assert client.post(f"/jobs/{mine}/cancel", headers=bearer(alice)).json()["status"] == "cancelled"
+    assert client.delete(f"/jobs/{mine}", headers=bearer(alice)).status_code == 204
+    everyone = client.get("/jobs", headers=bearer(admin)).json()
     assert [j["id"] for j in everyone["items"]] == [theirs]
-    assert client.post(f"/jobs/{theirs}/cancel", headers=_auth(admin)).json()["status"] == "cancelled"
-    assert client.delete(f"/jobs/{theirs}", headers=_auth(admin)).status_code == 204
+    assert client.post(f"/jobs/{theirs}/cancel", headers=bearer(admin)).json()["status"] == "cancelled"
+    assert client.delete(f"/jobs/{theirs}", headers=bearer(admin)).status_code == 204
 
 
 def test_the_cookie_carries_the_key_for_browsers(app_and_keys) -> None:
     client, store = app_and_keys
     _a, alice = store.create("alice")
-    job = client.post("/jobs", json=BODY, headers=_auth(alice)).json()["id"]
+    job = client.post("/jobs", json=BODY, headers=bearer(alice)).json()["id"]
     client.cookies.set("mrs_key", alice)
     assert client.get(f"/jobs/{job}").status_code == 200
     client.cookies.clear()
@@ -95,7 +90,7 @@ def test_a_revoked_key_is_refused(app_and_keys) -> None:
     key, token = store.create("alice")
     store.create("bob")
     assert store.revoke(key["id"]) and not store.revoke(key["id"])
-    assert client.get("/jobs", headers=_auth(token)).status_code == 401
+    assert client.get("/jobs", headers=bearer(token)).status_code == 401
 
 
 def _key_queries(client: TestClient) -> list[str]:
@@ -115,9 +110,9 @@ def test_an_api_process_looks_a_key_up_once_per_key_cache_time(db_url: str) -> N
     _a, alice = store.create("alice")
     with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=60))) as client:
         queries = _key_queries(client)
-        assert all(client.get("/jobs", headers=_auth(alice)).status_code == 200 for _ in range(10))
+        assert all(client.get("/jobs", headers=bearer(alice)).status_code == 200 for _ in range(10))
         assert len(queries) == 1
-        assert all(client.get("/jobs", headers=_auth("mrs_wrong")).status_code == 401 for _ in range(3))
+        assert all(client.get("/jobs", headers=bearer("mrs_wrong")).status_code == 401 for _ in range(3))
         assert len(queries) == 4  # unknown tokens are not remembered, so a new key works at once
         assert all(client.get("/jobs").status_code == 401 for _ in range(3))  # whether any key exists: once
         assert len(queries) == 5
@@ -129,10 +124,10 @@ def test_a_revoked_key_or_a_first_key_takes_effect_within_the_key_cache_time(db_
     _b, bob = store.create("bob")
     key, alice = store.create("alice")
     with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=0.3))) as client:
-        assert client.get("/jobs", headers=_auth(alice)).status_code == 200
+        assert client.get("/jobs", headers=bearer(alice)).status_code == 200
         store.revoke(key["id"])
         time.sleep(0.4)
-        assert client.get("/jobs", headers=_auth(alice)).status_code == 401
+        assert client.get("/jobs", headers=bearer(alice)).status_code == 401
     store.revoke(_b["id"])
     with TestClient(create_app(Settings(database_url=db_url, key_cache_seconds=0.3))) as client:
         assert client.get("/jobs").status_code == 200  # open: no active key
@@ -168,11 +163,11 @@ def test_report_problem_and_pages_are_scoped_to_the_key(app_and_keys) -> None:
     client, store = app_and_keys
     _a, alice = store.create("alice")
     _b, bob = store.create("bob")
-    theirs = client.post("/jobs", json=BODY, headers=_auth(bob)).json()["id"]
+    theirs = client.post("/jobs", json=BODY, headers=bearer(bob)).json()["id"]
     for path in (f"/jobs/{theirs}/report", f"/jobs/{theirs}/problem", f"/ui/jobs/{theirs}",
                  f"/ui/jobs/{theirs}/plots.json"):
-        assert client.get(path, headers=_auth(alice)).status_code == 404, path
-    assert client.get(f"/jobs/{theirs}/problem", headers=_auth(bob)).status_code == 200
+        assert client.get(path, headers=bearer(alice)).status_code == 404, path
+    assert client.get(f"/jobs/{theirs}/problem", headers=bearer(bob)).status_code == 200
     assert client.get("/ui/jobs").status_code == 401
     client.cookies.set("mrs_key", alice)
     page = client.get("/ui/jobs")
@@ -201,7 +196,7 @@ def test_health_shows_the_job_a_worker_runs_to_an_admin_key_only(app_and_keys) -
     assert open_worker["current_job_id"] == job  # no key exists: the one user is admin
     _a, alice = store.create("alice")
     _r, root = store.create("root", admin=True)
-    for headers in ({}, _auth(alice), _auth("mrs_wrong")):
+    for headers in ({}, bearer(alice), bearer("mrs_wrong")):
         health = client.get("/health", headers=headers)
         assert health.status_code == 200, headers  # open to anyone, a wrong key included
         (worker,) = health.json()["workers"]
@@ -209,4 +204,4 @@ def test_health_shows_the_job_a_worker_runs_to_an_admin_key_only(app_and_keys) -
     client.cookies.set("mrs_key", alice)
     assert client.get("/health").json()["workers"][0]["current_job_id"] is None
     client.cookies.clear()
-    assert client.get("/health", headers=_auth(root)).json()["workers"][0]["current_job_id"] == job
+    assert client.get("/health", headers=bearer(root)).json()["workers"][0]["current_job_id"] == job

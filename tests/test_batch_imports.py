@@ -18,14 +18,12 @@ from fastapi.testclient import TestClient
 
 from app.config import Settings
 from app.http.main import create_app
-from app.store.db import make_engine
-from app.store.keys import KeyStore
 from app.store.models import FINISHED
 from solver import api
 from solver.io.opensim import run_fresh_python
 from solver.io.sto import write_sto
 
-from harness import wait_for
+from harness import bearer, keyed_app, wait_for
 
 needs_opensim = pytest.mark.skipif(importlib.util.find_spec("opensim") is None,
                                    reason="OpenSim's Python package is not installed (pip install '.[opensim]'): "
@@ -39,15 +37,8 @@ BUILD_MODEL = Path(__file__).with_name("test_opensim_import_model.py")
 def setup(db_url: str, monkeypatch: pytest.MonkeyPatch):
     # the form is checked in the API whether or not this machine has OpenSim (the 501 has its own test)
     monkeypatch.setattr(api, "opensim_available", lambda: True)
-    engine = make_engine(db_url, pool_size=1)
-    settings = Settings(database_url=db_url, max_active_jobs_per_key=5, max_batch_jobs=4)
-    with TestClient(create_app(settings)) as client:
-        yield client, KeyStore(engine)
-    engine.dispose()
-
-
-def _auth(token: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"}
+    with keyed_app(db_url, max_active_jobs_per_key=5, max_batch_jobs=4) as client_and_store:
+        yield client_and_store
 
 
 def _files(n: int) -> list[tuple[str, tuple[str, bytes]]]:
@@ -135,16 +126,16 @@ def test_quotas_count_the_trials_and_priority_above_zero_needs_an_admin(setup) -
     _a, alice = keys.create("alice")
     _b, bob = keys.create("bob")
     refused = client.post("/batches/import", files=_files(1), data={"method": "static", "priority": "2"},
-                          headers=_auth(alice))
+                          headers=bearer(alice))
     assert _field(refused) == "priority"
     first = client.post("/batches/import", files=_files(4), data={"method": "static", "priority": "-1"},
-                        headers=_auth(alice))
+                        headers=bearer(alice))
     assert first.status_code == 202 and {job["priority"] for job in first.json()["jobs"]} == {-1}
-    second = client.post("/batches/import", files=_files(4), data={"method": "static"}, headers=_auth(alice))
+    second = client.post("/batches/import", files=_files(4), data={"method": "static"}, headers=bearer(alice))
     assert second.status_code == 202  # 4 active < cap 5 when submitted; the batch takes the key past it
-    third = client.post("/batches/import", files=_files(1), data={"method": "static"}, headers=_auth(alice))
+    third = client.post("/batches/import", files=_files(1), data={"method": "static"}, headers=bearer(alice))
     assert third.status_code == 429 and "8 queued or running jobs" in third.json()["detail"][0]["msg"]
-    assert client.get(f"/batches/{first.json()['id']}", headers=_auth(bob)).status_code == 404
+    assert client.get(f"/batches/{first.json()['id']}", headers=bearer(bob)).status_code == 404
 
 
 def test_delete_cancels_a_queued_import_batch(setup) -> None:

@@ -13,12 +13,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.config import Settings
-from app.http.main import create_app
-from app.store.db import make_engine
-from app.store.keys import KeyStore
 from app.store.models import JobStatus
 from solver import api
+
+from harness import bearer, keyed_app
 
 PROBLEM = api.example(n_frames=11, muscles=3)
 
@@ -36,15 +34,8 @@ def _body(n: int, **extra) -> dict:
 
 @pytest.fixture
 def setup(db_url: str):
-    engine = make_engine(db_url, pool_size=1)
-    settings = Settings(database_url=db_url, max_active_jobs_per_key=5, max_batch_jobs=20)
-    with TestClient(create_app(settings)) as client:
-        yield client, KeyStore(engine)
-    engine.dispose()
-
-
-def _auth(token: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"}
+    with keyed_app(db_url, max_active_jobs_per_key=5, max_batch_jobs=20) as client_and_store:
+        yield client_and_store
 
 
 def _solve_all(client: TestClient, fail: set[int] = frozenset()) -> None:
@@ -156,24 +147,24 @@ def test_each_key_sees_only_its_own_batches(setup) -> None:
     _a, alice = keys.create("alice")
     _b, bob = keys.create("bob")
     _c, root = keys.create("root", admin=True)
-    batch = client.post("/batches", json=_body(2), headers=_auth(alice)).json()
+    batch = client.post("/batches", json=_body(2), headers=bearer(alice)).json()
     assert client.post("/batches", json=_body(2)).status_code == 401
     for method, path in (("GET", f"/batches/{batch['id']}"), ("DELETE", f"/batches/{batch['id']}"),
                          ("GET", f"/batches/{batch['id']}/results")):
-        assert client.request(method, path, headers=_auth(bob)).status_code == 404, (method, path)
-    assert client.get(f"/batches/{batch['id']}", headers=_auth(alice)).json()["counts"]["queued"] == 2
-    assert client.get(f"/batches/{batch['id']}", headers=_auth(root)).status_code == 200
-    assert client.get(f"/jobs/{batch['jobs'][0]['id']}", headers=_auth(bob)).status_code == 404
+        assert client.request(method, path, headers=bearer(bob)).status_code == 404, (method, path)
+    assert client.get(f"/batches/{batch['id']}", headers=bearer(alice)).json()["counts"]["queued"] == 2
+    assert client.get(f"/batches/{batch['id']}", headers=bearer(root)).status_code == 200
+    assert client.get(f"/jobs/{batch['jobs'][0]['id']}", headers=bearer(bob)).status_code == 404
 
 
 def test_quotas_count_jobs_and_a_batch_may_pass_the_active_cap_by_queueing(setup) -> None:
     client, keys = setup
     _a, alice = keys.create("alice")
-    big = client.post("/batches", json=_body(8), headers=_auth(alice))  # cap 5: accepted whole, all queued
+    big = client.post("/batches", json=_body(8), headers=bearer(alice))  # cap 5: accepted whole, all queued
     assert big.status_code == 202 and big.json()["counts"]["queued"] == 8
-    again = client.post("/batches", json=_body(1), headers=_auth(alice))
+    again = client.post("/batches", json=_body(1), headers=bearer(alice))
     assert again.status_code == 429 and "8 queued or running jobs" in again.json()["detail"][0]["msg"]
-    single = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=_auth(alice))
+    single = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=bearer(alice))
     assert single.status_code == 429 and single.headers["retry-after"] == "30"
 
 
@@ -181,13 +172,13 @@ def test_priority_above_zero_needs_an_admin_key(setup) -> None:
     client, keys = setup
     _a, alice = keys.create("alice")
     _c, root = keys.create("root", admin=True)
-    refused = client.post("/batches", json=_body(1, priority=2), headers=_auth(alice))
+    refused = client.post("/batches", json=_body(1, priority=2), headers=bearer(alice))
     assert refused.status_code == 422 and refused.json()["detail"][0]["field"] == "priority"
-    job = client.post("/jobs", json={"problem": PROBLEM, "method": "static", "priority": 1}, headers=_auth(alice))
+    job = client.post("/jobs", json={"problem": PROBLEM, "method": "static", "priority": 1}, headers=bearer(alice))
     assert job.status_code == 422 and job.json()["detail"][0]["field"] == "priority"
-    assert client.post("/batches", json=_body(1, priority=-3), headers=_auth(alice)).json()["priority"] == -3
-    assert client.post("/batches", json=_body(1, priority=5), headers=_auth(root)).json()["jobs"][0]["priority"] == 5
-    assert client.post("/batches", json=_body(1, priority=11), headers=_auth(root)).status_code == 422
+    assert client.post("/batches", json=_body(1, priority=-3), headers=bearer(alice)).json()["priority"] == -3
+    assert client.post("/batches", json=_body(1, priority=5), headers=bearer(root)).json()["jobs"][0]["priority"] == 5
+    assert client.post("/batches", json=_body(1, priority=11), headers=bearer(root)).status_code == 422
 
 
 def test_over_http_a_keys_single_job_waits_behind_one_job_of_another_keys_50_job_batch(setup) -> None:
@@ -195,10 +186,10 @@ def test_over_http_a_keys_single_job_waits_behind_one_job_of_another_keys_50_job
     _a, alice = keys.create("alice")
     _b, bob = keys.create("bob")
     client.app.state.settings.max_batch_jobs = 50
-    batch = client.post("/batches", json=_body(50), headers=_auth(alice)).json()
+    batch = client.post("/batches", json=_body(50), headers=bearer(alice)).json()
     queue = client.app.state.queue
     first = queue.claim_next("w", 60)
-    single = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=_auth(bob)).json()
+    single = client.post("/jobs", json={"problem": PROBLEM, "method": "static"}, headers=bearer(bob)).json()
     order = [queue.claim_next("w", 60).id for _ in range(3)]
     ids = [job["id"] for job in batch["jobs"]]
     assert first.id == ids[0] and order == [ids[1], single["id"], ids[2]]
