@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import subprocess
 import sys
 import threading
-import time
+
+from ..supervisor import Supervisor
 
 log = logging.getLogger("mrs.supervisor")
 
@@ -38,63 +38,19 @@ def api_command(fd: int, database_url: str, log_level: str, access_log: bool) ->
     return command + (["--access-log"] if access_log else [])
 
 
-class ApiProcesses:
+class ApiProcesses(Supervisor):
     """``n`` API subprocesses accepting on ``sock``, restarted when they die."""
+
+    label = "API process"
 
     def __init__(self, n: int, sock: socket.socket, database_url: str, log_level: str = "info",
                  access_log: bool = False) -> None:
-        self.n = n
+        super().__init__(n, STOP_SECONDS)
         self.sock = sock
         self.command = api_command(sock.fileno(), database_url, log_level, access_log)
-        self.procs: list[subprocess.Popen | None] = [None] * n
-        self._stopping = threading.Event()
-        self._watch: threading.Thread | None = None
-        self._restarts = [0] * n
 
-    def _spawn(self, slot: int) -> None:
-        proc = subprocess.Popen(self.command, pass_fds=(self.sock.fileno(),), start_new_session=True)
-        log.info("API process slot %d: started pid %d", slot, proc.pid)
-        self.procs[slot] = proc
-
-    def start(self) -> "ApiProcesses":
-        for slot in range(self.n):
-            self._spawn(slot)
-        self._watch = threading.Thread(target=self._watch_loop, name="mrs-api-supervisor", daemon=True)
-        self._watch.start()
-        return self
-
-    def _watch_loop(self) -> None:
-        while not self._stopping.wait(1.0):
-            for slot, proc in enumerate(self.procs):
-                if proc is not None and proc.poll() is not None and not self._stopping.is_set():
-                    self._restarts[slot] += 1
-                    delay = min(30.0, 0.5 * 2 ** min(self._restarts[slot], 6))
-                    log.warning("API process slot %d: pid %d exited with %s; restarting in %.1f s",
-                                slot, proc.pid, proc.returncode, delay)
-                    self.procs[slot] = None
-                    if self._stopping.wait(delay):
-                        return
-                    self._spawn(slot)
-
-    def stop(self) -> None:
-        """SIGTERM every API process (each finishes its requests), wait up to :data:`STOP_SECONDS`, kill the rest."""
-        self._stopping.set()
-        live = [p for p in self.procs if p is not None and p.poll() is None]
-        for proc in live:
-            try:
-                proc.send_signal(signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + STOP_SECONDS
-        for proc in live:
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                log.warning("API process pid %d did not stop; killing it", proc.pid)
-                proc.kill()
-                proc.wait()
-        if self._watch is not None:
-            self._watch.join(timeout=2)
+    def popen(self) -> subprocess.Popen:
+        return subprocess.Popen(self.command, pass_fds=(self.sock.fileno(),), start_new_session=True)
 
 
 def stop_with_parent(parent_pid: int, stop: threading.Event, request_exit) -> threading.Thread:  # noqa: ANN001
