@@ -170,14 +170,14 @@ def solve_problem(problem: DynamicProblem, static: StaticSolution,
                      np.concatenate([guess.ravel(order="F"), start]),
                      np.concatenate([lower.ravel(order="F"), low]), np.concatenate([upper.ravel(order="F"), high]),
                      problem.nlp.lbg, problem.nlp.ubg, settings, on_iteration, objective_scale=problem.objective_scale,
-                     ipopt_extra={**start_options(settings.initial_guess), **KKT_ORDERING},
+                     ipopt_extra={**start_options(settings.initial_guess), **({} if start.size else KKT_ORDERING)},
                      nlpsol_extra=problem.derivatives.options())
 
 
-#: MUMPS's fill-reducing ordering for one trial's KKT system: QAMD (approximate minimum degree; quasi-dense rows,
-#: such as an EMG scale factor's, set apart). The points are chained in time: on gait2392 (one leg, 200
-#: intervals) it orders in 0.06 s where METIS, MUMPS's own choice, takes 0.45 s, and its factors do about the
-#: same work (4.0 instead of 4.3 M entries). A calibration's trials share their globals; there METIS leaves fewer.
+#: MUMPS's fill-reducing ordering for a trial's KKT system without globals: QAMD (approximate minimum degree). The
+#: points are chained in time: on gait2392 (one leg, 200 intervals) it orders in 0.06 s where METIS, MUMPS's own
+#: choice, takes 0.45 s, and its factors do about the same work (4.0 instead of 4.3 M entries). With globals (EMG
+#: scale factors, which couple every point) METIS stays: there QAMD's factors cost about 3x per iteration.
 KKT_ORDERING = {"mumps_pivot_order": 6}
 
 
