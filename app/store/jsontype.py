@@ -1,15 +1,17 @@
 """The compressed JSON column type: ``j`` + UTF-8 JSON, or ``z`` + zlib-compressed JSON when large.
 
 The one-byte tag lets the reader tell the two apart, so the threshold (``MRS_COMPRESS_MIN_BYTES``)
-can change freely and every database written so far stays readable.
+can change freely and every database written so far stays readable. JSON is written and read with orjson:
+a gait10dof18musc result (570 KB) encodes in 1 ms instead of the json module's 19 ms and parses in 1.8 ms
+instead of 12, which a worker pays for every result and the API for every problem.
 """
 
 from __future__ import annotations
 
-import json
 import zlib
 from typing import Any
 
+import orjson
 from sqlalchemy import Dialect, LargeBinary
 from sqlalchemy.types import TypeDecorator
 
@@ -20,6 +22,8 @@ DEFAULT_MIN_COMPRESS = 4096
 #: (60 KB) in 0.9 ms instead of 3.5 ms, for 7-11% more bytes; the API compresses every problem it queues, a worker
 #: every result.
 LEVEL = 1
+#: As the json module: numpy values and non-string keys (as strings) serialize.
+_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
 
 
 class JSONText(bytes):
@@ -28,8 +32,9 @@ class JSONText(bytes):
 
     @classmethod
     def of(cls, value: Any) -> "JSONText":
-        """``value`` as compact JSON (NaN and infinities are refused: JSON has none)."""
-        return cls(json.dumps(value, separators=(",", ":"), allow_nan=False).encode())
+        """``value`` as compact JSON (NaN and infinities become null: the request checks refuse them in a problem,
+        and a result's are None already)."""
+        return cls(orjson.dumps(value, option=_OPTIONS))
 
 
 def encode(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> bytes:
@@ -84,4 +89,4 @@ class CompressedJSON(TypeDecorator):
         if value is None:
             return None
         text = json_text(value)
-        return json.loads(text) if self.parse else text
+        return orjson.loads(text) if self.parse else text

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Any, Literal
 
+import orjson
 from fastapi import APIRouter, Body, HTTPException, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
@@ -91,7 +91,7 @@ async def get_result(job_id: str, queue: QueueDep, caller: CallerDep, request: R
         raise HTTPException(status_code=409, detail=f"job {job_id} is {row['status']}{why}")
     if format == "json" and at == "grid" and trial is None:
         return stored_json(blob, request.headers.get("accept-encoding", ""))
-    return await run_in_threadpool(lambda: result_view(job_id, json.loads(json_text(blob)), queue, format, table,
+    return await run_in_threadpool(lambda: result_view(job_id, orjson.loads(json_text(blob)), queue, format, table,
                                                        at, trial))
 
 
