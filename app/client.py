@@ -30,6 +30,8 @@ import numpy as np
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 #: Job (and batch) statuses that are still moving.
 UNFINISHED = ("queued", "running")
+#: The longest long poll asked of the service (its limit for GET /jobs/{id}?wait=).
+LONG_POLL_SECONDS = 30.0
 #: The per-point columns of a result, each [points, muscles] or [points, dofs] (see ``solver.result``).
 MUSCLE_COLUMNS = ("excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
                   "passive_forces")
@@ -335,12 +337,13 @@ class Client:
 
     def wait(self, what: Waited, timeout: float = 3600.0, poll: float = 0.5,
              progress: Progress | bool | None = True) -> Waited:
-        """Poll a job or a batch until it finishes; returns its final state (``TimeoutError`` after ``timeout`` s).
+        """Poll a job or a batch every ``poll`` seconds until it finishes; returns its final state
+        (``TimeoutError`` after ``timeout`` s). A job is long-polled (``GET /jobs/{id}?wait=``): its end is seen
+        within the service's tick (20 ms), not at the next poll.
 
         ``progress``: a callable given each state as it is polled, True for a tqdm bar when tqdm is installed,
         or None/False for nothing."""
         show = default_progress() if progress is True else (progress or None)
-        refresh = self.get_batch if isinstance(what, Batch) else self.job
         started = time.monotonic()
         state = what
         while True:
@@ -351,8 +354,18 @@ class Client:
             if time.monotonic() - started > timeout:
                 kind = "batch" if isinstance(state, Batch) else "job"
                 raise TimeoutError(f"{kind} {state.id} still {state.status} after {timeout:g} s")
-            time.sleep(poll)
-            state = refresh(state)
+            asked = time.monotonic()
+            if isinstance(state, Batch):
+                time.sleep(poll)
+                state = self.get_batch(state)
+                continue
+            state = self._job_waiting(state, min(poll, LONG_POLL_SECONDS, max(timeout - (asked - started), 0.0)))
+            if not state.finished:  # a service without long polling answers at once
+                time.sleep(max(0.0, poll - (time.monotonic() - asked)))
+
+    def _job_waiting(self, job: Job, seconds: float) -> Job:
+        """The job's state once it has finished, or after ``seconds`` (the service's long poll)."""
+        return Job.from_json(self._call("GET", f"/jobs/{_id(job)}", params={"wait": round(seconds, 3)}).json())
 
     # --- results ---------------------------------------------------------------------------------------------------
 

@@ -49,6 +49,8 @@ class Settings(BaseSettings):
     key_cache_seconds: float = Field(2.0, ge=0, description="how long an API process trusts its last look-up of "
                                      "an API key, and of whether any key exists: a key created or revoked takes "
                                      "effect within this time (0: look up on every request)")
+    max_wait_seconds: float = Field(30.0, ge=0, le=30.0, description="longest a long poll (GET /jobs/{id}?wait=) "
+                                    "is held, whatever it asks for (e.g. below a proxy's idle timeout; 0: never)")
     max_active_jobs_per_key: int = Field(100, ge=1, description="queued plus running jobs one API key may have")
     max_batch_jobs: int = Field(1000, ge=1, description="most jobs one batch may hold (POST /batches)")
     max_stored_bytes_per_key: ByteSize = Field(ByteSize(1024**3), description="problem and result bytes one API "

@@ -38,7 +38,7 @@ from sqlalchemy import create_engine, make_url, text  # noqa: E402
 from app.cli.api_processes import default_count  # noqa: E402
 from solver import api  # noqa: E402
 
-from harness import ServiceProcess, cpu_seconds, finished_job, wait_for  # noqa: E402
+from harness import ServiceProcess, cpu_seconds, finished_job, long_polled_job, wait_for  # noqa: E402
 from shared_data import shared_path  # noqa: E402
 
 WALK_R = shared_path("gait10dof18musc_walk_r.json")
@@ -237,7 +237,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                     direct.append(elapsed)
                 start = time.perf_counter()
                 job_id = client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
-                job = finished_job(client, job_id, 600, 0.05)
+                job = long_polled_job(client, job_id, 600)
                 fetched = client.get(f"/jobs/{job_id}/result").json()
                 elapsed = time.perf_counter() - start
                 assert job["status"] == "succeeded" and fetched["converged"]
@@ -254,7 +254,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
           f"(goal <= {goal:.1f} s: {'met' if s - d <= goal else 'NOT met'})")
     waits, works, solves = (statistics.median(p[i] for p in parts) for i in range(3))
     print(f"    service breakdown (medians): queued {waits:.3f} s, worker {works:.3f} s "
-          f"(of which solver {solves:.3f} s), POST + polling + result fetch {s - waits - works:.3f} s", flush=True)
+          f"(of which solver {solves:.3f} s), POST + long poll + result fetch {s - waits - works:.3f} s", flush=True)
 
 
 def _postgres_schema_url(base: str) -> tuple[str, str]:

@@ -228,6 +228,15 @@ def finished_job(client: httpx.Client, job_id: str, timeout: float, interval: fl
                     timeout, interval, f"job {job_id}")
 
 
+def long_polled_job(client: httpx.Client, job_id: str, timeout: float) -> dict:
+    """Long-poll ``GET /jobs/{job_id}?wait=`` until the job has finished (as the Python client waits); its row."""
+    deadline = time.monotonic() + timeout
+    while (job := client.get(f"/jobs/{job_id}", params={"wait": 20}).json())["status"] not in FINISHED:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout:g} s waiting for job {job_id}")
+    return job
+
+
 @contextmanager
 def keyed_app(db_url: str, **settings: Any) -> Iterator[tuple[Any, Any]]:
     """An in-process API (a ``TestClient``) on ``db_url`` with ``settings``, and a key store to create and revoke

@@ -49,7 +49,9 @@ RUN_TIMEOUT_SECONDS = 900
 def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceProcess]:
     """One real service with one worker, so submitted jobs really run, finish and have results and reports."""
     tmp = Path(tmp_path_factory.mktemp("fuzz"))
-    service = ServiceProcess(f"sqlite:///{tmp / 'fuzz.db'}", tmp / "serve.log", workers=1).start()
+    # long polls held 0.1 s at most: generated waits of up to 30 s on queued jobs would stretch the run by minutes
+    service = ServiceProcess(f"sqlite:///{tmp / 'fuzz.db'}", tmp / "serve.log", workers=1,
+                             env={"MRS_MAX_WAIT_SECONDS": "0.1"}).start()
     yield service
     service.stop(timeout=30)
 

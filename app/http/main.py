@@ -18,6 +18,7 @@ from ..store.queue import Queue
 from . import docs, errors
 from .bodylimit import BodySizeLimit
 from .headerlimit import HeaderLimit
+from .job_watch import JobWatcher
 from .keycache import KeyCache
 from .pages import routes as pages
 from .routes import batch_imports, batches, calibrations, figures, jobs, opensim, service
@@ -47,6 +48,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         anyio.to_thread.current_default_thread_limiter().total_tokens = API_THREADS
         engine = make_engine(settings.database_url, pool_size=API_THREADS)
         app.state.queue = Queue(engine, settings.compress_min_bytes)
+        app.state.job_watcher = JobWatcher(engine)
         app.state.settings = settings
         app.state.keys = KeyStore(engine)
         app.state.key_cache = KeyCache(app.state.keys, settings.key_cache_seconds)

@@ -15,9 +15,10 @@ from ..auth import UNAUTHORIZED, CallerDep
 from ..batch_zip import chunks, zip_file
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
+from ..fast_json import OrjsonRoute
 from ..schemas import BATCH_EXAMPLE, QUOTA_RESPONSE, BatchCreate, BatchOut, ErrorResponse
 
-router = APIRouter(prefix="/batches", tags=["batches"], responses=UNAUTHORIZED)
+router = APIRouter(prefix="/batches", tags=["batches"], responses=UNAUTHORIZED, route_class=OrjsonRoute)
 
 _404 = {404: {"model": ErrorResponse, "description": "no such batch"}}
 NewBatch = Annotated[BatchCreate, Body(openapi_examples={"two trials": {"summary": "two static solves",

@@ -18,9 +18,10 @@ from ... import submission
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
 from ..errors import field_error
+from ..fast_json import OrjsonRoute
 from ..schemas import CALIBRATION_EXAMPLE, QUOTA_RESPONSE, CalibrationCreate, ErrorResponse, JobOut
 
-router = APIRouter(prefix="/calibrations", tags=["calibrations"], responses=UNAUTHORIZED)
+router = APIRouter(prefix="/calibrations", tags=["calibrations"], responses=UNAUTHORIZED, route_class=OrjsonRoute)
 
 NewCalibration = Annotated[CalibrationCreate, Body(openapi_examples={
     "two trials": {"summary": "two trials of one subject, two parameters of one muscle",

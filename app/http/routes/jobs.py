@@ -14,11 +14,13 @@ from ...store.jsontype import json_text
 from ...store.models import UNFINISHED, JobStatus
 from ..auth import UNAUTHORIZED, CallerDep
 from ..deps import QueueDep, SettingsDep
+from ..fast_json import OrjsonRoute
+from ..job_watch import MAX_WAIT_SECONDS, TICK_SECONDS
 from ..result_formats import CSV_TABLES, STO_TABLES
 from ..result_views import result_view, stored_json
 from ..schemas import JOB_CREATE_EXAMPLES, QUOTA_RESPONSE, RESULT_RESPONSE, ErrorResponse, JobCreate, JobList, JobOut
 
-router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED)
+router = APIRouter(prefix="/jobs", tags=["jobs"], responses=UNAUTHORIZED, route_class=OrjsonRoute)
 
 _422 = {422: {"model": ErrorResponse, "description": "invalid request; `field` names the offending field",
               "content": {"application/json": {"example": {"detail": [{
@@ -67,12 +69,25 @@ def list_jobs(queue: QueueDep, caller: CallerDep, status: StatusFilter = None, l
     return JobList.page(rows, total, limit, offset)
 
 
+WaitSeconds = Annotated[float, Query(ge=0, le=MAX_WAIT_SECONDS, description=(
+    "long polling: while the job is queued or running, answer as soon as it finishes, or after this many seconds "
+    "with its current state (0: at once). One request per wait instead of polling, and the end is known within "
+    f"{TICK_SECONDS * 1000:.0f} ms"))]
+
+
 @router.get("/{job_id}", response_model=JobOut, responses=_404, summary="Job status")
-async def get_job(job_id: str, queue: QueueDep, caller: CallerDep) -> JobOut:
-    """Status, timestamps, attempts, error and (while running) IPOPT progress."""
+async def get_job(job_id: str, queue: QueueDep, settings: SettingsDep, caller: CallerDep, request: Request,
+                  wait: WaitSeconds = 0) -> JobOut:
+    """Status, timestamps, attempts, error and (while running) IPOPT progress; ``wait`` to wait for the end."""
     row = await run_in_threadpool(queue.get, job_id, caller.scope)
     if row is None:
         raise _not_found(job_id)
+    wait = min(wait, settings.max_wait_seconds)
+    if wait > 0 and row["status"] in UNFINISHED:
+        await request.app.state.job_watcher.wait_finished(job_id, wait)
+        row = await run_in_threadpool(queue.get, job_id, caller.scope)
+        if row is None:  # deleted meanwhile
+            raise _not_found(job_id)
     return JobOut.from_row(row)
 
 
