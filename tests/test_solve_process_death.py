@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -120,5 +121,11 @@ def test_a_solve_process_runs_nice_steps_below_its_worker() -> None:
         pid = solves._spare.proc.pid
         own = os.getpriority(os.PRIO_PROCESS, 0)
         assert wait_for(lambda: os.getpriority(os.PRIO_PROCESS, pid) == min(own + 7, 19), 30, 0.05, "niceness")
+        # in a session of its own, whose autogroup (where the kernel has them) is as nice: else sessions share
+        # the CPU equally and the niceness would not rank the solve below the API's session
+        assert wait_for(lambda: os.getsid(pid) == pid, 30, 0.05, "its own session")
+        autogroup = Path(f"/proc/{pid}/autogroup")
+        if autogroup.exists():
+            assert autogroup.read_text().split()[-1] == str(min(own + 7, 19))
     finally:
         solves.stop()

@@ -16,7 +16,8 @@ a signal or an exit code counts as a memory failure when the child's address spa
 ``/proc``, was last seen within ``NEAR_LIMIT`` of the limit (a SIGKILL never is: ``RLIMIT_AS`` does not send it).
 The child dies with its worker (``PR_SET_PDEATHSIG``, which is why it is the worker's direct child: a forkserver
 would outlive a SIGKILLed worker, and its children too). It runs ``MRS_SOLVE_NICE`` steps of niceness below its
-worker, so that on a machine shared with the API the scheduler serves requests before solves.
+worker, in a session of its own whose autogroup has that niceness too, so that on a machine shared with the API the
+scheduler serves requests before solves.
 """
 
 from __future__ import annotations
@@ -130,13 +131,32 @@ def _is_memory_error(exc: BaseException) -> bool:
 
 
 def lower_priority(increment: int) -> int:
-    """Add ``increment`` to this process's niceness (so that a solve leaves the CPU to the API); the new niceness."""
+    """Add ``increment`` to this process's niceness (so that a solve leaves the CPU to the API); the new niceness.
+
+    With Linux's autogroups (``/proc/sys/kernel/sched_autogroup_enabled``) niceness orders only the processes of
+    one session, and sessions share the CPU equally: the worker's session would get as much as the API's,
+    whatever the solve's niceness. So the child takes a session of its own and gives it the same niceness."""
     if increment <= 0:
         return os.nice(0)
     try:
-        return os.nice(increment)
+        niceness = os.nice(increment)
     except OSError:  # a sandbox that refuses it: solve at the worker's priority
         return os.nice(0)
+    _nice_own_autogroup(niceness)
+    return niceness
+
+
+def _nice_own_autogroup(niceness: int) -> None:
+    """Put this process in a new session, whose autogroup then gets ``niceness`` (nothing without autogroups)."""
+    try:
+        os.setsid()
+    except OSError:  # a session leader already
+        pass
+    try:
+        with open("/proc/self/autogroup", "w") as autogroup:
+            autogroup.write(str(niceness))
+    except OSError:  # not Linux, autogroups off, or refused
+        pass
 
 
 def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 1) -> None:
