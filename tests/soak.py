@@ -178,7 +178,11 @@ def poll_loop(url: str, until: float, latencies: dict[str, list[float]], lock: t
 
 def _poll_clients(url: str, until: float, seeds: list[int], running: list[str], finished: str, small: dict,
                   out: multiprocessing.Queue) -> None:
-    """One load-generating process: a thread per client of ``seeds``; its latencies put on ``out`` at the end."""
+    """One load-generating process: a thread per client of ``seeds``; its latencies put on ``out`` at the end.
+
+    In a session of its own: with Linux's autogroups each session gets an equal share of the CPU, and the clients
+    would otherwise share theirs with `mrs serve` (started in this script's session), as no remote client does."""
+    os.setsid()
     latencies: dict[str, list[float]] = {}
     lock = threading.Lock()
     threads = [threading.Thread(target=poll_loop, args=(url, until, latencies, lock, seed, running, finished, small),
@@ -254,8 +258,9 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--solve-nice", type=int, default=None, help="the service's MRS_SOLVE_NICE (default: its own)")
-    parser.add_argument("--client-processes", type=int, default=1,
-                        help="poll: processes the clients are spread over (threads of one process share its GIL)")
+    parser.add_argument("--client-processes", type=int, default=4,
+                        help="poll: processes the clients are spread over (threads of one process share its GIL, "
+                             "and 50 of them wait for it: their waits would count as the service's latency)")
     parser.add_argument("--idle", action="store_true", help="poll: no long solves (the baseline of the same requests)")
     parser.add_argument("--api-processes", type=int, default=None,
                         help="the service's MRS_API_PROCESSES (default: its own, one per core up to 4)")
