@@ -25,6 +25,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar, Union
 
 import httpx
 import numpy as np
+import orjson
 
 #: The service when neither the ``server`` argument nor MRS_SERVER names one (what `mrs serve` listens on).
 DEFAULT_SERVER = "http://127.0.0.1:8000"
@@ -375,7 +376,7 @@ class Client:
         params: dict[str, Any] = {"at": "frames"} if at_frames else {}
         if trial is not None:
             params["trial"] = trial
-        return self._call("GET", f"/jobs/{_id(job)}/result", params=params).json()
+        return orjson.loads(self._call("GET", f"/jobs/{_id(job)}/result", params=params).content)  # 6x json's speed
 
     def result(self, job: Job | str, at_frames: bool = False, trial: int | None = None) -> Result:
         """The job's solution as a :class:`Result` (numpy arrays; ``to_dataframe()``); for a calibration job give
