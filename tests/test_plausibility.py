@@ -100,3 +100,12 @@ def test_optional_joint_signals_must_be_numeric_matrices(problem, key):
     assert error.field == f"{key}[2][0]" and "number" in error.reason
     bad[key] = bad[key][:-1]
     assert _refusal(bad).field == key
+
+
+def test_ipopt_out_of_memory_is_named_as_such_not_as_nan():
+    from solver.numerics.ipopt import OUT_OF_MEMORY, describe, status_from_ipopt
+
+    status = status_from_ipopt(OUT_OF_MEMORY)
+    assert status is api.SolveStatus.ERROR
+    message = describe(status, OUT_OF_MEMORY, 0)
+    assert "out of memory" in message and "MRS_MAX_JOB_MEMORY" in message and "NaN" not in message

@@ -45,8 +45,16 @@ def status_from_ipopt(return_status: str) -> SolveStatus:
     return IPOPT_STATUS.get(return_status, SolveStatus.ERROR)
 
 
+#: IPOPT's status when an allocation failed (MUMPS's workspace, mostly): its iterate and counters are not results.
+OUT_OF_MEMORY = "Insufficient_Memory"
+
+
 def describe(status: SolveStatus, ipopt_status: str, iterations: int) -> str:
     """One sentence a person understands about how the solve ended."""
+    if ipopt_status == OUT_OF_MEMORY:
+        return ("IPOPT ran out of memory (its linear solver's workspace) after {} iterations: the job's memory limit "
+                "(MRS_MAX_JOB_MEMORY) or the machine's is too small for this problem; fewer mesh intervals or "
+                "frames need less").format(iterations)
     if status is SolveStatus.CONVERGED:
         return f"converged in {iterations} iterations"
     if status is SolveStatus.TIME_LIMIT:
@@ -131,8 +139,10 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     ipopt_status = str(stats.get("return_status", "unknown"))
     x_opt, f_opt = np.asarray(sol["x"]).ravel(), float(sol["f"])
     status, iterations = status_from_ipopt(ipopt_status), int(stats.get("iter_count", 0))
+    if not 0 <= iterations <= settings.max_iterations:  # unset when IPOPT failed before counting (out of memory)
+        iterations = 0
     message = describe(status, ipopt_status, iterations)
-    if not (np.all(np.isfinite(x_opt)) and np.isfinite(f_opt)):
+    if ipopt_status != OUT_OF_MEMORY and not (np.all(np.isfinite(x_opt)) and np.isfinite(f_opt)):
         status = SolveStatus.ERROR
         message = (f"the model evaluated to NaN or Inf (IPOPT: {ipopt_status}, {iterations} iterations); "
                    f"{IMPLAUSIBLE_INPUT}")
