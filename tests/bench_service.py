@@ -38,7 +38,7 @@ from sqlalchemy import create_engine, make_url, text  # noqa: E402
 from app.cli.api_processes import default_count  # noqa: E402
 from solver import api  # noqa: E402
 
-from harness import ServiceProcess, cpu_seconds, finished_job, wait_for  # noqa: E402
+from harness import ServiceProcess, child_pids, command_line, cpu_seconds, finished_job, wait_for  # noqa: E402
 from shared_data import shared_path  # noqa: E402
 
 WALK_R = shared_path("gait10dof18musc_walk_r.json")
@@ -168,15 +168,50 @@ def _solve_small(_: int) -> None:
     api.solve(SMALL, "static")
 
 
-def direct_throughput(jobs: int) -> float:
-    """Jobs/min of the same static solves run directly, one process per core (a warm pool, as workers are)."""
+def direct_throughput(jobs: int) -> tuple[float, float]:
+    """Jobs/min of the same static solves run directly, one process per core (a warm pool, as workers are), and
+    their CPU seconds per job."""
     import multiprocessing
 
-    with multiprocessing.get_context("spawn").Pool(os.cpu_count() or 1) as pool:
-        pool.map(_solve_small, range(2 * (os.cpu_count() or 1)))  # imports and first-use costs
+    n = os.cpu_count() or 1
+    with multiprocessing.get_context("spawn").Pool(n) as pool:
+        pool.map(_solve_small, range(2 * n))  # imports and first-use costs
+        pids = [process.pid for process in pool._pool]  # type: ignore[attr-defined]  # the pool's processes
+        before = sum(cpu_seconds(pid) for pid in pids)
         start = time.perf_counter()
         pool.map(_solve_small, range(jobs), chunksize=1)
-        return 60 * jobs / (time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        cpu = sum(cpu_seconds(pid) for pid in pids) - before
+    return 60 * jobs / elapsed, cpu / jobs
+
+
+def _tree_cpu(root: int) -> dict[str, float]:
+    """CPU seconds of ``root`` and its descendants by role: API processes, workers, solve processes."""
+    out = {"api": 0.0, "workers": 0.0, "solves": 0.0}
+    todo = [root]
+    while todo:
+        pid = todo.pop()
+        todo.extend(child_pids(pid))
+        command = command_line(pid)
+        role = ("workers" if " worker " in command else "solves" if "multiprocessing" in command else "api")
+        try:
+            out[role] += cpu_seconds(pid)
+        except OSError:  # gone meanwhile
+            pass
+    return out
+
+
+def _postgres_cpu() -> float:
+    """CPU seconds of this machine's PostgreSQL server processes (0 when there are none)."""
+    total = 0.0
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if (entry / "comm").read_text().strip() == "postgres":
+                    total += cpu_seconds(int(entry.name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return total
 
 
 def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> None:
@@ -190,6 +225,7 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
                 finished_job(client, job_id, 60, 0.05)
             # One batch, as a study is submitted, so that the workers rather than 200 POSTs set the pace.
             body = json.dumps({"jobs": [{"problem": SMALL, "method": "static"}] * jobs}).encode()
+            cpu, pg_cpu = _tree_cpu(service.pid), _postgres_cpu()
             start = time.perf_counter()
             posted = client.post("/batches", content=body, headers={"content-type": "application/json"})
             assert posted.status_code == 202, posted.text
@@ -197,13 +233,19 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
             done = jobs + len(warm)
             wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == done, 600, 0.05, "the jobs")
             elapsed = time.perf_counter() - start
+            cpu = {role: (seconds - cpu[role]) / jobs for role, seconds in _tree_cpu(service.pid).items()}
+            cpu["postgresql"] = (_postgres_cpu() - pg_cpu) / jobs
             listed = client.get("/jobs", params={"status": "succeeded", "limit": 500}).json()
             assert listed["total"] == done and all(j["attempts"] == 1 for j in listed["items"])
             assert set(ids) <= {j["id"] for j in listed["items"]}
-    direct = direct_throughput(jobs)
+    direct, direct_cpu = direct_throughput(jobs)
     print(f"  {label:<10} 2 workers, a batch of {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
           f"{60 * jobs / elapsed:6.0f} jobs/min; direct, {os.cpu_count()} processes: {direct:6.0f} jobs/min; "
           f"service/direct {60 * jobs / elapsed / direct:5.1%} (goal >= 90%)", flush=True)
+    # the load-insensitive view: on a machine the service has to itself, jobs/min is cores / CPU per job
+    parts = ", ".join(f"{role} {1e3 * seconds:.2f}" for role, seconds in cpu.items() if seconds)
+    print(f"  {'':<10} CPU per job: service {1e3 * sum(cpu.values()):5.2f} ms ({parts}); direct "
+          f"{1e3 * direct_cpu:5.2f} ms; direct/service {direct_cpu / sum(cpu.values()):5.1%}", flush=True)
 
 
 def _seconds(a: str, b: str) -> float:
