@@ -33,6 +33,8 @@ class Settings(BaseSettings):
     sweep_seconds: float = Field(2.0, gt=0, description="interval of the expired-lease sweep")
     progress_seconds: float = Field(0.25, gt=0, description="least interval of progress writes/cancel checks")
     max_time_limit: float | None = Field(None, gt=0, description="cap on a job's max_wall_time (s); none: no cap")
+    bunch_size: int = Field(8, ge=1, le=64, description="after quick jobs, a worker claims up to this many queued "
+                            "jobs at once and solves them one after the other (1: one job at a time)")
     shutdown_grace_seconds: float = Field(
         5.0, ge=0, description="on SIGTERM a worker lets its job run this long, then hands it back")
     worker_seen_seconds: float = Field(60.0, gt=0, description="/health lists workers seen within this window")

@@ -45,6 +45,7 @@ from sqlalchemy import (
     null,
     or_,
     select,
+    tuple_,
     type_coerce,
     update,
 )
@@ -71,6 +72,24 @@ class Claim:
     uploads: dict[str, Any] | None = None
     #: "solve", or "calibration" (the problem is then a calibration request)
     kind: str = "solve"
+
+
+@dataclass(frozen=True)
+class Finish:
+    """A job's outcome to record (:meth:`Queue.finish_many`): its status, result (the JSON form), error and last
+    progress."""
+
+    claim: Claim
+    status: JobStatus
+    result: dict[str, Any] | None
+    error: str | None
+    progress: dict[str, Any] | None = None
+
+
+def _claim(row: Any) -> Claim:
+    """The claim of a row returned by a claiming ``UPDATE``."""
+    return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
+                 problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads, kind=row.kind)
 
 
 def _finite(value: Any) -> Any:
@@ -175,14 +194,22 @@ class Queue:
                 Job.attempts == bindparam("held_attempt"), Job.status == JobStatus.running)
         oldest = (select(Job.id).where(Job.status == JobStatus.queued)
                   .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(1))
+        # the next ``limit`` jobs in the fair order, picked once (a CTE: PostgreSQL may not re-run it per row)
+        picked = (select(Job.id).where(Job.status == JobStatus.queued)
+                  .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(bindparam("limit")))
         if self.postgres:
             oldest = oldest.with_for_update(skip_locked=True)
+            picked = picked.with_for_update(skip_locked=True)
+        picked = picked.cte("picked")
         now = self.db_now()
+        taken = dict(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=bindparam("worker"),
+                     started_at=now, heartbeat_at=now, lease_expires_at=self._db_later("lease"), progress=None)
+        returned = (Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested, Job.uploads,
+                    Job.kind)
         claim = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
-                 .values(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=bindparam("worker"),
-                         started_at=now, heartbeat_at=now, lease_expires_at=self._db_later("lease"), progress=None)
-                 .returning(Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested,
-                            Job.uploads, Job.kind))
+                 .values(**taken).returning(*returned))
+        claim_many = (update(Job).where(Job.id.in_(select(picked.c.id)), Job.status == JobStatus.queued)
+                      .values(**taken).returning(*returned, Job.priority, Job.turn, Job.created_at))
         progress = bindparam("new_progress", type_=Job.progress.type)
         touch = (update(Job).where(*held).values(heartbeat_at=now, lease_expires_at=self._db_later("lease"))
                  .returning(Job.cancel_requested))
@@ -192,6 +219,7 @@ class Queue:
                           stored_bytes=Job.stored_bytes + bindparam("size"),
                           result=bindparam("blob", type_=LargeBinary())).returning(Job.id))
         return {"has_queued": select(Job.id).where(Job.status == JobStatus.queued).limit(1), "claim": claim,
+                "claim_many": claim_many,
                 "touch": touch, "touch_progress": touch.values(progress=progress),
                 "finish": finish, "finish_progress": finish.values(progress=progress)}
 
@@ -391,11 +419,21 @@ class Queue:
             row = conn.execute(self._hot["claim"], {"worker": worker_id, "lease": self._later(lease_seconds)}).first()
             if row is not None:
                 counters.add(conn, [(counters.CLAIMS, counters.labels_key())])
-        if row is None:
-            return None
-        return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
-                     problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads,
-                     kind=row.kind)
+        return None if row is None else _claim(row)
+
+    def claim_many(self, worker_id: str, lease_seconds: float, limit: int) -> list[Claim]:
+        """Atomically take up to ``limit`` queued jobs, the next ones in the fair order, in that order (each with its
+        own lease and attempt, as ``limit`` calls of :meth:`claim_next` would); ``[]`` when the queue is empty."""
+        if limit <= 1:
+            claim = self.claim_next(worker_id, lease_seconds)
+            return [] if claim is None else [claim]
+        with self.engine.begin() as conn:
+            rows = conn.execute(self._hot["claim_many"], {"worker": worker_id, "lease": self._later(lease_seconds),
+                                                          "limit": limit}).all()
+            if rows:
+                counters.add(conn, {(counters.CLAIMS, counters.labels_key()): float(len(rows))})
+        rows.sort(key=lambda row: (-row.priority, row.turn, row.created_at, row.id))
+        return [_claim(row) for row in rows]
 
     def _held(self, claim_id: str, worker_id: str, attempt: int):  # noqa: ANN202 - SQL expression list
         return (Job.id == claim_id, Job.worker_id == worker_id, Job.attempts == attempt,
@@ -412,6 +450,32 @@ class Queue:
             row = conn.execute(self._hot["touch" if progress is None else "touch_progress"], params).first()
         return None if row is None else bool(row.cancel_requested)
 
+    def touch_many(self, claims: list[Claim], worker_id: str, lease_seconds: float,
+                   progress: tuple[str, dict[str, Any]] | None = None) -> dict[str, bool | None]:
+        """Renew the leases of ``claims`` in one transaction (storing ``progress``, a (job id, progress) pair, on its
+        job); for each job id, cancel_requested, or None if its lease was lost."""
+        if not claims:
+            return {}
+        lease = self._later(lease_seconds)
+        out: dict[str, bool | None] = {claim.id: None for claim in claims}
+        others = [claim for claim in claims if progress is None or claim.id != progress[0]]
+        with self.engine.begin() as conn:
+            if progress is not None and progress[0] in out:
+                current = next(claim for claim in claims if claim.id == progress[0])
+                row = conn.execute(self._hot["touch_progress"], {
+                    "held_id": current.id, "worker": worker_id, "held_attempt": current.attempt, "lease": lease,
+                    "new_progress": _finite(progress[1])}).first()
+                if row is not None:
+                    out[current.id] = bool(row.cancel_requested)
+            if others:
+                held = (tuple_(Job.id, Job.attempts).in_([(claim.id, claim.attempt) for claim in others]),
+                        Job.worker_id == worker_id, Job.status == JobStatus.running)
+                rows = conn.execute(update(Job).where(*held)
+                                    .values(heartbeat_at=self.db_now(), lease_expires_at=self._db_later("lease"))
+                                    .returning(Job.id, Job.cancel_requested), {"lease": lease}).all()
+                out.update({row.id: bool(row.cancel_requested) for row in rows})
+        return out
+
     def set_problem(self, claim: Claim, worker_id: str, problem: dict[str, Any], summary: dict[str, Any]) -> bool:
         """Store an import job's imported problem and summary if this worker still holds the job."""
         with self.engine.begin() as conn:
@@ -423,18 +487,39 @@ class Queue:
     def finish(self, claim: Claim, worker_id: str, status: JobStatus, result: dict[str, Any] | None, error: str | None,
                progress: dict[str, Any] | None = None) -> bool:
         """Record the outcome if this worker still holds the job; False means someone else owns it now."""
-        assert status in FINISHED
-        blob, size = (None, 0) if result is None else encode_sized(result, self._blob.min_compress)
-        params: dict[str, Any] = {"held_id": claim.id, "worker": worker_id, "held_attempt": claim.attempt,
-                                  "new_status": status, "new_error": error, "new_has_result": result is not None,
-                                  "size": size, "blob": blob}
-        if progress is not None:
-            params["new_progress"] = _finite(progress)
+        end = Finish(claim, status, result, error, progress)
         with self.engine.begin() as conn:
-            row = conn.execute(self._hot["finish" if progress is None else "finish_progress"], params).first()
+            row = conn.execute(*self._finish_statement(end, worker_id)).first()
             if row is not None:
                 counters.add(conn, counters.solve_observations(claim.method, result))
         return row is not None
+
+    def _finish_statement(self, end: Finish, worker_id: str) -> tuple[Any, dict[str, Any]]:
+        """The guarded ``UPDATE`` that records ``end``, and its parameters."""
+        assert end.status in FINISHED
+        result = end.result
+        blob, size = (None, 0) if result is None else encode_sized(result, self._blob.min_compress)
+        params: dict[str, Any] = {"held_id": end.claim.id, "worker": worker_id, "held_attempt": end.claim.attempt,
+                                  "new_status": end.status, "new_error": end.error,
+                                  "new_has_result": result is not None, "size": size, "blob": blob}
+        if end.progress is not None:
+            params["new_progress"] = _finite(end.progress)
+        return self._hot["finish" if end.progress is None else "finish_progress"], params
+
+    def finish_many(self, ends: list[Finish], worker_id: str) -> list[bool]:
+        """Record several outcomes in one transaction (each as :meth:`finish` would); for each, whether this worker
+        still held the job."""
+        done: list[bool] = []
+        increments: dict[tuple[str, str], float] = {}
+        with self.engine.begin() as conn:
+            for end in ends:
+                row = conn.execute(*self._finish_statement(end, worker_id)).first()
+                done.append(row is not None)
+                if row is not None:
+                    for key, value in counters.solve_observations(end.claim.method, end.result).items():
+                        increments[key] = increments.get(key, 0.0) + value
+            counters.add(conn, increments)
+        return done
 
     def release(self, claim: Claim, worker_id: str) -> bool:
         """Hand a job back to the queue (worker shutting down); the attempt does not count."""

@@ -32,7 +32,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Iterator
 
 from solver import api
 
@@ -83,6 +83,21 @@ class MemoryLimitExceeded(Exception):
 
 class ChildError(Exception):
     """The solver raised in the child (type name and message)."""
+
+
+class NotStarted(Exception):
+    """A job of a bunch that its solve process did not start (the worker asked it to skip the job, or the process
+    died, was stopped or failed before): the job goes back to the queue."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """What a solve process needs of a job."""
+
+    problem: Any
+    method: str
+    options: dict[str, Any]
+    kind: str = "solve"
 
 
 def describe_exit(exitcode: int | None, guess: bool = True) -> str:
@@ -140,7 +155,8 @@ def lower_priority(increment: int) -> int:
 
 
 def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 1) -> None:
-    """The child's body: for each job sent, limit memory, solve, send iterations and the outcome."""
+    """The child's body: for each bunch of jobs sent, solve them one after the other, each under its memory limit,
+    sending iterations and each job's outcome."""
     _die_with_parent(parent)
     lower_priority(nice)  # before the imports: they take a core for half a second too
     api.preload()  # every numerical library mapped now: under the job's memory limit that could fail
@@ -149,56 +165,96 @@ def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 
     _, hard = resource.getrlimit(resource.RLIMIT_AS)
     while True:
         try:
-            job = conn.recv()
+            message = conn.recv()
         except (EOFError, OSError):  # the worker is done with this child
             return
-        if not isinstance(job, tuple):  # a stop that crossed the previous job's result in the pipe
+        if not (isinstance(message, tuple) and message[0] == "bunch"):  # a stop that crossed its bunch's end
             continue
-        problem, method, options, memory_limit, kind = job
-        # the soft limit only, so that the next job can have its own
-        soft = hard if not memory_limit else memory_limit if hard == resource.RLIM_INFINITY else min(memory_limit, hard)
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
-        _solve_one(conn, problem, method, options, kind, group_processes)
+        _, bunch, jobs = message
+        stops = _Stops(conn, bunch)
+        for index, (problem, method, options, memory_limit, kind) in enumerate(jobs):
+            stops.current = index
+            if stops.read():  # the worker asked to skip it
+                if index not in stops.answered:
+                    conn.send(("skipped", index))
+                continue
+            # the soft limit only, so that the next job can have its own
+            soft = (hard if not memory_limit else memory_limit if hard == resource.RLIM_INFINITY
+                    else min(memory_limit, hard))
+            resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+            _solve_one(conn, stops, index, problem, method, options, kind, group_processes)
 
 
-def _solve_one(conn: Connection, problem: Any, method: str, options: dict[str, Any], kind: str = "solve",
-               group_processes: int = 1) -> None:
-    unsent: list[api.IterationInfo] = []  # the newest iteration not passed on yet (at most one)
-    sent_at = [-ITERATION_MESSAGE_SECONDS]
+class _Stops:
+    """The child's view of the worker's stop messages for one bunch: ``("stop", bunch, index)`` stops job ``index``
+    if it is running, or skips it if it has not started (answered ``("skipped", index)`` at once, so that the worker
+    can hand it back while the current job goes on)."""
+
+    def __init__(self, conn: Connection, bunch: int) -> None:
+        self.conn = conn
+        self.bunch = bunch
+        self.current = 0
+        self.asked: set[int] = set()
+        self.answered: set[int] = set()
+
+    def read(self) -> bool:
+        """Read the worker's waiting messages; whether the current job is to stop."""
+        while self.conn.poll():
+            try:
+                message = self.conn.recv()
+            except (EOFError, OSError):  # the worker is gone: stop
+                return True
+            if not (isinstance(message, tuple) and message[:2] == ("stop", self.bunch)):
+                continue  # a stop of an earlier bunch
+            index = message[2]
+            self.asked.add(index)
+            if index > self.current and index not in self.answered:
+                self.answered.add(index)
+                self.conn.send(("skipped", index))
+        return self.current in self.asked
+
+
+def _solve_one(conn: Connection, stops: _Stops, index: int, problem: Any, method: str, options: dict[str, Any],
+               kind: str = "solve", group_processes: int = 1) -> None:
+    """Solve job ``index`` of a bunch; its messages: iterations (at most one per ``ITERATION_MESSAGE_SECONDS``, the
+    first after as long, so that a quick job sends only its answer), ``stopping`` and one answer that carries the
+    last iteration."""
+    newest: list[api.IterationInfo] = []  # the newest iteration (not passed on yet when ``unsent``)
+    unsent = [False]
+    sent_at = [time.monotonic()]
 
     def on_iteration(info: api.IterationInfo) -> bool:
         now = time.monotonic()
-        unsent[:] = [info]
+        newest[:] = [info]
+        unsent[0] = True
         if now - sent_at[0] >= ITERATION_MESSAGE_SECONDS:
-            send_unsent()
+            conn.send(("iteration", index, info.to_dict()))
+            unsent[0] = False
             sent_at[0] = now
-        if conn.poll():  # any message from the worker means stop
-            send_unsent()
-            conn.send(("stopping",))
+        if stops.read():
+            conn.send(("stopping", index))
             return True
         return False
 
-    def send_unsent() -> None:
-        if unsent:
-            conn.send(("iteration", unsent.pop().to_dict()))
+    def last() -> dict[str, Any] | None:
+        return newest[0].to_dict() if newest and unsent[0] else None
 
     try:
         if kind == "calibration":  # the stored request, with the job's time limit
             limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
             request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
             calibration = with_reports(api.calibrate(request, on_iteration=on_iteration))
-            send_unsent()
-            conn.send(("result", calibration))
+            conn.send(("result", index, calibration, last()))
             return
         data, settings = api.validate(problem, method, options)
         result = with_report(api.solve_checked(data, settings, on_iteration=on_iteration,
                                                group_processes=group_processes), data)
-        send_unsent()
-        conn.send(("result", result))
+        conn.send(("result", index, result, last()))
     except api.ProblemError as exc:
-        conn.send(("problem_error", exc.field, exc.reason))
+        conn.send(("problem_error", index, exc.field, exc.reason))
     except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job
-        conn.send(("memory", str(exc)) if _is_memory_error(exc) else ("error", type(exc).__name__, str(exc)))
+        conn.send(("memory", index, str(exc)) if _is_memory_error(exc)
+                  else ("error", index, type(exc).__name__, str(exc)))
 
 
 def with_report(result: api.Result, data: api.GaitData) -> api.Result:
@@ -255,9 +311,10 @@ class _SolveProcess:
         except (EOFError, OSError):
             return _GONE
 
-    def ask_to_stop(self) -> None:
+    def ask_to_stop(self, bunch: int, index: int) -> None:
+        """Ask the child to stop job ``index`` of bunch ``bunch`` (or to skip it if it has not started)."""
         try:
-            self.conn.send("stop")
+            self.conn.send(("stop", bunch, index))
         except (BrokenPipeError, OSError):  # gone already: the next receive() says so
             pass
 
@@ -289,7 +346,7 @@ class _SolveProcess:
 
 @dataclass
 class _Watch:
-    """What the worker knows about the job a child is solving while it waits for the child's answer."""
+    """What the worker knows about the job a child is solving (the current one of its bunch) while it waits."""
 
     child: _SolveProcess
     memory_limit: int | None
@@ -298,6 +355,10 @@ class _Watch:
     stopping: bool = False
     sampled_at: float = 0.0
     address_space: int | None = None
+
+    def next_job(self) -> None:
+        """The child has moved on to the bunch's next job."""
+        self.stop_sent_at, self.iterating, self.stopping = None, False, False
 
     @property
     def grace(self) -> float:
@@ -336,6 +397,7 @@ class SolveProcesses:
         #: Independent groups of a job a child solves at once (``MRS_GROUP_PROCESSES``).
         self.group_processes = group_processes
         self._spare: _SolveProcess | None = None
+        self._bunches = 0  # the number of the last bunch sent (stop messages name it)
 
     def start(self) -> None:
         """Start the warm child now, if there is none."""
@@ -358,16 +420,93 @@ class SolveProcesses:
         Raises :class:`Killed`, :class:`Crashed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or
         ``api.ProblemError``.
         """
-        child = self._send((problem, method, options, memory_limit, kind))
-        log.info("job sent to solve process %d", child.proc.pid)
-        healthy = False
+        ((_, ended),) = self.solve_many([Job(problem, method, options, kind)], on_iteration, check,
+                                        memory_limit=memory_limit)
+        if isinstance(ended, BaseException):
+            raise ended
+        return ended
+
+    def solve_many(self, jobs: list[Job], on_iteration: Callable[[api.IterationInfo], Any],
+                   check: Callable[[], bool], on_start: Callable[[int], Any] = lambda index: None,
+                   skips: Callable[[], Iterable[int]] = tuple, memory_limit: int | None = None,
+                   ) -> Iterator[tuple[int, Any]]:
+        """Solve ``jobs`` one after the other in one child, sent in one message (a bunch); yields each job's index and
+        its result, or the exception it ended with, as each ends (all of them, once each).
+
+        ``on_start(index)`` is called as a job becomes the current one (its iterations go to ``on_iteration`` and
+        ``check`` is asked about it); ``skips()``, asked every tick, names jobs not to start (they end
+        :class:`NotStarted` unless the child had started them: then they are stopped). After the child died, was
+        killed or a job raised in it, the jobs it had not started end :class:`NotStarted`."""
+        self._bunches += 1
+        bunch = self._bunches
+        child = self._send(("bunch", bunch, [(j.problem, j.method, j.options, memory_limit, j.kind) for j in jobs]))
+        if len(jobs) == 1:
+            log.info("job sent to solve process %d", child.proc.pid)
+        else:
+            log.info("%d jobs sent to solve process %d", len(jobs), child.proc.pid)
+        watch = _Watch(child, memory_limit)
+        ended: set[int] = set()
+        asked: set[int] = set()
+        current = 0
+        healthy = True
         try:
-            result = self._wait(_Watch(child, memory_limit), on_iteration, check)
-            healthy = True
-            return result
-        except api.ProblemError:
-            healthy = True
-            raise
+            on_start(0)
+            while len(ended) < len(jobs):
+                message = child.receive(TICK_SECONDS)
+                if message is _GONE:
+                    healthy = False
+                    death = watch.death()
+                    for index in range(len(jobs)):
+                        if index not in ended:
+                            ended.add(index)
+                            yield index, death if index == current else NotStarted()
+                    return
+                if message is not None:
+                    kind, index, *payload = message
+                    if kind == "iteration":
+                        watch.iterating = True
+                        on_iteration(api.IterationInfo(**payload[0]))
+                    elif kind == "stopping":
+                        watch.stopping = True
+                    else:
+                        if kind == "result" and payload[1] is not None:
+                            on_iteration(api.IterationInfo(**payload[1]))
+                        healthy = healthy and kind in ("result", "problem_error", "skipped")
+                        ended.add(index)
+                        yield index, _outcome(kind, payload)
+                        if index == current:
+                            while current in ended and current < len(jobs) - 1:
+                                current += 1
+                            if current not in ended:
+                                watch.next_job()
+                                on_start(current)
+                        if not healthy:  # a job raised in the child: the ones it has not started go elsewhere
+                            for other in range(current + 1, len(jobs)):
+                                if other not in asked:
+                                    asked.add(other)
+                                    child.ask_to_stop(bunch, other)
+                        continue
+                now = time.monotonic()
+                watch.sample(now)
+                for other in skips():
+                    if other not in asked and other not in ended and other != current:
+                        asked.add(other)
+                        child.ask_to_stop(bunch, other)
+                if watch.stop_sent_at is None:
+                    if check():
+                        watch.stop_sent_at = now
+                        asked.add(current)
+                        child.ask_to_stop(bunch, current)
+                elif now - watch.stop_sent_at >= watch.grace:
+                    log.info("solve process %d did not stop within %g s of being asked; killed", child.proc.pid,
+                             watch.grace)
+                    healthy = False
+                    child.discard()
+                    for index in range(len(jobs)):
+                        if index not in ended:
+                            ended.add(index)
+                            yield index, Killed() if index == current else NotStarted()
+                    return
         finally:
             self._give_back(child, healthy)
 
@@ -386,36 +525,6 @@ class SolveProcesses:
         child.conn.send(job)
         return child
 
-    @staticmethod
-    def _wait(watch: _Watch, on_iteration: Callable[[api.IterationInfo], Any],
-              check: Callable[[], bool]) -> api.Result:
-        """Pass on the child's iterations until it answers, stop it when ``check`` says so, notice its death."""
-        child = watch.child
-        while True:
-            message = child.receive(TICK_SECONDS)
-            if message is _GONE:
-                raise watch.death()
-            if message is not None:
-                kind, *payload = message
-                if kind == "iteration":
-                    watch.iterating = True
-                    on_iteration(api.IterationInfo(**payload[0]))
-                elif kind == "stopping":
-                    watch.stopping = True
-                else:
-                    return _outcome(kind, payload)
-            now = time.monotonic()
-            watch.sample(now)
-            if watch.stop_sent_at is None:
-                if check():
-                    watch.stop_sent_at = now
-                    child.ask_to_stop()
-            elif now - watch.stop_sent_at >= watch.grace:
-                log.info("solve process %d did not stop within %g s of being asked; killed", child.proc.pid,
-                         watch.grace)
-                child.discard()
-                raise Killed()
-
     def _give_back(self, child: _SolveProcess, healthy: bool) -> None:
         """Keep a child that ended its job normally for the next one; replace any other at once."""
         child.served += 1
@@ -426,11 +535,14 @@ class SolveProcesses:
         self._spare = _SolveProcess.start(self.nice, self.group_processes)
 
 
-def _outcome(kind: str, payload: list[Any]) -> api.Result:
+def _outcome(kind: str, payload: list[Any]) -> Any:
+    """A job's result, or the exception it ended with, from the child's answer."""
     if kind == "result":
         return payload[0]
+    if kind == "skipped":
+        return NotStarted()
     if kind == "problem_error":
-        raise api.ProblemError(*payload)
+        return api.ProblemError(*payload)
     if kind == "memory":
-        raise MemoryLimitExceeded(payload[0])
-    raise ChildError(f"{payload[0]}: {payload[1]}")
+        return MemoryLimitExceeded(payload[0])
+    return ChildError(f"{payload[0]}: {payload[1]}")

@@ -1,8 +1,10 @@
 """The worker: claim the oldest queued job, solve it with heartbeats, record the outcome; repeat.
 
 One job at a time per process, solved in a child process of the worker's :class:`SolveProcesses` pool
-(``child.py``). A background thread renews the lease (and the worker's own row for /health) every
-``heartbeat_seconds`` so a long IPOPT iteration cannot expire it. The IPOPT iteration callback writes progress
+(``child.py``); after a quick job, a bunch of up to ``bunch_size`` jobs, claimed in one transaction, solved one
+after the other by the child (sent in one message) and recorded in one transaction (:meth:`Worker.run_bunch`).
+A background thread renews the leases of the jobs held (and the worker's own row for /health) every
+``heartbeat_seconds`` so a long IPOPT iteration cannot expire them. The IPOPT iteration callback writes progress
 and reads the cancel flag at most every ``progress_seconds``, and stops the solve on cancel, time limit, lost
 lease or shutdown. How a solve ends its job is decided in one place, :func:`outcomes.job_end`.
 
@@ -33,17 +35,23 @@ from .. import submission
 from ..config import Settings
 from ..store.db import make_engine
 from ..store.models import JobStatus
-from ..store.queue import Claim, Queue
+from ..store.queue import Claim, Finish, Queue
 from . import outcomes
-from .child import ChildError, Crashed, Killed, MemoryLimitExceeded, SolveProcesses
+from .child import ChildError, Crashed, Job, Killed, MemoryLimitExceeded, NotStarted, SolveProcesses
 from .outcomes import Action, JobEnd, Stop
 
 log = logging.getLogger("mrs.worker")
 
 #: A worker offers to run the retention delete this often (the database lets one worker a minute run it).
 RETENTION_EVERY_SECONDS = 60.0
+#: A job solved within this many seconds makes the worker claim a bunch of ``MRS_BUNCH_SIZE`` jobs next; the ended
+#: jobs of a bunch are recorded once a later one has run this long.
+QUICK_SECONDS = 0.1
+#: The jobs of a bunch not started while one has run this long go back to the queue, for other workers.
+HAND_BACK_SECONDS = 0.5
 #: What a solve raises in the normal course of things (anything else is logged with its traceback).
-_EXPECTED = (Killed, Crashed, MemoryLimitExceeded, ChildError, api.ProblemError, outcomes.ImportFailed)
+_EXPECTED = (Killed, Crashed, MemoryLimitExceeded, ChildError, NotStarted, api.ProblemError,
+             outcomes.ImportFailed)
 
 
 def group_processes(settings: Settings) -> int:
@@ -95,6 +103,10 @@ class Worker:
         self._stop_at: float | None = None
         self._cold = False
         self._current: _Running | None = None
+        #: every job this worker holds (claimed, not recorded yet): the heartbeat renews their leases
+        self._held: tuple[_Running, ...] = ()
+        #: how many jobs the next claim takes: ``bunch_size`` after quick jobs, else 1
+        self._claim_size = 1
         self._last_sweep = 0.0
         self._last_retention = -RETENTION_EVERY_SECONDS
         self.solves = SolveProcesses(nice=settings.solve_nice, group_processes=group_processes(settings))
@@ -125,21 +137,32 @@ class Worker:
 
     # --- background heartbeat ---------------------------------------------------------------------------
 
-    def _renew(self, running: _Running, progress: dict[str, Any] | None = None) -> None:
-        """Renew the job's lease (storing ``progress``); note a lost lease or a cancel request."""
-        cancel = self.queue.touch(running.claim, self.id, self.settings.lease_seconds, progress)
-        if cancel is None:
-            running.lost.set()
-        elif cancel:
-            running.cancel.set()
+    def _renew(self, running: _Running | None = None, progress: dict[str, Any] | None = None) -> None:
+        """Renew the leases of the jobs held (storing ``progress`` on ``running``'s); note lost leases and cancel
+        requests."""
+        held = [r for r in self._held if not r.lost.is_set()]
+        if not held:
+            return
+        if len(held) == 1:
+            flags = {held[0].claim.id: self.queue.touch(held[0].claim, self.id, self.settings.lease_seconds,
+                                                        progress if running is held[0] else None)}
+        else:
+            flags = self.queue.touch_many([r.claim for r in held], self.id, self.settings.lease_seconds,
+                                          None if running is None or progress is None
+                                          else (running.claim.id, progress))
+        for r in held:
+            cancel = flags.get(r.claim.id)
+            if cancel is None:
+                r.lost.set()
+            elif cancel:
+                r.cancel.set()
 
     def _heartbeat_loop(self) -> None:
         hostname, pid = socket.gethostname(), os.getpid()
         while True:
             running = self._current
             try:
-                if running is not None and not running.lost.is_set():
-                    self._renew(running)
+                self._renew()
                 self.queue.worker_seen(self.id, hostname, pid, running.claim.id if running else None)
             except Exception:  # noqa: BLE001 - a database hiccup must not kill the heartbeat
                 log.exception("worker %s: heartbeat failed", self.id)
@@ -186,8 +209,9 @@ class Worker:
                                  "elapsed_seconds": round(time.monotonic() - running.started, 3)}
         return self._check()
 
-    def run_job(self, claim: Claim) -> str:
-        """Solve one claimed job and record its outcome; returns what happened (for logs and tests)."""
+    def run_job(self, claim: Claim, waiting: tuple[_Running, ...] = ()) -> str:
+        """Solve one claimed job and record its outcome; returns what happened (for logs and tests). The leases of
+        the jobs ``waiting`` (held, to be run next) are renewed meanwhile."""
         options = dict(claim.options)
         limit = submission.time_limit(options, self.settings.max_time_limit)
         if limit is not None:
@@ -196,12 +220,121 @@ class Worker:
         running = _Running(claim=claim, started=started, deadline=None if limit is None else started + limit,
                            last_write=started, problem=claim.problem)
         self._current = running
+        self._held = (running, *waiting)
         try:
             end = outcomes.CANCELLED_BEFORE_START if claim.cancel_requested else self._solve(running, options, limit)
+            self._quick(end, time.monotonic() - started)
             self._record(running, end)
             return end.label
         finally:
             self._current = None
+            self._held = ()
+
+    def _quick(self, end: JobEnd, seconds: float) -> None:
+        """Claim a bunch next after a job solved within ``QUICK_SECONDS``, one job after any other."""
+        size = self.settings.bunch_size if end.result is not None and seconds < QUICK_SECONDS else 1
+        if size != self._claim_size:
+            log.info("worker %s: claims up to %d job(s) at a time now", self.id, size)
+        self._claim_size = size
+
+    def run_bunch(self, claims: list[Claim]) -> list[str]:
+        """Solve several claimed jobs one after the other in one solve process (sent in one message) and record
+        their outcomes in one transaction; returns what happened to each.
+
+        Jobs other than plain solves (imports, calibrations) run one at a time after the others. While a job runs
+        longer than ``QUICK_SECONDS``, the ended ones are recorded, and after ``HAND_BACK_SECONDS`` the ones not
+        started go back to the queue (for other workers); so do all of them when the worker stops."""
+        plain = [c for c in claims if c.uploads is None and c.kind == "solve" and not c.cancel_requested]
+        others = tuple(_Running(claim=c, started=0.0, deadline=None) for c in claims if c not in plain)
+        runnings: list[tuple[_Running, dict[str, Any], float | None]] = []
+        for claim in plain:
+            options = dict(claim.options)
+            limit = submission.time_limit(options, self.settings.max_time_limit)
+            if limit is not None:
+                options["max_wall_time"] = limit
+            runnings.append((_Running(claim=claim, started=0.0, deadline=None, problem=claim.problem), options, limit))
+        self._held = (*(r for r, _, _ in runnings), *others)
+        labels: dict[str, str] = {}
+        ended: list[tuple[_Running, JobEnd]] = []
+
+        def on_start(index: int) -> None:
+            running, _, limit = runnings[index]
+            now = time.monotonic()
+            running.started = running.last_write = now
+            running.deadline = None if limit is None else now + limit
+            self._current = running
+            log.info("worker %s: job %s attempt %d (%s, %d of a bunch of %d)", self.id, running.claim.id,
+                     running.claim.attempt, running.claim.method, index + 1, len(runnings))
+
+        def skips() -> list[int]:
+            current = self._current
+            elapsed = 0.0 if current is None else time.monotonic() - current.started
+            if ended and elapsed >= QUICK_SECONDS:  # the ones done wait for no slow one
+                self._record_many(ended, labels)
+                ended.clear()
+            out = []
+            for index, (running, _, _) in enumerate(runnings):
+                if running is current or running.claim.id in labels or running.started:
+                    continue
+                if running.stop is None:
+                    running.stop = (Stop.lost if running.lost.is_set() else Stop.cancel if running.cancel.is_set()
+                                    else Stop.shutdown if self._stop.is_set()
+                                    else Stop.handback if elapsed >= HAND_BACK_SECONDS else None)
+                if running.stop is not None:
+                    out.append(index)
+            return out
+
+        memory = self.settings.max_job_memory
+        memory_limit = int(memory) if memory else None
+        try:
+            jobs = [Job(r.problem, r.claim.method, options, r.claim.kind) for r, options, _ in runnings]
+            for index, result in self.solves.solve_many(jobs, self._on_iteration, self._check, on_start, skips,
+                                                        memory_limit):
+                running, _, limit = runnings[index]
+                if isinstance(result, ChildError) or (isinstance(result, Exception)
+                                                      and not isinstance(result, _EXPECTED)):
+                    log.error("worker %s: job %s raised: %s", self.id, running.claim.id, result)
+                stop = Stop.lost if running.lost.is_set() else running.stop
+                end = outcomes.job_end(result, stop, limit, memory.human_readable() if memory else "the machine")
+                if running is self._current:
+                    self._quick(end, time.monotonic() - running.started)
+                    self._current = None
+                ended.append((running, end))
+            self._record_many(ended, labels)
+        finally:
+            self._current = None
+            self._held = tuple(r for r in self._held if r.claim.id not in labels)
+        for i, waiting in enumerate(others):
+            labels[waiting.claim.id] = self.run_job(waiting.claim, others[i + 1:])
+        self._held = ()
+        return [labels.get(c.id, "lost") for c in claims]
+
+    def _record_many(self, ended: list[tuple[_Running, JobEnd]], labels: dict[str, str]) -> None:
+        """Record the ends of jobs of a bunch: the finished ones in one transaction, any other one by one."""
+        finishes = [(r, e) for r, e in ended if e.action is Action.finish]
+        for running, end in ended:
+            if end.action is not Action.finish:
+                self._record(running, end)
+        if finishes:
+            items = [Finish(r.claim, e.status, None if e.result is None else e.result.to_dict(), e.error,
+                            r.last_progress) for r, e in finishes]
+            done: list[bool] = []
+
+            def write() -> bool:
+                done[:] = self.queue.finish_many(items, self.id)
+                return True
+
+            if not self._with_retries(f"recording {len(items)} jobs", write):
+                done[:] = [False] * len(items)
+            for (running, end), recorded in zip(finishes, done):
+                if not recorded:
+                    log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
+                                self.id, running.claim.id, end.status)
+        for running, end in ended:
+            labels[running.claim.id] = end.label
+            log.info("worker %s: job %s %s", self.id, running.claim.id, end.label)
+        recorded_ids = {r.claim.id for r, _ in ended}
+        self._held = tuple(r for r in self._held if r.claim.id not in recorded_ids)
 
     def _solve(self, running: _Running, options: dict[str, Any], limit: float | None) -> JobEnd:
         """Import the problem if the job is an import, solve it in a solve process, and decide how the job ends."""
@@ -306,19 +439,23 @@ class Worker:
             while not self._stop.is_set() and (max_jobs is None or handled < max_jobs):
                 try:
                     self._sweep()
-                    claim = (self.queue.claim_next(self.id, self.settings.lease_seconds)
-                             if claimed or self.queue.has_queued() else None)
-                    claimed = claim is not None
+                    size = self._claim_size if max_jobs is None else min(self._claim_size, max_jobs - handled)
+                    claims = (self.queue.claim_many(self.id, self.settings.lease_seconds, size)
+                              if claimed or self.queue.has_queued() else [])
+                    claimed = bool(claims)
                 except Exception:  # noqa: BLE001 - database unavailable: wait and retry
                     log.exception("worker %s: cannot reach the database", self.id)
                     self._stop.wait(min(5.0, 10 * self.settings.poll_seconds))
                     continue
-                if claim is None:
+                if not claims:
                     self._stop.wait(self.settings.poll_seconds)
                     continue
-                ended = self.run_job(claim)
-                handled += 1
-                log.info("worker %s: job %s %s", self.id, claim.id, ended)
+                if len(claims) == 1:
+                    ended = self.run_job(claims[0])
+                    log.info("worker %s: job %s %s", self.id, claims[0].id, ended)
+                else:
+                    self.run_bunch(claims)
+                handled += len(claims)
         finally:
             self._heartbeat_stop.set()
             beat.join(timeout=5)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from solver import api
 
 from ..store.models import JobStatus
-from .child import ChildError, Crashed, Killed, MemoryLimitExceeded
+from .child import ChildError, Crashed, Killed, MemoryLimitExceeded, NotStarted
 
 
 class Stop(enum.Enum):
@@ -29,6 +29,8 @@ class Stop(enum.Enum):
     lost = "lost"
     #: This worker is stopping: the job goes back to the queue.
     shutdown = "shutdown"
+    #: A job of a bunch waits behind a slow one: it goes back to the queue for another worker.
+    handback = "hand back"
 
 
 class Action(enum.Enum):
@@ -81,21 +83,25 @@ CANCELLED_WHILE_RUNNING = "cancelled while running"
 def job_end(ended: api.Result | Exception, stop: Stop | None, limit: float | None, memory: str) -> JobEnd:
     """The end of a job whose solve returned or raised ``ended``, after the worker's ``stop`` (None: none).
 
-    In this order: a lost job is dropped; a refused problem, a failed import, the memory limit (``memory`` names
+    In this order: a lost job is dropped; a job of a bunch that was not started goes back to the queue (or ends
+    cancelled if that was the stop); a refused problem, a failed import, the memory limit (``memory`` names
     it) and a solver that raised fail the job; a converged solve succeeds whatever stop crossed it; a stopping
-    worker hands the job back; a cancel ends it ``cancelled`` and the time limit ``failed``, both keeping the last
+    worker (or one handing back the rest of a bunch) hands the job back;
+    a cancel ends it ``cancelled`` and the time limit ``failed``, both keeping the last
     iterate if the solver returned one; a crash is reported as such; any other returned solve ends by
     :data:`OUTCOMES`.
     """
     if stop is Stop.lost:
         return JobEnd(Action.drop)
+    if isinstance(ended, NotStarted):
+        return CANCELLED_BEFORE_START if stop is Stop.cancel else JobEnd(Action.release)
     failure = _failure(ended, memory)
     if failure is not None:
         return JobEnd(Action.finish, JobStatus.failed, failure)
     result = ended if isinstance(ended, api.SOLUTIONS) else None
     if result is not None and result.status is api.SolveStatus.CONVERGED:
         return JobEnd(Action.finish, JobStatus.succeeded, None, result)
-    if stop is Stop.shutdown:
+    if stop in (Stop.shutdown, Stop.handback):
         return JobEnd(Action.release)
     if stop is Stop.cancel:
         return JobEnd(Action.finish, JobStatus.cancelled, CANCELLED_WHILE_RUNNING, result)
