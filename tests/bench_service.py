@@ -226,18 +226,20 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
             # One batch, as a study is submitted, so that the workers rather than 200 POSTs set the pace.
             body = json.dumps({"jobs": [{"problem": SMALL, "method": "static"}] * jobs}).encode()
             cpu, pg_cpu = _tree_cpu(service.pid), _postgres_cpu()
-            start = time.perf_counter()
+            start = time.time()  # the jobs' finished_at is this machine's clock too
             posted = client.post("/batches", content=body, headers={"content-type": "application/json"})
             assert posted.status_code == 202, posted.text
             ids = [job["id"] for job in posted.json()["jobs"]]
             done = jobs + len(warm)
-            wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == done, 600, 0.05, "the jobs")
-            elapsed = time.perf_counter() - start
+            # a poll every 0.25 s, not more: the API's CPU for each one is taken from the workers on a small machine;
+            # the end is the last job's finished_at, whatever the polling interval
+            wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == done, 600, 0.25, "the jobs")
             cpu = {role: (seconds - cpu[role]) / jobs for role, seconds in _tree_cpu(service.pid).items()}
             cpu["postgresql"] = (_postgres_cpu() - pg_cpu) / jobs
             listed = client.get("/jobs", params={"status": "succeeded", "limit": 500}).json()
             assert listed["total"] == done and all(j["attempts"] == 1 for j in listed["items"])
             assert set(ids) <= {j["id"] for j in listed["items"]}
+            elapsed = max(_timestamp(j["finished_at"]) for j in listed["items"] if j["id"] in set(ids)) - start
     direct, direct_cpu = direct_throughput(jobs)
     print(f"  {label:<10} 2 workers, a batch of {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
           f"{60 * jobs / elapsed:6.0f} jobs/min; direct, {os.cpu_count()} processes: {direct:6.0f} jobs/min; "
@@ -246,6 +248,14 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
     parts = ", ".join(f"{role} {1e3 * seconds:.2f}" for role, seconds in cpu.items() if seconds)
     print(f"  {'':<10} CPU per job: service {1e3 * sum(cpu.values()):5.2f} ms ({parts}); direct "
           f"{1e3 * direct_cpu:5.2f} ms; direct/service {direct_cpu / sum(cpu.values()):5.1%}", flush=True)
+
+
+def _timestamp(iso: str) -> float:
+    """Seconds since the epoch of an API timestamp (UTC)."""
+    from datetime import datetime, timezone
+
+    moment = datetime.fromisoformat(iso.replace("Z", "+00:00"))
+    return (moment if moment.tzinfo else moment.replace(tzinfo=timezone.utc)).timestamp()
 
 
 def _seconds(a: str, b: str) -> float:

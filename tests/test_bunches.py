@@ -7,6 +7,7 @@ while it holds a bunch loses none of its jobs."""
 from __future__ import annotations
 
 import signal
+import threading
 import time
 
 import pytest
@@ -43,6 +44,24 @@ def test_a_bunch_is_the_next_jobs_in_the_fair_order_each_with_its_own_lease(queu
                for r in rows)
     assert [c.id for c in queue.claim_many("w", 60, 100)] == batch[3:] and queue.claim_many("w", 60, 4) == []
     assert counters.read(queue.engine)[counters.CLAIMS][counters.labels_key()] == 11
+
+
+def test_concurrent_bunch_claimers_take_each_job_once(queue: Queue) -> None:
+    ids = _batch(queue, "alice", 60)
+    taken: dict[str, list[str]] = {"a": [], "b": [], "c": []}
+
+    def claimer(worker: str) -> None:
+        while claims := queue.claim_many(worker, 60, 4):
+            taken[worker].extend(c.id for c in claims)
+
+    threads = [threading.Thread(target=claimer, args=(worker,)) for worker in taken]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    claimed = [job_id for ids_of_one in taken.values() for job_id in ids_of_one]
+    assert sorted(claimed) == sorted(ids)  # each once
+    assert all(taken[w] == sorted(taken[w], key=ids.index) for w in taken)  # each claimer in the fair order
 
 
 def test_touch_many_renews_each_lease_and_tells_cancelled_and_lost_jobs_apart(queue: Queue) -> None:
