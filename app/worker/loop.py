@@ -71,7 +71,7 @@ def new_worker_id() -> str:
 
 @dataclass
 class _Running:
-    """The job being solved.
+    """A job this worker holds: the one being solved, or one of a bunch waiting for its turn (``started`` 0).
 
     The heartbeat thread only ever *sets* the two events (``lost``, ``cancel``); every other field is
     read and written by the solving thread alone (``run_job`` and the IPOPT callback it runs). So the
