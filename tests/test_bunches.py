@@ -46,6 +46,17 @@ def test_a_bunch_is_the_next_jobs_in_the_fair_order_each_with_its_own_lease(queu
     assert counters.read(queue.engine)[counters.CLAIMS][counters.labels_key()] == 11
 
 
+def test_a_job_on_its_last_attempt_is_never_held_behind_another(queue: Queue) -> None:
+    """A worker killed while holding a bunch costs each held job an attempt: a job with none to spare is claimed
+    alone at the head of the queue, and skipped by the bunches claimed before it gets there."""
+    first = queue.enqueue({"i": 0}, "static", {}, SUMMARY, max_attempts=3)["id"]
+    once = queue.enqueue({"i": 1}, "static", {}, SUMMARY, max_attempts=1)["id"]
+    later = [queue.enqueue({"i": i}, "static", {}, SUMMARY, max_attempts=3)["id"] for i in range(2, 4)]
+    assert [c.id for c in queue.claim_many("w", 60, 4)] == [first, *later]
+    assert [c.id for c in queue.claim_many("w", 60, 4)] == [once]
+    assert queue.claim_many("w", 60, 4) == []
+
+
 def test_concurrent_bunch_claimers_take_each_job_once(queue: Queue) -> None:
     ids = _batch(queue, "alice", 60)
     taken: dict[str, list[str]] = {"a": [], "b": [], "c": []}

@@ -194,8 +194,9 @@ class Queue:
                 Job.attempts == bindparam("held_attempt"), Job.status == JobStatus.running)
         oldest = (select(Job.id).where(Job.status == JobStatus.queued)
                   .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(1))
-        # the next ``limit`` jobs in the fair order, picked once (a CTE: PostgreSQL may not re-run it per row)
-        picked = (select(Job.id).where(Job.status == JobStatus.queued)
+        # the next ``limit`` jobs in the fair order, picked once (a CTE: PostgreSQL may not re-run it per row), of
+        # those with an attempt to spare: a worker killed while holding a bunch costs each held job an attempt
+        picked = (select(Job.id).where(Job.status == JobStatus.queued, Job.attempts + 1 < Job.max_attempts)
                   .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(bindparam("limit")))
         if self.postgres:
             oldest = oldest.with_for_update(skip_locked=True)
@@ -218,7 +219,10 @@ class Queue:
                           finished_at=now, lease_expires_at=None, has_result=bindparam("new_has_result"),
                           stored_bytes=Job.stored_bytes + bindparam("size"),
                           result=bindparam("blob", type_=LargeBinary())).returning(Job.id))
+        head_attempts = (select(Job.attempts, Job.max_attempts).where(Job.status == JobStatus.queued)
+                         .order_by(Job.priority.desc(), Job.turn, Job.created_at, Job.id).limit(1))
         return {"has_queued": select(Job.id).where(Job.status == JobStatus.queued).limit(1), "claim": claim,
+                "head_attempts": head_attempts,
                 "claim_many": claim_many,
                 "touch": touch, "touch_progress": touch.values(progress=progress),
                 "finish": finish, "finish_progress": finish.values(progress=progress)}
@@ -423,15 +427,24 @@ class Queue:
 
     def claim_many(self, worker_id: str, lease_seconds: float, limit: int) -> list[Claim]:
         """Atomically take up to ``limit`` queued jobs, the next ones in the fair order, in that order (each with its
-        own lease and attempt, as ``limit`` calls of :meth:`claim_next` would); ``[]`` when the queue is empty."""
+        own lease and attempt, as ``limit`` calls of :meth:`claim_next` would); ``[]`` when the queue is empty.
+        A job on its last attempt is never held behind another in a bunch (a killed worker would fail it unstarted):
+        at the head of the queue it is claimed alone."""
         if limit <= 1:
             claim = self.claim_next(worker_id, lease_seconds)
             return [] if claim is None else [claim]
         with self.engine.begin() as conn:
-            rows = conn.execute(self._hot["claim_many"], {"worker": worker_id, "lease": self._later(lease_seconds),
-                                                          "limit": limit}).all()
+            head = conn.execute(self._hot["head_attempts"]).first()
+            if head is None:
+                return []
+            last_attempt = head.attempts + 1 >= head.max_attempts
+            rows = [] if last_attempt else conn.execute(self._hot["claim_many"], {
+                "worker": worker_id, "lease": self._later(lease_seconds), "limit": limit}).all()
             if rows:
                 counters.add(conn, {(counters.CLAIMS, counters.labels_key()): float(len(rows))})
+        if not rows:  # the head is on its last attempt (or was just taken): one job, as claim_next takes it
+            claim = self.claim_next(worker_id, lease_seconds)
+            return [] if claim is None else [claim]
         rows.sort(key=lambda row: (-row.priority, row.turn, row.created_at, row.id))
         return [_claim(row) for row in rows]
 
