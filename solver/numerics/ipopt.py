@@ -102,9 +102,14 @@ def ipopt_options(settings: SolverOptions, extra: Mapping[str, Any] | None = Non
         "sb": "yes",
         "mu_strategy": "adaptive",
         "nlp_scaling_method": "gradient-based",
-        "mumps_mem_percent": 5,  # MUMPS' default 1000% over-allocates (and zeroes) memory every factorization
+        # MUMPS' default 1000% over-allocates (and zeroes) memory every factorization; 5% ran out when late
+        # iterations delayed more pivots, and each time a factorization failed and was repeated with 10%
+        "mumps_mem_percent": 10,
         # no maximum-weight matching before the ordering: the dynamic NLPs' KKT systems do not need it
         "mumps_permuting_scaling": 0,
+        # no scaling of the KKT matrix either: MUMPS would compute one at every factorization, and the NLP's
+        # gradient-based scaling already leaves the matrix balanced enough for the same pivots' quality
+        "mumps_scaling": 0,
     }
     if settings.max_wall_time is not None:
         opts["max_wall_time"] = float(settings.max_wall_time)
