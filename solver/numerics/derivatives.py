@@ -111,6 +111,11 @@ class _SegmentParts:
     hess: tuple[ca.MX, ca.MX | None, ca.MX | None]  # zz (upper triangle), zq, qq (upper triangle)
 
 
+#: The Hessian block as the reverse-mode Jacobian of the reverse-mode gradient: about 9% fewer SX instructions
+#: than ``ca.hessian``'s symmetric forward sweeps (the same values to rounding), for a few ms more to build.
+_REVERSE_ONLY = {"allow_forward": False}
+
+
 def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.Function, ca.Function, list]:
     """The per-point cost, first-order and second-order functions of a segment, and the blocks' sparsity."""
     w = ca.SX.sym("w", segment.n_rows)
@@ -125,10 +130,10 @@ def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.
     mu = [ca.SX.sym("mu_rates", rates.numel()), ca.SX.sym("mu_path", path.numel()),
           ca.SX.sym("mu_ineq", inequalities.numel()), ca.SX.sym("mu_f")]
     lagrangian = mu[3] * integrand + ca.dot(mu[0], rates) + ca.dot(mu[1], path) + ca.dot(mu[2], inequalities)
-    hessian_block = ca.triu(ca.hessian(lagrangian, w)[0])
+    gradient_w = ca.gradient(lagrangian, w)
+    hessian_block = ca.triu(ca.jacobian(gradient_w, w, _REVERSE_ONLY))
     second_out = [hessian_block]
     if n_globals:
-        gradient_w = ca.gradient(lagrangian, w)
         second_out += [ca.jacobian(gradient_w, q).T, ca.hessian(lagrangian, q)[0]]
     cost = ca.Function("point_cost", [w, p, q], cost_out)
     first = ca.Function("point_first", [w, p, q], first_out)
