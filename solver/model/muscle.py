@@ -42,7 +42,8 @@ PASSIVE_E0 = 0.6
 MIN_NORM_FIBER_LENGTH = 0.2
 PASSIVE_OFFSET = float(np.exp(PASSIVE_KPE * (MIN_NORM_FIBER_LENGTH - 1.0) / PASSIVE_E0))
 
-# Force-velocity: fv = d1 log(d2 v + d3 + sqrt((d2 v + d3)^2 + 1)) + d4
+# Force-velocity: fv = d1 log(d2 v + d3 + sqrt((d2 v + d3)^2 + 1)) + d4 = d1 asinh(d2 v + d3) + d4 (asinh: fewer
+# operations in its derivatives, and no cancellation where d2 v + d3 is very negative)
 FV_D1 = -0.318
 FV_D2 = -8.149
 FV_D3 = -0.374
@@ -68,6 +69,10 @@ def _log(x: Any) -> Any:
 
 def _sqrt(x: Any) -> Any:
     return ca.sqrt(x) if _is_casadi(x) else np.sqrt(x)
+
+
+def _asinh(x: Any) -> Any:
+    return ca.asinh(x) if _is_casadi(x) else np.arcsinh(x)
 
 
 def _sinh(x: Any) -> Any:
@@ -124,8 +129,7 @@ def passive_force_length(norm_fiber_length: Any) -> Any:
 
 def force_velocity(norm_fiber_velocity: Any) -> Any:
     """Force-velocity multiplier; v~ = -1 is maximal shortening, fv(0) ~= 1."""
-    x = FV_D2 * norm_fiber_velocity + FV_D3
-    return FV_D1 * _log(x + _sqrt(x ** 2 + 1.0)) + FV_D4
+    return FV_D1 * _asinh(FV_D2 * norm_fiber_velocity + FV_D3) + FV_D4
 
 
 def force_velocity_inverse(fv: Any) -> Any:
