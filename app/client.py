@@ -340,7 +340,7 @@ class Client:
              progress: Progress | bool | None = True) -> Waited:
         """Poll a job or a batch every ``poll`` seconds until it finishes; returns its final state
         (``TimeoutError`` after ``timeout`` s). A job is long-polled (``GET /jobs/{id}?wait=``): its end is seen
-        within the service's tick (20 ms), not at the next poll.
+        within the service's tick (10 ms), not at the next poll.
 
         ``progress``: a callable given each state as it is polled, True for a tqdm bar when tqdm is installed,
         or None/False for nothing."""

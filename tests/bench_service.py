@@ -33,6 +33,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 import uuid  # noqa: E402
 
+import orjson  # noqa: E402
 from sqlalchemy import create_engine, make_url, text  # noqa: E402
 
 from app.cli.api_processes import default_count  # noqa: E402
@@ -290,7 +291,7 @@ def bench_overhead(tmp: Path, repeats: int) -> None:
                 start = time.perf_counter()
                 job_id = client.post("/jobs", content=body, headers={"content-type": "application/json"}).json()["id"]
                 job = long_polled_job(client, job_id, 600)
-                fetched = client.get(f"/jobs/{job_id}/result").json()
+                fetched = orjson.loads(client.get(f"/jobs/{job_id}/result").content)  # as app.client does
                 elapsed = time.perf_counter() - start
                 assert job["status"] == "succeeded" and fetched["converged"]
                 if run:

@@ -19,7 +19,7 @@ from ..store.watch import still_unfinished
 log = logging.getLogger("mrs.api")
 
 #: How often the waiting requests' jobs are looked up (the extra latency a long poll adds is half of it on average).
-TICK_SECONDS = 0.02
+TICK_SECONDS = 0.01
 #: The longest wait a request may ask for (seconds); proxies commonly cut idle requests after 60 s.
 MAX_WAIT_SECONDS = 30.0
 
