@@ -146,6 +146,19 @@ def test_a_bunch_solves_each_job_once_ends_a_cancelled_one_and_hands_back_those_
     assert all(log.count(f"job {job_id} succeeded") == 1 for job_id in (slow, *behind))
 
 
+def test_a_bunch_of_imports_only_runs_them_one_at_a_time(queue: Queue, worker) -> None:
+    """Imports in a bunch are not plain solves: they run one by one after the others, and with no other job in the
+    bunch the worker goes straight to them (garbage files fail each import, the worker lives on)."""
+    proc = worker(**BUNCHING)
+    _bunching(queue, proc)
+    garbage = {"model": ("m.osim", "not xml"), "ik": ("walk.mot", "x"), "id": ("walk.sto", "y")}
+    jobs = [submission.checked_import(Settings(), garbage, {}, "static") for _ in range(3)]
+    _batch_row, rows = queue.enqueue_batch(jobs)
+    for row in rows:
+        assert _finished(queue, row["id"])["status"] == "failed"
+    assert proc.alive() and "Traceback" not in proc.log()
+
+
 @pytest.mark.slow
 def test_the_jobs_of_a_worker_killed_while_it_holds_a_bunch_come_back_and_are_solved_once(
         queue: Queue, workers) -> None:

@@ -288,8 +288,10 @@ class Worker:
         memory_limit = int(memory) if memory else None
         try:
             jobs = [Job(r.problem, r.claim.method, options, r.claim.kind) for r, options, _ in runnings]
-            for index, result in self.solves.solve_many(jobs, self._on_iteration, self._check, on_start, skips,
-                                                        memory_limit):
+            # no plain solve when every job of the bunch is an import, a calibration or flagged for cancel
+            solved = self.solves.solve_many(jobs, self._on_iteration, self._check, on_start, skips,
+                                            memory_limit) if jobs else ()
+            for index, result in solved:
                 running, _, limit = runnings[index]
                 if isinstance(result, ChildError) or (isinstance(result, Exception)
                                                       and not isinstance(result, _EXPECTED)):
