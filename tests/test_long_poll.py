@@ -9,6 +9,7 @@ import time
 from typing import Iterator
 
 import pytest
+import sqlalchemy
 from fastapi.testclient import TestClient
 
 from app.client import Client
@@ -16,6 +17,7 @@ from app.config import Settings
 from app.http.job_watch import MAX_WAIT_SECONDS
 from app.http.main import create_app
 from app.store.db import make_engine
+from app.store.models import Job
 from app.store.queue import Queue
 from app.store.watch import still_unfinished
 from solver import api
@@ -77,11 +79,11 @@ def test_a_job_deleted_during_the_wait_is_404(served: tuple[TestClient, Queue]) 
     client, queue = served
     job_id = client.post("/jobs", json=JOB).json()["id"]
 
-    def cancel_and_delete() -> None:
-        assert queue.cancel(job_id) is not None
-        assert queue.delete(job_id) == "deleted"
+    def delete_row() -> None:  # at once, as an operator's DELETE would (a cancel first would wake the wait)
+        with queue.engine.begin() as conn:
+            conn.execute(sqlalchemy.delete(Job).where(Job.id == job_id))
 
-    deleter = _later(0.3, cancel_and_delete)
+    deleter = _later(0.3, delete_row)
     answer = client.get(f"/jobs/{job_id}", params={"wait": 20})
     deleter.join()
     assert answer.status_code == 404

@@ -194,7 +194,9 @@ def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 
         stops = _Stops(conn, bunch)
         for index, (problem, method, options, memory_limit, kind) in enumerate(jobs):
             stops.current = index
-            if stops.read():  # the worker asked to skip it
+            # the first job starts as it arrives (a stop reaches it in its callback, or the worker kills it after
+            # the grace), as a single job always has; a later one not started yet is skipped
+            if index and stops.read():  # the worker asked to skip it
                 if index not in stops.answered:
                     conn.send(("skipped", index))
                 continue
