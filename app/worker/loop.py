@@ -209,13 +209,24 @@ class Worker:
                                  "elapsed_seconds": round(time.monotonic() - running.started, 3)}
         return self._check()
 
-    def run_job(self, claim: Claim, waiting: tuple[_Running, ...] = ()) -> str:
-        """Solve one claimed job and record its outcome; returns what happened (for logs and tests). The leases of
-        the jobs ``waiting`` (held, to be run next) are renewed meanwhile."""
+    def _options(self, claim: Claim) -> tuple[dict[str, Any], float | None]:
+        """The job's solver options with its time limit (capped by ``MRS_MAX_TIME_LIMIT``) as ``max_wall_time``,
+        and that limit."""
         options = dict(claim.options)
         limit = submission.time_limit(options, self.settings.max_time_limit)
         if limit is not None:
             options["max_wall_time"] = limit
+        return options, limit
+
+    def _end(self, ended: Any, stop: Stop | None, limit: float | None) -> JobEnd:
+        """How a job ends, from what its solve gave (a result or an exception) and why it was stopped."""
+        memory = self.settings.max_job_memory
+        return outcomes.job_end(ended, stop, limit, memory.human_readable() if memory else "the machine")
+
+    def run_job(self, claim: Claim, waiting: tuple[_Running, ...] = ()) -> str:
+        """Solve one claimed job and record its outcome; returns what happened (for logs and tests). The leases of
+        the jobs ``waiting`` (held, to be run next) are renewed meanwhile."""
+        options, limit = self._options(claim)
         started = time.monotonic()
         running = _Running(claim=claim, started=started, deadline=None if limit is None else started + limit,
                            last_write=started, problem=claim.problem)
@@ -248,10 +259,7 @@ class Worker:
         others = tuple(_Running(claim=c, started=0.0, deadline=None) for c in claims if c not in plain)
         runnings: list[tuple[_Running, dict[str, Any], float | None]] = []
         for claim in plain:
-            options = dict(claim.options)
-            limit = submission.time_limit(options, self.settings.max_time_limit)
-            if limit is not None:
-                options["max_wall_time"] = limit
+            options, limit = self._options(claim)
             runnings.append((_Running(claim=claim, started=0.0, deadline=None, problem=claim.problem), options, limit))
         self._held = (*(r for r, _, _ in runnings), *others)
         labels: dict[str, str] = {}
@@ -297,7 +305,7 @@ class Worker:
                                                       and not isinstance(result, _EXPECTED)):
                     log.error("worker %s: job %s raised: %s", self.id, running.claim.id, result)
                 stop = Stop.lost if running.lost.is_set() else running.stop
-                end = outcomes.job_end(result, stop, limit, memory.human_readable() if memory else "the machine")
+                end = self._end(result, stop, limit)
                 if running is self._current:
                     self._quick(end, time.monotonic() - running.started)
                     self._current = None
@@ -358,7 +366,7 @@ class Worker:
                 log.error("worker %s: job %s raised\n%s", self.id, claim.id, traceback.format_exc())
             ended = exc
         stop = Stop.lost if running.lost.is_set() else running.stop
-        return outcomes.job_end(ended, stop, limit, memory.human_readable() if memory else "the machine")
+        return self._end(ended, stop, limit)
 
     def _joint_loads(self, claim: Claim, result: api.Result, joints: list[str]) -> api.Result:
         """The result with OpenSim's joint loads from the job's uploads; a failure becomes a warning of the result
