@@ -1,9 +1,8 @@
 """Request bodies parsed with orjson: the route class of the routers that take JSON problems.
 
-Starlette parses a JSON body with the json module (a 32 KB problem in 0.8 ms, a gait2392 both-legs problem in
-tens of milliseconds); orjson does it about 5 times faster. A body orjson refuses goes to the json module, which
-reads NaN and Infinity (Python's json.dumps writes them) so that the request checks refuse them naming the field,
-and answers malformed JSON with FastAPI's usual 422.
+Starlette parses a JSON body with the json module; orjson parses a problem's float arrays several times faster.
+A body orjson refuses goes to the json module, which reads NaN and Infinity (Python's json.dumps writes them) so
+that the request checks refuse them naming the field, and answers malformed JSON with FastAPI's usual 422.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """The compressed JSON column type: ``j`` + UTF-8 JSON, or ``z`` + zlib-compressed JSON when large.
 
 The one-byte tag lets the reader tell the two apart, so the threshold (``MRS_COMPRESS_MIN_BYTES``)
-can change freely and every database written so far stays readable. JSON is written and read with orjson:
-a gait10dof18musc result (570 KB) encodes in 1 ms instead of the json module's 19 ms and parses in 1.8 ms
-instead of 12, which a worker pays for every result and the API for every problem.
+can change freely and every database written so far stays readable. JSON is written and read with orjson,
+several times faster than the json module on the large float arrays of problems and results (README,
+Performance).
 """
 
 from __future__ import annotations
