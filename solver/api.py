@@ -39,7 +39,7 @@ from .model.settings import (
     describe_options,
     settings_for,
 )
-from .numerics.progress import IterationInfo, ProgressCallback
+from .numerics.progress import IterationInfo, ProgressCallback, SparseProgress
 from .result import COLUMNS as RESULT_COLUMNS
 from .result import Column, Result, SolveStats, SolveStatus, as_array
 
@@ -52,7 +52,8 @@ __all__ = [
     "PROBLEM_EXTRA_KEYS", "PROBLEM_REQUIRED_KEYS", "RESULT_COLUMNS", "RESULT_TABLES", "SCHEMA", "Column",
     "DynamicSettings", "GaitData", "IterationInfo", "Limits", "METABOLIC_MODELS", "MethodSettings",
     "OpenSimUnavailableError",
-    "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "as_array", "at_frames",
+    "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "SparseProgress", "as_array",
+    "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "id_torques_at", "import_opensim",
     "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",

@@ -45,3 +45,22 @@ def test_each_iterate_is_reported_with_its_objective_and_violation() -> None:
     assert first.iteration == 0 and first.objective == 2.0 * 14.0
     assert first.infeasibility == 2.0  # x0 + x1 = 3 against 1 (x2 = 3 against 2 is 1)
     assert [i.iteration for i in seen] == list(range(len(seen))) and seen[-1].infeasibility < 1e-8
+
+
+def test_a_sparse_progress_callback_sees_every_step_th_iterate_of_a_small_nlp_as_a_plain_one_does() -> None:
+    """The same iterates, numbered as IPOPT numbers them, every SPARSE_MAX_STEP-th on a small NLP; and a stop asked
+    at the first call stops IPOPT there."""
+    from solver import api
+    from solver.numerics.progress import SPARSE_MAX_STEP, SPARSE_VARIABLES, SparseProgress
+
+    data, settings = api.validate(api.example(n_frames=21, muscles=3), "static", {})
+    every: list[IterationInfo] = []
+    api.solve_checked(data, settings, on_iteration=every.append)
+    sparse: list[IterationInfo] = []
+    result = api.solve_checked(data, settings, on_iteration=SparseProgress(sparse.append))
+    assert result.converged and len(every) > SPARSE_MAX_STEP
+    assert sparse == every[::SPARSE_MAX_STEP]
+    stopped = api.solve_checked(data, settings, on_iteration=SparseProgress(lambda info: True))
+    assert stopped.solver_status == "User_Requested_Stop" and stopped.stats.iterations == 0
+    assert SparseProgress.step(SPARSE_VARIABLES) == 1 == SparseProgress.step(10 * SPARSE_VARIABLES)
+    assert SparseProgress.step(SPARSE_VARIABLES // 4) == 4 and SparseProgress.step(100) == SPARSE_MAX_STEP

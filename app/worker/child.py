@@ -269,7 +269,8 @@ def _solve_one(conn: Connection, stops: _Stops, index: int, problem: Any, method
             conn.send(("result", index, calibration, last()))
             return
         data, settings = api.validate(problem, method, options)
-        result = with_report(api.solve_checked(data, settings, on_iteration=on_iteration,
+        # every iteration of a small NLP is not needed: at most one per ITERATION_MESSAGE_SECONDS is passed on
+        result = with_report(api.solve_checked(data, settings, on_iteration=api.SparseProgress(on_iteration),
                                                group_processes=group_processes), data)
         conn.send(("result", index, result, last()))
     except api.ProblemError as exc:

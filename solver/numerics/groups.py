@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
 from ..result import COLUMNS, Result, SolveStats, SolveStatus
-from .progress import IterationInfo, ProgressCallback
+from .progress import IterationInfo, ProgressCallback, SparseProgress
 
 #: Which outcome of a group decides the merged status: the most severe one.
 SEVERITY = (SolveStatus.CONVERGED, SolveStatus.NOT_CONVERGED, SolveStatus.TIME_LIMIT, SolveStatus.INFEASIBLE,
@@ -109,12 +109,14 @@ def merge(data: GaitData, groups: list[Group], results: list[Result], started: f
 
 def _offset_progress(on_iteration: ProgressCallback | None, iterations: int, objective: float
                      ) -> ProgressCallback | None:
-    """A callback numbering iterations after the groups already solved and adding their objective."""
+    """A callback numbering iterations after the groups already solved and adding their objective (sparse when
+    ``on_iteration`` is)."""
     if on_iteration is None:
         return None
-    return lambda info: on_iteration(IterationInfo(iteration=info.iteration + iterations,
-                                                   objective=info.objective + objective,
-                                                   infeasibility=info.infeasibility))
+    def offset(info: IterationInfo) -> bool | None:
+        return on_iteration(IterationInfo(iteration=info.iteration + iterations, objective=info.objective + objective,
+                                          infeasibility=info.infeasibility))
+    return SparseProgress(offset) if isinstance(on_iteration, SparseProgress) else offset
 
 
 def solve_by_groups(data: GaitData, settings: DynamicSettings,

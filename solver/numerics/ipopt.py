@@ -17,7 +17,7 @@ from ..model.settings import SolverOptions
 from ..result import SolveStatus
 from .heap import reused_heap
 from .iteration_callback import IterationCallback
-from .progress import ProgressCallback
+from .progress import ProgressCallback, callback_step
 
 #: IPOPT's return status -> the result's status. Anything not listed is an ERROR.
 IPOPT_STATUS: dict[str, SolveStatus] = {
@@ -132,8 +132,10 @@ def solve_nlp(x: ca.SX | ca.MX, f: ca.SX | ca.MX, g: ca.SX | ca.MX, x0: np.ndarr
     options: dict[str, Any] = {"ipopt": ipopt_options(settings, ipopt_extra), "print_time": False,
                                "error_on_fail": False, **(nlpsol_extra or {})}
     if on_iteration is not None:
-        options["iteration_callback"] = IterationCallback(g.numel(), lbg, ubg, on_iteration,
-                                                          objective_scale)
+        step = callback_step(on_iteration, x.numel())
+        options["iteration_callback"] = IterationCallback(g.numel(), lbg, ubg, on_iteration, objective_scale, step)
+        if step > 1:
+            options["iteration_callback_step"] = step
     solver = ca.nlpsol(name, "ipopt", {"x": x, "f": f, "g": g}, options)
     build_seconds = time.perf_counter() - started
     started = time.perf_counter()

@@ -13,14 +13,14 @@ _F, _G = ca.nlpsol_out().index("f"), ca.nlpsol_out().index("g")
 
 
 class IterationCallback(ca.Callback):
-    """CasADi callback that forwards IPOPT iterations to a ProgressCallback.
+    """CasADi callback that forwards IPOPT iterations (every ``step``-th) to a ProgressCallback.
 
     It takes only the objective and the constraints (CasADi passes the other outputs empty, uncopied) and
     finds the largest bound violation in CasADi: about a millisecond an iteration on 70,000 constraints, where
     the conversion of g to NumPy alone took several."""
 
     def __init__(self, n_g: int, lbg: np.ndarray, ubg: np.ndarray, callback: ProgressCallback,
-                 objective_scale: float = 1.0) -> None:
+                 objective_scale: float = 1.0, step: int = 1) -> None:
         ca.Callback.__init__(self)
         self._ng = n_g
         self._lbg, self._ubg = np.asarray(lbg, float), np.asarray(ubg, float)
@@ -28,6 +28,7 @@ class IterationCallback(ca.Callback):
         self._callback = callback
         self._scale = objective_scale
         self._iteration = 0
+        self._step = step  # CasADi calls it at IPOPT iterations 0, step, 2 step, ... (``iteration_callback_step``)
         self.construct("mrs_iteration_callback", {})
 
     def get_n_in(self) -> int:
@@ -63,6 +64,6 @@ class IterationCallback(ca.Callback):
         f = float(arg[_F])
         violation = self._violation(arg[_G])
         info = IterationInfo(iteration=self._iteration, objective=f * self._scale, infeasibility=violation)
-        self._iteration += 1
+        self._iteration += self._step
         stop = bool(self._callback(info))
         return [1 if stop else 0]
