@@ -31,6 +31,14 @@ CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
 NAME_CONTROL = re.compile("[\x00-\x1f]")
 
 
+_FLOAT = {float}
+
+
+def _finite_floats(row: list) -> bool:
+    """Whether ``row`` holds floats only, all finite (their sum is inf or NaN if one is not, or if it overflows)."""
+    return {type(item) for item in row} <= _FLOAT and math.isfinite(sum(row, 0.0))
+
+
 def shorten(text: str, limit: int = 80) -> str:
     """``text`` cut to ``limit`` characters (what an error may echo back)."""
     return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
@@ -64,6 +72,8 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
             _check_string(key, path or "problem", limit=MAX_KEY_CHARS, what="a key")
             check_value(item, _join(path, key), depth + 1)
     elif isinstance(value, list):
+        if _finite_floats(value) or all(type(item) is list and _finite_floats(item) for item in value):
+            return  # a row or a matrix of finite floats: most of a problem, checked without a path per element
         for index, item in enumerate(value):
             kind = type(item)
             if kind is float:  # most of a problem: checked here, its path made only for an error

@@ -30,6 +30,10 @@ def finite_array(value: Any, path: str, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+#: The element types of a row that need no further look (a bool is an int to ``isinstance``, not to ``type``).
+_PLAIN_NUMBERS = {float, int}
+
+
 def _check_nested_shape(value: Any, shape: tuple[int, ...], path: str) -> None:
     if not shape:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -42,8 +46,10 @@ def _check_nested_shape(value: Any, shape: tuple[int, ...], path: str) -> None:
     if len(value) != shape[0]:
         raise ProblemError(path, f"must have length {shape[0]} to match the other arrays, got {len(value)}")
     if len(shape) == 1:
-        for i, v in enumerate(value):
-            _check_nested_shape(v, (), f"{path}[{i}]")
-    else:
+        if not {type(v) for v in value} <= _PLAIN_NUMBERS:  # the element-by-element walk only to name the bad one
+            for i, v in enumerate(value):
+                _check_nested_shape(v, (), f"{path}[{i}]")
+    elif len(shape) > 2 or not all(type(v) is list and len(v) == shape[1] and {type(x) for x in v} <= _PLAIN_NUMBERS
+                                   for v in value):  # a matrix of plain numbers needs no path per row either
         for i, v in enumerate(value):
             _check_nested_shape(v, shape[1:], f"{path}[{i}]")
