@@ -72,6 +72,10 @@ FIELD_KEYS = ("method", "status", "converged", "message", "solver_status", "obje
               "dofs", "muscles", "stats", "settings", "warnings")
 
 
+#: Element types a list may hold as they are in JSON (a float only when finite).
+_PLAIN_SCALARS = {float, int, str, bool, type(None)}
+
+
 def jsonable(value: Any) -> Any:
     """Arrays to nested lists, non-finite floats to None (JSON has no NaN)."""
     if isinstance(value, np.ndarray):
@@ -86,6 +90,9 @@ def jsonable(value: Any) -> Any:
             return value.tolist()
         return jsonable(value.tolist())
     if isinstance(value, (list, tuple)):
+        kinds = {type(v) for v in value}
+        if kinds <= _PLAIN_SCALARS and (float not in kinds or math.isfinite(sum(v for v in value if type(v) is float))):
+            return list(value)  # a row of plain finite numbers, texts or flags: nothing to convert
         return [jsonable(v) for v in value]
     if isinstance(value, dict):
         return {k: jsonable(v) for k, v in value.items()}
