@@ -37,7 +37,7 @@ def sample_inputs(data: GaitData, times: np.ndarray) -> SampledInputs:
     muscles = MuscleSet.from_data(data)
     lengths, velocities = effective_lengths(lmt_spline(times), lmt_spline(times, 1), muscles.shortest_taut_length.T,
                                             muscles.optimal_fiber_length.T)
-    moment_arms = CubicSpline(t, data.moment_arms, axis=0)(times)
+    moment_arms = _at(t, data.moment_arms, times)
     # A muscle-dof pair that is zero in every frame stays exactly zero (keeps the Jacobian sparse).
     moment_arms = np.where(data.crossing_pattern()[None, :, :], moment_arms, 0.0)
     return SampledInputs(
@@ -45,13 +45,21 @@ def sample_inputs(data: GaitData, times: np.ndarray) -> SampledInputs:
         muscle_tendon_lengths=lengths,
         muscle_tendon_velocities=velocities,
         moment_arms=moment_arms,
-        joint_torques=CubicSpline(t, data.joint_torques, axis=0)(times),
+        joint_torques=_at(t, data.joint_torques, times),
     )
 
 
 def sample_torques(data: GaitData, times: np.ndarray) -> np.ndarray:
     """The ID torques [K, D] at ``times`` on the same spline as :func:`sample_inputs` (without the muscles' inputs)."""
-    return CubicSpline(data.time, data.joint_torques, axis=0)(np.asarray(times, dtype=float))
+    return _at(data.time, data.joint_torques, np.asarray(times, dtype=float))
+
+
+def _at(t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The not-a-knot cubic spline of ``values`` (time-major) at ``times``: the values themselves when ``times``
+    are the knots (what the spline gives there, to rounding), which spares building the spline."""
+    if times.shape == t.shape and np.array_equal(times, t):
+        return np.array(values, dtype=float)
+    return CubicSpline(t, values, axis=0)(times)
 
 
 def uniform_mesh(data: GaitData, intervals: int) -> np.ndarray:
