@@ -76,9 +76,14 @@ FIELD_KEYS = ("method", "status", "converged", "message", "solver_status", "obje
 _PLAIN_SCALARS = {float, int, str, bool, type(None)}
 
 
-def jsonable(value: Any) -> Any:
-    """Arrays to nested lists, non-finite floats to None (JSON has no NaN)."""
+def jsonable(value: Any, arrays: bool = False) -> Any:
+    """Arrays to nested lists, non-finite floats to None (JSON has no NaN).
+
+    ``arrays``: float arrays stay arrays (C-contiguous, NaN kept), for a serializer that writes them itself with
+    NaN as null (orjson's ``OPT_SERIALIZE_NUMPY``), which spares the nested lists."""
     if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f" and arrays:
+            return np.ascontiguousarray(value, dtype=np.float64)
         if value.dtype.kind == "f":  # the common case, converted in C
             finite = np.isfinite(value)
             if finite.all():
@@ -93,9 +98,9 @@ def jsonable(value: Any) -> Any:
         kinds = {type(v) for v in value}
         if kinds <= _PLAIN_SCALARS and (float not in kinds or math.isfinite(sum(v for v in value if type(v) is float))):
             return list(value)  # a row of plain finite numbers, texts or flags: nothing to convert
-        return [jsonable(v) for v in value]
+        return [jsonable(v, arrays) for v in value]
     if isinstance(value, dict):
-        return {k: jsonable(v) for k, v in value.items()}
+        return {k: jsonable(v, arrays) for k, v in value.items()}
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, (np.floating, float)):
@@ -217,8 +222,9 @@ class Result:
         """The [points, muscles or dofs] array of a column (None where the method has none)."""
         return getattr(self, key)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON form served by the API and written by the CLI."""
+    def to_dict(self, arrays: bool = False) -> dict[str, Any]:
+        """The JSON form served by the API and written by the CLI (``arrays``: float arrays kept, see
+        :func:`jsonable`)."""
         out: dict[str, Any] = {"method": self.method, "status": self.status.value, "converged": self.converged,
                                "message": self.message, "solver_status": self.solver_status,
                                "objective": self.objective, "objective_unit": self.objective_unit, "time": self.time,
@@ -226,7 +232,7 @@ class Result:
         out.update({key: self.column(key) for key in COLUMN_KEYS})
         out.update({"stats": self.stats.to_dict(), "settings": self.settings, "warnings": list(self.warnings)})
         out.update(self.extra)
-        return jsonable(out)
+        return jsonable(out, arrays)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "Result":

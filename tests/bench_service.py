@@ -6,9 +6,10 @@
 1. latency (median, p99) and the API processes' CPU time per request of POST /jobs, GET /jobs/{id} and GET
    /jobs/{id}/result (a 61-frame static result, sent compressed as httpx and browsers accept it) with 50
    concurrent clients on loopback;
-2. throughput in jobs/min for small problems with 2 workers, on SQLite and on PostgreSQL
+2. throughput in jobs/min for small static problems with 2 workers, on SQLite and on PostgreSQL
    (MRS_TEST_POSTGRES_URL; skipped when unset), against the same solves run directly in one process per core
-   (goal: at least 90%);
+   (goal: at least 90%): a synthetic 3-muscle problem whose solve takes about 14 ms, and, with ../shared, the
+   smallest real trial (gait10dof18musc_walk_r, about 50 ms);
 3. overhead of the service (POST, queue, worker, poll, GET result) over a direct ``api.solve`` of
    ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: at most 0.1 s per job).
 """
@@ -165,22 +166,30 @@ def _finish_here(database_url: str, job_ids: list[str]) -> None:
     engine.dispose()
 
 
-def _solve_small(_: int) -> None:
-    api.solve(SMALL, "static")
+#: The problem the direct pool's processes solve (set by the pool's initializer).
+_DIRECT_PROBLEM: dict = {}
 
 
-def direct_throughput(jobs: int) -> tuple[float, float]:
+def _set_direct_problem(problem: dict) -> None:
+    _DIRECT_PROBLEM.update(problem)
+
+
+def _solve_direct(_: int) -> None:
+    api.solve(_DIRECT_PROBLEM, "static")
+
+
+def direct_throughput(jobs: int, problem: dict) -> tuple[float, float]:
     """Jobs/min of the same static solves run directly, one process per core (a warm pool, as workers are), and
     their CPU seconds per job."""
     import multiprocessing
 
     n = os.cpu_count() or 1
-    with multiprocessing.get_context("spawn").Pool(n) as pool:
-        pool.map(_solve_small, range(2 * n))  # imports and first-use costs
+    with multiprocessing.get_context("spawn").Pool(n, _set_direct_problem, (problem,)) as pool:
+        pool.map(_solve_direct, range(2 * n))  # imports and first-use costs
         pids = [process.pid for process in pool._pool]  # type: ignore[attr-defined]  # the pool's processes
         before = sum(cpu_seconds(pid) for pid in pids)
         start = time.perf_counter()
-        pool.map(_solve_small, range(jobs), chunksize=1)
+        pool.map(_solve_direct, range(jobs), chunksize=1)
         elapsed = time.perf_counter() - start
         cpu = sum(cpu_seconds(pid) for pid in pids) - before
     return 60 * jobs / elapsed, cpu / jobs
@@ -215,23 +224,47 @@ def _postgres_cpu() -> float:
     return total
 
 
+def workloads() -> list[tuple[str, dict]]:
+    """The throughput benchmark's small static jobs: a synthetic one (tens of milliseconds of solve at most: the
+    service's own cost per job shows most) and, with ../shared, the smallest real trial."""
+    out = [("21 frames, 3 muscles", SMALL)]
+    if WALK_R.exists():
+        out.append(("gait10dof18musc_walk_r, 74 frames, 9 muscles", json.loads(WALK_R.read_text())))
+    else:
+        print("(the real trial skipped: ../shared/data is absent)")
+    return out
+
+
 def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> None:
+    for index, (what, problem) in enumerate(workloads()):
+        url = database_url if not index else _fresh(database_url, tmp)
+        _bench_throughput(label, url, tmp, jobs, what, problem)
+
+
+def _fresh(database_url: str, tmp: Path) -> str:
+    """Another SQLite file for the next workload (a PostgreSQL schema is reused: its jobs are all finished)."""
+    return f"sqlite:///{tmp / f'bench-{uuid.uuid4().hex[:6]}.db'}" if database_url.startswith("sqlite") \
+        else database_url
+
+
+def _bench_throughput(label: str, database_url: str, tmp: Path, jobs: int, what: str, problem: dict) -> None:
     with ServiceProcess(database_url, tmp / f"throughput-{label}.log", workers=2, env=BENCH_ENV) as service:
         with service.client() as client:
             wait_for(lambda: client.get("/health").json()["workers_active"] == 2, 60, 0.2, "2 workers")
             # Warm-up: enough jobs that every worker's solve process has imported the solver and solved once, as
             # those of a long-running service have.
-            warm = [client.post("/jobs", json={"problem": SMALL, "method": "static"}).json()["id"] for _ in range(8)]
+            warm = [client.post("/jobs", json={"problem": problem, "method": "static"}).json()["id"] for _ in range(8)]
             for job_id in warm:
                 finished_job(client, job_id, 60, 0.05)
+            succeeded = client.get("/health").json()["queue"]["succeeded"]  # the warm-up's (and an earlier workload's)
             # One batch, as a study is submitted, so that the workers rather than 200 POSTs set the pace.
-            body = json.dumps({"jobs": [{"problem": SMALL, "method": "static"}] * jobs}).encode()
+            body = json.dumps({"jobs": [{"problem": problem, "method": "static"}] * jobs}).encode()
             cpu, pg_cpu = _tree_cpu(service.pid), _postgres_cpu()
             start = time.time()  # the jobs' finished_at is this machine's clock too
             posted = client.post("/batches", content=body, headers={"content-type": "application/json"})
             assert posted.status_code == 202, posted.text
             ids = [job["id"] for job in posted.json()["jobs"]]
-            done = jobs + len(warm)
+            done = jobs + succeeded
             # a poll every 0.25 s, not more: the API's CPU for each one is taken from the workers on a small machine;
             # the end is the last job's finished_at, whatever the polling interval
             wait_for(lambda: client.get("/health").json()["queue"]["succeeded"] == done, 600, 0.25, "the jobs")
@@ -241,8 +274,8 @@ def bench_throughput(label: str, database_url: str, tmp: Path, jobs: int) -> Non
             assert listed["total"] == done and all(j["attempts"] == 1 for j in listed["items"])
             assert set(ids) <= {j["id"] for j in listed["items"]}
             elapsed = max(_timestamp(j["finished_at"]) for j in listed["items"] if j["id"] in set(ids)) - start
-    direct, direct_cpu = direct_throughput(jobs)
-    print(f"  {label:<10} 2 workers, a batch of {jobs} static jobs (21 frames, 3 muscles): {elapsed:6.2f} s, "
+    direct, direct_cpu = direct_throughput(jobs, problem)
+    print(f"  {label:<10} 2 workers, a batch of {jobs} static jobs ({what}): {elapsed:6.2f} s, "
           f"{60 * jobs / elapsed:6.0f} jobs/min; direct, {os.cpu_count()} processes: {direct:6.0f} jobs/min; "
           f"service/direct {60 * jobs / elapsed / direct:5.1%} (goal >= 90%)", flush=True)
     # the load-insensitive view: on a machine the service has to itself, jobs/min is cores / CPU per job

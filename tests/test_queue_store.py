@@ -86,6 +86,24 @@ def _stored_blob(queue: Queue, job_id: str) -> bytes:
         return bytes(conn.execute(select(type_coerce(Job.problem, LargeBinary)).where(Job.id == job_id)).scalar_one())
 
 
+def test_a_result_with_its_arrays_kept_is_stored_as_the_same_json_as_with_nested_lists() -> None:
+    """The worker stores ``to_dict(arrays=True)`` (orjson writes the arrays): byte for byte the JSON of the nested
+    lists, NaN as null, on a result with gaps and a non-contiguous column."""
+    import dataclasses
+
+    import numpy as np
+
+    from solver import api
+
+    result = api.solve(api.example(n_frames=21, muscles=3), "static")
+    forces = np.asfortranarray(result.tendon_forces)
+    forces[3, 1] = np.nan
+    result = dataclasses.replace(result, tendon_forces=forces, extra={"report": {"rows": [1.0, float("nan")]}})
+    lists, arrays = result.to_dict(), result.to_dict(arrays=True)
+    assert isinstance(arrays["tendon_forces"], np.ndarray) and lists["tendon_forces"][3][1] is None
+    assert encode(arrays, min_compress=10**9) == encode(lists, min_compress=10**9)
+
+
 def test_large_problem_is_stored_compressed(queue: Queue) -> None:
     problem = {"time": [float(i) for i in range(5000)]}
     job_id = queue.enqueue(problem, "static", {}, SUMMARY)["id"]

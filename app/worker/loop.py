@@ -326,7 +326,7 @@ class Worker:
             if end.action is not Action.finish:
                 self._record(running, end)
         if finishes:
-            items = [Finish(r.claim, e.status, None if e.result is None else e.result.to_dict(), e.error,
+            items = [Finish(r.claim, e.status, None if e.result is None else e.result.to_dict(arrays=True), e.error,
                             r.last_progress) for r, e in finishes]
             done: list[bool] = []
 
@@ -428,7 +428,8 @@ class Worker:
 
     def _finish(self, running: _Running, status: JobStatus, solution: api.Result | None, error: str | None) -> None:
         claim = running.claim
-        result = None if solution is None else solution.to_dict()  # the JSON form (with its report), stored
+        # the JSON form (with its report), stored; orjson writes its arrays
+        result = None if solution is None else solution.to_dict(arrays=True)
         if not self._with_retries(f"recording job {claim.id}", lambda: self.queue.finish(
                 claim, self.id, status, result, error, running.last_progress)):
             log.warning("worker %s: job %s was not recorded as %s (taken from it, or the database is gone)",
