@@ -23,6 +23,7 @@ import numpy as np
 from scipy import sparse
 
 from .collocation import Transcription
+from .compiled_functions import compiled
 
 
 @dataclass(frozen=True)
@@ -142,6 +143,20 @@ def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.
                                  hessian_block.sparsity()]
 
 
+#: Segments whose point functions do at least this much work per NLP evaluation (points times SX instructions, the
+#: three functions summed) are compiled to C. Below it (the 9- and 18-muscle models at 200 intervals) a cold compile
+#: would cost more than the solve gains; above it (43 muscles) the first solve pays the compile once and every later
+#: solve of the same model loads the cached library.
+COMPILE_WORK = 5e6
+
+
+def _maybe_compiled(functions: tuple[ca.Function, ...], n_points: int) -> tuple[ca.Function, ...]:
+    """The point functions compiled to C (cached) when the segment is big enough to gain, else as they are."""
+    if n_points * sum(f.n_instructions() for f in functions) < COMPILE_WORK:
+        return functions
+    return tuple(compiled(functions))
+
+
 def _mapped(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
     """``function`` over the points, the globals (input 2) the same for every point."""
     return function.map(f"{function.name()}_map", "serial", n_points, [2], list(n_summed))
@@ -151,6 +166,7 @@ def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca
                    objective_scale: float) -> _SegmentParts:
     n_points, n_rows = segment.n_points, segment.n_rows
     cost, first, second, sparsities = _point_functions(segment, n_globals)
+    cost, first, second = _maybe_compiled((cost, first, second), n_points)
     a, b = _linear_parts(segment.transcription, n_rows, n_points, first.size1_out(0), segment.start_states)
     data = ca.DM(segment.data)
     quad = ca.DM(np.asarray(segment.weights, dtype=float).reshape(1, -1) / objective_scale)

@@ -1,0 +1,137 @@
+"""SX functions compiled to C give the interpreter's values, are cached on disk, and fall back when they cannot be."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from solver import methods
+from solver.examples.two_dof import make_problem
+from solver.methods import dynamic
+from solver.numerics import compiled_functions as cf
+from solver.numerics import derivatives
+
+needs_compiler = pytest.mark.skipif(cf.compiler() is None, reason="no C compiler (cc or $CC)")
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    """Each test its own empty cache, compiling on."""
+    monkeypatch.setenv(cf.CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.delenv(cf.SWITCH_ENV, raising=False)
+
+
+def _function() -> ca.Function:
+    """A small function with the operations the point functions use (exp, log, sqrt, powers, fmax, if_else)."""
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    y = ca.vertcat(ca.exp(x[0] * p[0]) + ca.log(1 + x[1] ** 2), ca.sqrt(x[2] ** 2 + p[1]) * ca.tanh(x[0]),
+                   ca.fmax(x[1], 0.1) / (1 + x[2] ** 3), ca.if_else(x[0] > 0.2, ca.sin(x[1]), ca.cos(x[2])))
+    return ca.Function("small_point", [x, p], [y, ca.jacobian(y, x)])
+
+
+def _values(function: ca.Function, *args) -> list[np.ndarray]:
+    out = function(*args)
+    return [np.asarray(ca.densify(v)) for v in (out if isinstance(out, (list, tuple)) else [out])]
+
+
+@needs_compiler
+def test_compiled_values_equal_the_interpreter():
+    function = _function()
+    (fast,) = cf.compiled([function])
+    assert fast.is_a("External")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x, p = rng.uniform(-1, 1, 3), rng.uniform(0.1, 2, 2)
+        for ours, theirs in zip(_values(fast, x, p), _values(function, x, p)):
+            np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-300)
+
+
+@needs_compiler
+def test_second_call_loads_the_cached_library_without_compiling():
+    function = _function()
+    before = cf.CompileCounts(**vars(cf.counts))
+    cf.compiled([function])
+    assert cf.counts.compiled == before.compiled + 1
+    (library,) = list(cf.cache_dir().glob("*.so"))
+    stamp = library.stat().st_mtime_ns
+    (again,) = cf.compiled([_function()])
+    assert again.is_a("External")
+    assert cf.counts.compiled == before.compiled + 1 and cf.counts.loaded == before.loaded + 1
+    assert library.stat().st_mtime_ns == stamp
+    assert not [p for p in cf.cache_dir().iterdir() if p != library]  # no temporary file left behind
+
+
+@needs_compiler
+def test_a_corrupt_library_is_compiled_again():
+    function = _function()
+    cf.compiled([function])
+    (library,) = list(cf.cache_dir().glob("*.so"))
+    library.write_bytes(b"not a library")
+    (fast,) = cf.compiled([function])
+    assert fast.is_a("External")
+
+
+def test_no_compiler_falls_back_to_the_function(monkeypatch):
+    monkeypatch.setattr(cf.shutil, "which", lambda name: None)
+    function = _function()
+    assert cf.compiler() is None and not cf.enabled()
+    assert cf.compiled([function]) == [function]
+    assert not cf.cache_dir().exists()
+
+
+def test_a_failing_compiler_falls_back_to_the_function(monkeypatch, tmp_path):
+    broken = tmp_path / "broken-cc"
+    broken.write_text("#!/bin/sh\nexit 1\n")
+    broken.chmod(0o755)
+    monkeypatch.setenv("CC", str(broken))
+    function = _function()
+    assert cf.compiled([function]) == [function]
+    assert not list(cf.cache_dir().iterdir())  # neither a library nor a temporary file
+
+
+def test_switched_off_by_the_environment(monkeypatch):
+    monkeypatch.setenv(cf.SWITCH_ENV, "0")
+    function = _function()
+    assert not cf.enabled()
+    assert cf.compiled([function]) == [function]
+    assert not cf.cache_dir().exists()
+
+
+def _derivative_values(compile_work: float, monkeypatch, tracking: bool) -> tuple[list[np.ndarray], int]:
+    """The NLP's gradient, Jacobian and Hessian at a fixed point, and how many point functions were compiled."""
+    monkeypatch.setattr(derivatives, "COMPILE_WORK", compile_work)
+    raw = make_problem(n_frames=21, duration=0.4, muscles=4)
+    if tracking:
+        names = [m["name"] for m in raw["muscles"]]
+        raw = {**raw, "emg": {"time": raw["time"], "channels": ["A"], "values": [[0.3 + 0.1 * np.sin(5 * t)]
+                                                                                  for t in raw["time"]],
+                              "muscles": {"A": names[:2]}}}
+    data, settings = methods.validate(raw, "tendon-force-implicit",
+                                      {"mesh_intervals": 6, **({"emg_weight": 2.0} if tracking else {})})
+    before = cf.counts.compiled + cf.counts.loaded
+    problem = dynamic.build_problem(data, settings)
+    assert problem.tracking.n_scales == (2 if tracking else 0)  # one scale factor per muscle
+    d = problem.derivatives
+    used = cf.counts.compiled + cf.counts.loaded - before
+    rng = np.random.default_rng(5)
+    x, lam_g = rng.uniform(0.1, 0.6, d.jac_g.size1_in(0)), rng.standard_normal(d.hess_lag.size1_in(3))
+    return [*_values(d.grad_f, x, []), *_values(d.jac_g, x, []), *_values(d.hess_lag, x, [], 0.7, lam_g)], used
+
+
+@needs_compiler
+@pytest.mark.parametrize("tracking", [False, True])
+def test_compiled_nlp_derivatives_equal_the_interpreted_ones(monkeypatch, tracking):
+    """Also with EMG scale factors (globals: the point functions' third input and summed outputs)."""
+    theirs, none = _derivative_values(float("inf"), monkeypatch, tracking)
+    ours, used = _derivative_values(0.0, monkeypatch, tracking)
+    assert none == 0 and used == 3
+    for a, b in zip(ours, theirs):
+        assert a.shape == b.shape and np.max(np.abs(b)) > 0
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))
+
+
+def test_small_segments_stay_interpreted(monkeypatch):
+    """The default threshold: the small example is far below it, so nothing is generated or compiled."""
+    _, used = _derivative_values(derivatives.COMPILE_WORK, monkeypatch, False)
+    assert used == 0 and not cf.cache_dir().exists()
