@@ -2,7 +2,7 @@
 
 CasADi's SX virtual machine interprets one instruction at a time; the same function as generated C
 compiled by the system's C compiler evaluates several times faster. A library is named by a hash of its
-C source, the compiler flags, the compiler and CasADi's version, so the same model finds its library in
+serialization, the compiler flags, the compiler and CasADi's version, so the same model finds its library in
 the cache on the next solve; it is written to a temporary file and renamed into place, so processes
 compiling the same function at once are safe. Without a compiler, when a compile fails or with
 ``MRS_COMPILE=0``, the original function is returned: compiling only ever changes speed, never values.
@@ -81,9 +81,13 @@ def source_of(function: ca.Function) -> str:
     return generator.dump()
 
 
-def library_path(source: str, command: Sequence[str]) -> Path:
-    """Where the library of ``source`` built by ``command`` with :data:`FLAGS` is cached."""
-    key = "\0".join([source, " ".join(FLAGS), _compiler_identity(tuple(command)), ca.__version__])
+def library_path(function: ca.Function, command: Sequence[str]) -> Path:
+    """Where the library of ``function`` built by ``command`` with :data:`FLAGS` is cached.
+
+    The key is the function's serialization (what its generated C is made from, and a third of the time to
+    generate it), the flags, the compiler and CasADi's version: a cached library costs no code generation.
+    """
+    key = "\0".join([function.serialize(), " ".join(FLAGS), _compiler_identity(tuple(command)), ca.__version__])
     return cache_dir() / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
 
 
@@ -134,8 +138,7 @@ def compiled(functions: Sequence[ca.Function], compile_missing: bool = True) -> 
     if not functions or not enabled() or command is None:
         return list(functions)
     try:
-        sources = [source_of(f) for f in functions]
-        paths = [library_path(s, command) for s in sources]
+        paths = [library_path(f, command) for f in functions]
     except (RuntimeError, OSError):
         counts.fallbacks += len(functions)
         return list(functions)
@@ -143,11 +146,11 @@ def compiled(functions: Sequence[ca.Function], compile_missing: bool = True) -> 
     counts.loaded += sum(r is not None for r in result)
     pending = []
     if compile_missing:
-        for i, (source, path) in enumerate(zip(sources, paths)):
+        for i, (function, path) in enumerate(zip(functions, paths)):
             if result[i] is None:
                 try:
-                    pending.append((i, *_start_compile(source, path, command)))
-                except OSError:
+                    pending.append((i, *_start_compile(source_of(function), path, command)))
+                except (RuntimeError, OSError):
                     pass
     for i, process, c_file, output in pending:
         if _finish_compile(process, c_file, output, paths[i]):
