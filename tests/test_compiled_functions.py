@@ -135,3 +135,21 @@ def test_small_segments_stay_interpreted(monkeypatch):
     """The default threshold: the small example is far below it, so nothing is generated or compiled."""
     _, used = _derivative_values(derivatives.COMPILE_WORK, monkeypatch, False)
     assert used == 0 and not cf.cache_dir().exists()
+
+
+@needs_compiler
+def test_two_processes_compiling_the_same_function_at_once_share_one_library():
+    """Each compiles into its own temporary file and renames it into place: one library, no leftovers."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = ("import sys; sys.path.insert(0, sys.argv[1]); import test_compiled_functions as t; "
+              "from solver.numerics import compiled_functions as cf; "
+              "(f,) = cf.compiled([t._function()]); print(f.is_a('External'), cf.counts.compiled)")
+    here = str(Path(__file__).parent)
+    runs = [subprocess.Popen([sys.executable, "-c", script, here], stdout=subprocess.PIPE, text=True)
+            for _ in range(2)]
+    outputs = [run.communicate(timeout=120)[0].split() for run in runs]
+    assert all(out[0] == "True" for out in outputs)
+    assert len(list(cf.cache_dir().iterdir())) == 1
