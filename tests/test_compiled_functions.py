@@ -59,7 +59,7 @@ def test_second_call_loads_the_cached_library_without_compiling():
     assert again.is_a("External")
     assert cf.counts.compiled == before.compiled + 1 and cf.counts.loaded == before.loaded + 1
     assert library.stat().st_mtime_ns == stamp
-    assert not [p for p in cf.cache_dir().iterdir() if p != library]  # no temporary file left behind
+    assert not [p for p in cf.cache_dir().iterdir() if p not in (library, library.with_suffix(".lock"))]
 
 
 @needs_compiler
@@ -87,7 +87,7 @@ def test_a_failing_compiler_falls_back_to_the_function(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", str(broken))
     function = _function()
     assert cf.compiled([function]) == [function]
-    assert not list(cf.cache_dir().iterdir())  # neither a library nor a temporary file
+    assert [p.suffix for p in cf.cache_dir().iterdir()] == [".lock"]  # neither a library nor a temporary file
 
 
 def test_switched_off_by_the_environment(monkeypatch):
@@ -152,4 +152,5 @@ def test_two_processes_compiling_the_same_function_at_once_share_one_library():
             for _ in range(2)]
     outputs = [run.communicate(timeout=120)[0].split() for run in runs]
     assert all(out[0] == "True" for out in outputs)
-    assert len(list(cf.cache_dir().iterdir())) == 1
+    assert sorted(p.suffix for p in cf.cache_dir().iterdir()) == [".lock", ".so"]
+    assert sorted(int(out[1]) for out in outputs) == [0, 1]  # one compiled it, the other waited and loaded it

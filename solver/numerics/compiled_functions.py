@@ -3,9 +3,10 @@
 CasADi's SX virtual machine interprets one instruction at a time; the same function as generated C
 compiled by the system's C compiler evaluates several times faster. A library is named by a hash of its
 serialization, the compiler flags, the compiler and CasADi's version, so the same model finds its library in
-the cache on the next solve; it is written to a temporary file and renamed into place, so processes
-compiling the same function at once are safe. Without a compiler, when a compile fails or with
-``MRS_COMPILE=0``, the original function is returned: compiling only ever changes speed, never values.
+the cache on the next solve. It is written to a temporary file and renamed into place under a lock file: a
+process needing a library that another one is compiling waits for it instead of compiling it again. Without
+a compiler, when a compile fails or with ``MRS_COMPILE=0``, the original function is returned: compiling
+only ever changes speed, never values.
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Sequence
+from typing import IO, Sequence
 
 import casadi as ca
+
+try:
+    import fcntl
+except ImportError:  # not POSIX
+    fcntl = None  # type: ignore[assignment]
 
 #: ``MRS_COMPILE=0`` turns compiling off (the default is on where a C compiler exists).
 SWITCH_ENV = "MRS_COMPILE"
@@ -127,12 +133,58 @@ def _load(function: ca.Function, path: Path) -> ca.Function | None:
         return None
 
 
+def _lock(target: Path, block: bool) -> IO[str] | None:
+    """The target's lock file, held exclusively while it is compiled; None when another process holds it and not
+    ``block``. Where ``fcntl`` is missing (not POSIX) there is no lock: two processes may then compile the same."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stream = open(target.with_suffix(".lock"), "a")
+    if fcntl is None:
+        return stream
+    try:
+        fcntl.flock(stream, fcntl.LOCK_EX | (0 if block else fcntl.LOCK_NB))
+        return stream
+    except BlockingIOError:
+        stream.close()
+        return None
+
+
+def _fill(functions: Sequence[ca.Function], paths: list[Path], result: list[ca.Function | None],
+          command: Sequence[str], indices: list[int], block: bool) -> list[int]:
+    """Compile the ``indices`` missing from the cache, all at once, each under its lock; a library another process
+    compiled meanwhile is loaded instead. Returns the indices another process is compiling (only when not ``block``)."""
+    busy, pending = [], []
+    try:
+        for i in indices:
+            lock = _lock(paths[i], block)
+            if lock is None:
+                busy.append(i)
+                continue
+            result[i] = _load(functions[i], paths[i]) if paths[i].exists() else None
+            if result[i] is not None:
+                counts.loaded += 1
+                lock.close()
+                continue
+            try:
+                pending.append((i, lock, *_start_compile(source_of(functions[i]), paths[i], command)))
+            except (RuntimeError, OSError):
+                lock.close()
+    except OSError:  # the cache directory or a lock file cannot be made: nothing more is compiled
+        pass
+    for i, lock, process, c_file, output in pending:
+        with lock:
+            if _finish_compile(process, c_file, output, paths[i]):
+                result[i] = _load(functions[i], paths[i])
+                counts.compiled += result[i] is not None
+    return busy
+
+
 def compiled(functions: Sequence[ca.Function], compile_missing: bool = True) -> list[ca.Function]:
     """Each function as a compiled external one where possible, else the function itself.
 
     Libraries in the cache are loaded; missing ones are compiled (all at once, one compiler process each)
-    when ``compile_missing``, else the function stays interpreted. Nothing here raises on a missing or
-    failing compiler: the caller always gets functions with the same values.
+    when ``compile_missing``, else the function stays interpreted; one that another process is compiling is
+    waited for. Nothing here raises on a missing or failing compiler: the caller always gets functions with
+    the same values.
     """
     command = compiler()
     if not functions or not enabled() or command is None:
@@ -144,17 +196,8 @@ def compiled(functions: Sequence[ca.Function], compile_missing: bool = True) -> 
         return list(functions)
     result: list[ca.Function | None] = [_load(f, p) if p.exists() else None for f, p in zip(functions, paths)]
     counts.loaded += sum(r is not None for r in result)
-    pending = []
     if compile_missing:
-        for i, (function, path) in enumerate(zip(functions, paths)):
-            if result[i] is None:
-                try:
-                    pending.append((i, *_start_compile(source_of(function), path, command)))
-                except (RuntimeError, OSError):
-                    pass
-    for i, process, c_file, output in pending:
-        if _finish_compile(process, c_file, output, paths[i]):
-            result[i] = _load(functions[i], paths[i])
-            counts.compiled += result[i] is not None
+        busy = _fill(functions, paths, result, command, [i for i, r in enumerate(result) if r is None], block=False)
+        _fill(functions, paths, result, command, busy, block=True)
     counts.fallbacks += sum(r is None for r in result)
     return [r if r is not None else f for r, f in zip(result, functions)]
