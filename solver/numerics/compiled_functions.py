@@ -178,13 +178,12 @@ def _fill(functions: Sequence[ca.Function], paths: list[Path], result: list[ca.F
     return busy
 
 
-def compiled(functions: Sequence[ca.Function], compile_missing: bool = True) -> list[ca.Function]:
+def compiled(functions: Sequence[ca.Function]) -> list[ca.Function]:
     """Each function as a compiled external one where possible, else the function itself.
 
-    Libraries in the cache are loaded; missing ones are compiled (all at once, one compiler process each)
-    when ``compile_missing``, else the function stays interpreted; one that another process is compiling is
-    waited for. Nothing here raises on a missing or failing compiler: the caller always gets functions with
-    the same values.
+    Libraries in the cache are loaded; missing ones are compiled (all at once, one compiler process each);
+    one that another process is compiling is waited for. Nothing here raises on a missing or failing
+    compiler: the caller always gets functions with the same values.
     """
     command = compiler()
     if not functions or not enabled() or command is None:
@@ -196,8 +195,7 @@ def compiled(functions: Sequence[ca.Function], compile_missing: bool = True) -> 
         return list(functions)
     result: list[ca.Function | None] = [_load(f, p) if p.exists() else None for f, p in zip(functions, paths)]
     counts.loaded += sum(r is not None for r in result)
-    if compile_missing:
-        busy = _fill(functions, paths, result, command, [i for i, r in enumerate(result) if r is None], block=False)
-        _fill(functions, paths, result, command, busy, block=True)
+    busy = _fill(functions, paths, result, command, [i for i, r in enumerate(result) if r is None], block=False)
+    _fill(functions, paths, result, command, busy, block=True)
     counts.fallbacks += sum(r is None for r in result)
     return [r if r is not None else f for r, f in zip(result, functions)]
