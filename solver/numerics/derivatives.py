@@ -144,9 +144,10 @@ def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.
 
 
 #: Segments whose point functions do at least this much work per NLP evaluation (points times SX instructions, the
-#: three functions summed) are compiled to C. Below it (the 9- and 18-muscle models at 200 intervals) a cold compile
-#: would cost more than the solve gains; above it (43 muscles) the first solve pays the compile once and every later
-#: solve of the same model loads the cached library.
+#: three functions summed) are compiled to C: the first solve of a model pays the compile (seconds; it may be slower
+#: than interpreted), every later one loads the cached library and gains. Below it (9 or 18 muscles at 200 intervals)
+#: the gain is too small to risk a cold compile, so small problems are never slower; above it: 43 muscles from 100
+#: intervals on, 9 muscles from about 400.
 COMPILE_WORK = 5e6
 
 
