@@ -14,7 +14,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     OPENBLAS_NUM_THREADS=1 \
-    MRS_DATABASE_URL=sqlite:////data/mrs.db
+    MRS_DATABASE_URL=sqlite:////data/mrs.db \
+    MRS_COMPILE_CACHE=/data/compiled
+
+# A C compiler: the dynamic methods compile a big model's per-point functions once and keep them in the volume
+# (MRS_COMPILE_CACHE); without one they stay interpreted, slower but with the same values.
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/mrs
 COPY pyproject.toml README.md constraints.txt ./
