@@ -133,7 +133,8 @@ class Calibration:
             out.append(entry)
         return out
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self, arrays: bool = False) -> dict[str, Any]:
+        """The JSON form (``arrays``: float arrays kept, as :meth:`Result.to_dict`)."""
         trials = []
         for name, result in zip(self.request.trial_names, self.results):
             trials.append({"name": name, "status": result.status.value, "objective": result.objective,
@@ -147,9 +148,9 @@ class Calibration:
             "parameters": self.parameters(), "muscles": self.calibrated_muscles(), "emg_scales": self.emg_scales,
             "estimate": {e.parameter: {"groups": [list(g) for g in e.groups], "bounds": list(e.bounds)}
                          for e in self.request.estimates},
-            "trials": trials, "results": [r.to_dict() for r in self.results], "stats": self.stats,
+            "trials": trials, "results": [r.to_dict(arrays) for r in self.results], "stats": self.stats,
             "settings": self.request.settings.to_dict(), "validation": self.validation,
-            "warnings": list(self.request.warnings)})
+            "warnings": list(self.request.warnings)}, arrays)
 
 
 def _static_guesses(request: CalibrationRequest, nlp: CollocatedNlp) -> list[StaticSolution]:
