@@ -116,16 +116,19 @@ def _derivative_values(compile_work: float, monkeypatch, tracking: bool) -> tupl
     used = cf.counts.compiled + cf.counts.loaded - before
     rng = np.random.default_rng(5)
     x, lam_g = rng.uniform(0.1, 0.6, d.jac_g.size1_in(0)), rng.standard_normal(d.hess_lag.size1_in(3))
-    return [*_values(d.grad_f, x, []), *_values(d.jac_g, x, []), *_values(d.hess_lag, x, [], 0.7, lam_g)], used
+    values = ca.Function("fg", [problem.x], [problem.objective, problem.constraints])  # what IPOPT's nlp_f, nlp_g are
+    return [*_values(values, x), *_values(d.grad_f, x, []), *_values(d.jac_g, x, []),
+            *_values(d.hess_lag, x, [], 0.7, lam_g)], used
 
 
 @needs_compiler
 @pytest.mark.parametrize("tracking", [False, True])
 def test_compiled_nlp_derivatives_equal_the_interpreted_ones(monkeypatch, tracking):
-    """Also with EMG scale factors (globals: the point functions' third input and summed outputs)."""
+    """The NLP's objective and constraints and their derivatives; also with EMG scale factors (globals: the point
+    functions' third input and summed outputs)."""
     theirs, none = _derivative_values(float("inf"), monkeypatch, tracking)
     ours, used = _derivative_values(0.0, monkeypatch, tracking)
-    assert none == 0 and used == 3
+    assert none == 0 and used == 5  # the values, the integrand, the cost, first and second order
     for a, b in zip(ours, theirs):
         assert a.shape == b.shape and np.max(np.abs(b)) > 0
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))

@@ -30,7 +30,7 @@ from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
 from ..model.slack import effective_lengths, shortest_taut_length
 from ..numerics.collocation import Transcription, defect_rows
-from ..numerics.derivatives import NlpDerivatives, Segment, nlp_derivatives
+from ..numerics.derivatives import NlpDerivatives, PointFunctions, Segment, nlp_derivatives, point_functions
 from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from .tracking import Tracking, tracking_at
 
@@ -325,39 +325,45 @@ def assemble(trials: list[Trial], n_globals: int) -> CollocatedNlp:
     sizes = [t.size for t in trials]
     x = ca.MX.sym("x", sum(sizes) + n_globals)
     q = x[sum(sizes):]
-    objective, constraints, lbg, ubg, outputs, segments = 0, [], [], [], [], []
+    objective, constraints, lbg, ubg, outputs, segments, functions = 0, [], [], [], [], [], []
     start = 0
     for trial in trials:
+        segment = Segment(trial.point, trial.columns, trial.transcription, trial.physics.layout.rows,
+                          tuple(start_states(trial.physics)), trial.transcription.quadrature_weights())
+        own = point_functions(segment, n_globals)
         z = ca.reshape(x[start:start + trial.size], trial.physics.layout.rows, trial.n_points)
         start += trial.size
-        g, low, high, integral, output = _trial_expressions(trial, z, q, x)
+        g, low, high, integral, output = _trial_expressions(trial, own, z, q, x)
         constraints.append(g)
         lbg.append(low)
         ubg.append(high)
         objective = objective + integral
         outputs.append(output)
-        segments.append(Segment(trial.point, trial.columns, trial.transcription, trial.physics.layout.rows,
-                                tuple(start_states(trial.physics)), trial.transcription.quadrature_weights()))
+        segments.append(segment)
+        functions.append(own)
     scale = float(np.mean(np.concatenate([t.transcription.h for t in trials])))
     return CollocatedNlp(tuple(trials), n_globals, x, objective, ca.vertcat(*constraints), np.concatenate(lbg),
-                         np.concatenate(ubg), tuple(outputs), scale, nlp_derivatives(segments, n_globals, scale))
+                         np.concatenate(ubg), tuple(outputs), scale,
+                         nlp_derivatives(segments, n_globals, scale, functions))
 
 
-def _trial_expressions(trial: Trial, z: ca.MX, q: ca.MX, x: ca.MX
+def _trial_expressions(trial: Trial, functions: PointFunctions, z: ca.MX, q: ca.MX, x: ca.MX
                        ) -> tuple[ca.MX, np.ndarray, np.ndarray, ca.MX, ca.Function]:
-    """One trial's constraints, their bounds, its cost integral and its output function of x."""
+    """One trial's constraints, their bounds, its cost integral and its output function of x (the constraints and
+    the integral from the point functions IPOPT evaluates at trial points, compiled where the derivatives are)."""
     n = trial.n_points
     data_columns = ca.DM(trial.columns)
 
-    def mapped(names: list[str]) -> ca.Function:  # one mapped function per use: IPOPT evaluates f and g apart
-        w, p, g = (ca.SX.sym(s, trial.point.size1_in(i)) for i, s in enumerate(("w", "p", "q")))
-        values = trial.point.call({"w": w, "p": p, "q": g})
-        subset = ca.Function(f"point_{'_'.join(names)}", [w, p, g], [values[k] for k in names], ["w", "p", "q"], names)
-        return subset.map(f"map_{'_'.join(names)}", "serial", n, [2], [])
+    def mapped(function: ca.Function) -> ca.Function:  # one mapped function per use: IPOPT evaluates f and g apart
+        return function.map(f"map_{function.name()}", "serial", n, [2], [])
 
-    rates, path, inequalities = mapped(["rates", "path", "inequalities"])(z, data_columns, q)
-    integrand = mapped(["integrand"])(z, data_columns, q)
-    force, length, velocity = mapped(["force", "length", "velocity"])(z, data_columns, q)
+    rates, path, inequalities = mapped(functions.values)(z, data_columns, q)
+    integrand = mapped(functions.integrand).call([z, data_columns, q])[0]
+    w, p, g = (ca.SX.sym(s, trial.point.size1_in(i)) for i, s in enumerate(("w", "p", "q")))
+    outputs = ["force", "length", "velocity"]
+    values = trial.point.call({"w": w, "p": p, "q": g})
+    subset = ca.Function("point_outputs", [w, p, g], [values[k] for k in outputs], ["w", "p", "q"], outputs)
+    force, length, velocity = mapped(subset)(z, data_columns, q)
     # where t0 is no collocation point (Radau) the excitation there would be free: the first activation
     # polynomial's slope must equal the activation dynamics at t0 (the contraction state's rate at t0
     # is already fixed by the path constraints there), so the start condition covers the activations

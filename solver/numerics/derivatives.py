@@ -56,8 +56,12 @@ class NlpDerivatives:
     jac_g: ca.Function
     hess_lag: ca.Function
 
-    def options(self) -> dict[str, ca.Function]:
-        return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
+    def options(self) -> dict[str, ca.Function | bool]:
+        """The nlpsol options: the three functions, and no ``nlp_grad`` (the reverse-mode gradient of the whole
+        Lagrangian graph, which nlpsol would otherwise differentiate at build time to recompute multipliers the
+        solve does not return: the NLP has no parameters and lam_x, f and g come from IPOPT)."""
+        return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag, "no_nlp_grad": True,
+                "calc_lam_p": False, "calc_lam_x": False, "calc_f": False, "calc_g": False}
 
 
 def _to_dm(matrix: sparse.spmatrix) -> ca.DM:
@@ -117,12 +121,30 @@ class _SegmentParts:
 _REVERSE_ONLY = {"allow_forward": False}
 
 
-def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.Function, ca.Function, list]:
-    """The per-point cost, first-order and second-order functions of a segment, and the blocks' sparsity."""
+@dataclass(frozen=True)
+class PointFunctions:
+    """A segment's per-point functions, all of ``(w, p, q)``: the values IPOPT evaluates at its trial points
+    (``values``: rates, path, inequalities; ``integrand``), the cost and its gradient, the first-order ones (values
+    and Jacobian blocks) and the second-order one (Hessian block, also of the multipliers), and the blocks'
+    sparsity. Compiled to C when the segment is big enough to gain (:data:`COMPILE_WORK`)."""
+
+    values: ca.Function
+    integrand: ca.Function
+    cost: ca.Function
+    first: ca.Function
+    second: ca.Function
+    sparsities: tuple[ca.Sparsity, ...]
+
+
+def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
+    """The per-point functions of a segment, built once from one symbolic evaluation of its point function."""
     w = ca.SX.sym("w", segment.n_rows)
     p = ca.SX.sym("p", segment.point.size1_in(1))
     q = ca.SX.sym("q", n_globals)
     rates, path, inequalities, integrand = segment.point(w, p, q)[:4]
+    values = ca.Function("point_values", [w, p, q], [rates, path, inequalities], ["w", "p", "q"],
+                         ["rates", "path", "inequalities"])
+    integrand_only = ca.Function("point_integrand", [w, p, q], [integrand], ["w", "p", "q"], ["integrand"])
     blocks = [ca.jacobian(rates, w), ca.jacobian(path, w), ca.jacobian(inequalities, w)]
     cost_out = [integrand, ca.gradient(integrand, w)] + ([ca.gradient(integrand, q)] if n_globals else [])
     first_out = [rates, path, inequalities, *blocks]
@@ -139,21 +161,25 @@ def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.
     cost = ca.Function("point_cost", [w, p, q], cost_out)
     first = ca.Function("point_first", [w, p, q], first_out)
     second = ca.Function("point_second", [w, p, q, *mu], second_out)
-    return cost, first, second, [blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(),
-                                 hessian_block.sparsity()]
+    functions = _maybe_compiled((values, integrand_only, cost, first, second), (cost, first, second),
+                                segment.n_points)
+    sparsities = (blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(), hessian_block.sparsity())
+    return PointFunctions(*functions, sparsities)
 
 
 #: Segments whose point functions do at least this much work per NLP evaluation (points times SX instructions, the
-#: three functions summed) are compiled to C: the first solve of a model pays the compile (seconds; it may be slower
-#: than interpreted), every later one loads the cached library and gains. Below it (9 or 18 muscles at 200 intervals)
-#: the gain is too small to risk a cold compile, so small problems are never slower; above it: 43 muscles from 100
-#: intervals on, 9 muscles from about 400.
+#: three derivative functions summed) are compiled to C: the first solve of a model pays the compile (seconds; it may
+#: be slower than interpreted), every later one loads the cached library and gains. Below it (9 or 18 muscles at 200
+#: intervals) the gain is too small to risk a cold compile, so small problems are never slower; above it: 43 muscles
+#: from 100 intervals on, 9 muscles from about 400.
 COMPILE_WORK = 5e6
 
 
-def _maybe_compiled(functions: tuple[ca.Function, ...], n_points: int) -> tuple[ca.Function, ...]:
-    """The point functions compiled to C (cached) when the segment is big enough to gain, else as they are."""
-    if n_points * sum(f.n_instructions() for f in functions) < COMPILE_WORK:
+def _maybe_compiled(functions: tuple[ca.Function, ...], measured: tuple[ca.Function, ...],
+                    n_points: int) -> tuple[ca.Function, ...]:
+    """The functions compiled to C (cached) when the segment is big enough to gain (the work of ``measured``),
+    else as they are."""
+    if n_points * sum(f.n_instructions() for f in measured) < COMPILE_WORK:
         return functions
     return tuple(compiled(functions))
 
@@ -163,12 +189,11 @@ def _mapped(function: ca.Function, n_points: int, n_globals: int, n_summed: tupl
     return function.map(f"{function.name()}_map", "serial", n_points, [2], list(n_summed))
 
 
-def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca.MX, n_globals: int,
-                   objective_scale: float) -> _SegmentParts:
+def _segment_parts(segment: Segment, functions: PointFunctions, linear: tuple[ca.DM, ca.DM], z: ca.MX, q: ca.MX,
+                   lam_f: ca.MX, lam_g: ca.MX, n_globals: int, objective_scale: float) -> _SegmentParts:
     n_points, n_rows = segment.n_points, segment.n_rows
-    cost, first, second, sparsities = _point_functions(segment, n_globals)
-    cost, first, second = _maybe_compiled((cost, first, second), n_points)
-    a, b = _linear_parts(segment.transcription, n_rows, n_points, first.size1_out(0), segment.start_states)
+    cost, first, second, sparsities = functions.cost, functions.first, functions.second, functions.sparsities
+    a, b = linear
     data = ca.DM(segment.data)
     quad = ca.DM(np.asarray(segment.weights, dtype=float).reshape(1, -1) / objective_scale)
 
@@ -202,19 +227,26 @@ def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca
     return _SegmentParts(f, grad_z, grad_q, g, jac_z, jac_q, (hess_zz, hess_zq, hess_qq))
 
 
-def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: float) -> NlpDerivatives:
+def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: float,
+                    functions: list[PointFunctions] | None = None) -> NlpDerivatives:
     """The derivative functions of min sum_t sum_k w_tk integrand_tk / scale s.t. each segment's
-    [defects; path; inequalities], for x = [vec(Z_1); ...; vec(Z_T); q]."""
+    [defects; path; inequalities], for x = [vec(Z_1); ...; vec(Z_T); q]; ``functions``: the segments' point
+    functions where the caller has them already."""
+    functions = functions or [point_functions(s, n_globals) for s in segments]
     n_x = sum(s.size for s in segments) + n_globals
     x = ca.MX.sym("x", n_x)
     q = x[n_x - n_globals:] if n_globals else ca.MX(0, 1)
     lam_f = ca.MX.sym("lam_f")
-    n_g = [_constraint_count(s) for s in segments]
+    linear = [_linear_parts(s.transcription, s.n_rows, s.n_points, f.values.size1_out(0), s.start_states)
+              for s, f in zip(segments, functions)]
+    n_g = [a.size1() + (f.values.size1_out(1) + f.values.size1_out(2)) * s.n_points
+           for s, f, (a, _) in zip(segments, functions, linear)]
     lam_g = ca.MX.sym("lam_g", sum(n_g))
     parts, start, row = [], 0, 0
-    for segment, rows in zip(segments, n_g):
+    for segment, own, linear_parts, rows in zip(segments, functions, linear, n_g):
         z = ca.reshape(x[start:start + segment.size], segment.n_rows, segment.n_points)
-        parts.append(_segment_parts(segment, z, q, lam_f, lam_g[row:row + rows], n_globals, objective_scale))
+        parts.append(_segment_parts(segment, own, linear_parts, z, q, lam_f, lam_g[row:row + rows], n_globals,
+                                    objective_scale))
         start, row = start + segment.size, row + rows
     empty = ca.MX.sym("p", 0)
     f = sum((part.f for part in parts), ca.MX(0))
@@ -233,16 +265,3 @@ def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: fl
     hess_lag = ca.Function("hess_lag", [x, empty, lam_f, lam_g], [hess],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return NlpDerivatives(grad_f, jac_g, hess_lag)
-
-
-def _constraint_count(segment: Segment) -> int:
-    """Rows of a segment's constraints: its defects (and start condition), path constraints and inequalities."""
-    w = ca.SX.sym("w", segment.n_rows)
-    p = ca.SX.sym("p", segment.point.size1_in(1))
-    q = ca.SX.sym("q", segment.point.size1_in(2))
-    rates, path, inequalities = segment.point(w, p, q)[:3]
-    x, rate = ca.SX.sym("x", 1, segment.n_points), ca.SX.sym("r", 1, segment.n_points)
-    defects = segment.transcription.defects(x, rate).numel() * rates.numel()
-    start = segment.transcription.start_condition(x, rate) if segment.start_states else None
-    start_rows = 0 if start is None else start.numel() * len(segment.start_states)
-    return defects + start_rows + (path.numel() + inequalities.numel()) * segment.n_points
