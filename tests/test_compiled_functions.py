@@ -134,6 +134,24 @@ def test_compiled_nlp_derivatives_equal_the_interpreted_ones(monkeypatch, tracki
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))
 
 
+@needs_compiler
+def test_a_cached_segment_is_loaded_without_building_its_derivatives(monkeypatch):
+    """The second build of the same problem finds the five libraries by the point function alone (no SX derivatives
+    built, nothing compiled) and gives the same values."""
+    first, used = _derivative_values(0.0, monkeypatch, False)
+    assert used == 5
+    compiled_before = cf.counts.compiled
+
+    def never(*args, **kwargs):
+        raise AssertionError("the derivative functions were built again")
+
+    monkeypatch.setattr(derivatives, "_maybe_compiled", never)
+    again, used = _derivative_values(0.0, monkeypatch, False)
+    assert used == 5 and cf.counts.compiled == compiled_before
+    for a, b in zip(again, first):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_small_segments_stay_interpreted(monkeypatch):
     """The default threshold: the small example is far below it, so nothing is generated or compiled."""
     _, used = _derivative_values(derivatives.COMPILE_WORK, monkeypatch, False)

@@ -87,13 +87,15 @@ def source_of(function: ca.Function) -> str:
     return generator.dump()
 
 
-def library_path(function: ca.Function, command: Sequence[str]) -> Path:
+def library_path(function: ca.Function | None, command: Sequence[str], key: str | None = None) -> Path:
     """Where the library of ``function`` built by ``command`` with :data:`FLAGS` is cached.
 
     The key is the function's serialization (what its generated C is made from, and a third of the time to
-    generate it), the flags, the compiler and CasADi's version: a cached library costs no code generation.
+    generate it), or ``key`` when the caller has one that determines the function (what it is made from), the flags,
+    the compiler and CasADi's version: a cached library costs no code generation.
     """
-    key = "\0".join([function.serialize(), " ".join(FLAGS), _compiler_identity(tuple(command)), ca.__version__])
+    text = key if key is not None else function.serialize()
+    key = "\0".join([text, " ".join(FLAGS), _compiler_identity(tuple(command)), ca.__version__])
     return cache_dir() / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
 
 
@@ -126,9 +128,9 @@ def _finish_compile(process: subprocess.Popen, c_file: Path, output: Path, targe
             leftover.unlink(missing_ok=True)
 
 
-def _load(function: ca.Function, path: Path) -> ca.Function | None:
+def _load(name: str, path: Path) -> ca.Function | None:
     try:
-        return ca.external(function.name(), str(path))
+        return ca.external(name, str(path))
     except RuntimeError:
         return None
 
@@ -159,7 +161,7 @@ def _fill(functions: Sequence[ca.Function], paths: list[Path], result: list[ca.F
             if lock is None:
                 busy.append(i)
                 continue
-            result[i] = _load(functions[i], paths[i]) if paths[i].exists() else None
+            result[i] = _load(functions[i].name(), paths[i]) if paths[i].exists() else None
             if result[i] is not None:
                 counts.loaded += 1
                 lock.close()
@@ -173,27 +175,48 @@ def _fill(functions: Sequence[ca.Function], paths: list[Path], result: list[ca.F
     for i, lock, process, c_file, output in pending:
         with lock:
             if _finish_compile(process, c_file, output, paths[i]):
-                result[i] = _load(functions[i], paths[i])
+                result[i] = _load(functions[i].name(), paths[i])
                 counts.compiled += result[i] is not None
     return busy
 
 
-def compiled(functions: Sequence[ca.Function]) -> list[ca.Function]:
+def cached(names: Sequence[str], keys: Sequence[str]) -> list[ca.Function] | None:
+    """The compiled functions ``names`` whose libraries are cached under ``keys`` (see :func:`library_path`), when
+    all of them are there and load; else None. Nothing is built, compiled or waited for."""
+    command = compiler()
+    if not enabled() or command is None:
+        return None
+    try:
+        paths = [library_path(None, command, key) for key in keys]
+    except OSError:
+        return None
+    if not all(path.exists() for path in paths):
+        return None
+    loaded = [_load(name, path) for name, path in zip(names, paths)]
+    if any(f is None for f in loaded):
+        return None
+    counts.loaded += len(loaded)
+    return loaded  # type: ignore[return-value]
+
+
+def compiled(functions: Sequence[ca.Function], keys: Sequence[str] | None = None) -> list[ca.Function]:
     """Each function as a compiled external one where possible, else the function itself.
 
     Libraries in the cache are loaded; missing ones are compiled (all at once, one compiler process each);
-    one that another process is compiling is waited for. Nothing here raises on a missing or failing
+    one that another process is compiling is waited for. ``keys`` (one per function) replace the functions'
+    serializations in the cache key (:func:`library_path`). Nothing here raises on a missing or failing
     compiler: the caller always gets functions with the same values.
     """
     command = compiler()
     if not functions or not enabled() or command is None:
         return list(functions)
     try:
-        paths = [library_path(f, command) for f in functions]
+        paths = [library_path(f, command, k) for f, k in zip(functions, keys or [None] * len(functions))]
     except (RuntimeError, OSError):
         counts.fallbacks += len(functions)
         return list(functions)
-    result: list[ca.Function | None] = [_load(f, p) if p.exists() else None for f, p in zip(functions, paths)]
+    result: list[ca.Function | None] = [_load(f.name(), p) if p.exists() else None
+                                        for f, p in zip(functions, paths)]
     counts.loaded += sum(r is not None for r in result)
     busy = _fill(functions, paths, result, command, [i for i, r in enumerate(result) if r is None], block=False)
     _fill(functions, paths, result, command, busy, block=True)

@@ -16,14 +16,17 @@ and the Lagrangian Hessian is block-diagonal, one block per point, with the poin
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 from scipy import sparse
 
+from . import compiled_functions
 from .collocation import Transcription
-from .compiled_functions import compiled
 
 
 @dataclass(frozen=True)
@@ -136,8 +139,40 @@ class PointFunctions:
     sparsities: tuple[ca.Sparsity, ...]
 
 
+#: The per-point functions' names, in :class:`PointFunctions`' order (the compiled libraries' symbols).
+_NAMES = ("point_values", "point_integrand", "point_cost", "point_first", "point_second")
+
+
+@lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """A digest of this module's source: the per-point functions are made by it, so a changed module makes new ones."""
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def _cache_keys(point: ca.Function, n_globals: int) -> list[str]:
+    """The compile cache's keys of a segment's per-point functions: what they are made from (the point function,
+    the globals' count and this module), so a cached library is found without building the function itself."""
+    made_from = "\0".join([point.serialize(), str(n_globals), _source_digest()])
+    return [f"{made_from}\0{name}" for name in _NAMES]
+
+
+def _from_cache(keys: list[str]) -> PointFunctions | None:
+    """A segment's per-point functions from the compile cache (all of them, with their blocks' sparsity), if there."""
+    found = compiled_functions.cached(_NAMES, keys)
+    if found is None:
+        return None
+    first, second = found[3], found[4]
+    return PointFunctions(*found, (first.sparsity_out(3), first.sparsity_out(4), first.sparsity_out(5),
+                                   second.sparsity_out(0)))
+
+
 def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
-    """The per-point functions of a segment, built once from one symbolic evaluation of its point function."""
+    """The per-point functions of a segment, built once from one symbolic evaluation of its point function, or
+    loaded from the compile cache without building them when compiled before."""
+    keys = _cache_keys(segment.point, n_globals) if compiled_functions.enabled() else None
+    hit = _from_cache(keys) if keys else None
+    if hit is not None:
+        return hit
     w = ca.SX.sym("w", segment.n_rows)
     p = ca.SX.sym("p", segment.point.size1_in(1))
     q = ca.SX.sym("q", n_globals)
@@ -162,7 +197,7 @@ def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
     first = ca.Function("point_first", [w, p, q], first_out)
     second = ca.Function("point_second", [w, p, q, *mu], second_out)
     functions = _maybe_compiled((values, integrand_only, cost, first, second), (cost, first, second),
-                                segment.n_points)
+                                segment.n_points, keys)
     sparsities = (blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(), hessian_block.sparsity())
     return PointFunctions(*functions, sparsities)
 
@@ -175,13 +210,13 @@ def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
 COMPILE_WORK = 5e6
 
 
-def _maybe_compiled(functions: tuple[ca.Function, ...], measured: tuple[ca.Function, ...],
-                    n_points: int) -> tuple[ca.Function, ...]:
-    """The functions compiled to C (cached) when the segment is big enough to gain (the work of ``measured``),
-    else as they are."""
+def _maybe_compiled(functions: tuple[ca.Function, ...], measured: tuple[ca.Function, ...], n_points: int,
+                    keys: list[str] | None) -> tuple[ca.Function, ...]:
+    """The functions compiled to C (cached under ``keys``) when the segment is big enough to gain (the work of
+    ``measured``), else as they are."""
     if n_points * sum(f.n_instructions() for f in measured) < COMPILE_WORK:
         return functions
-    return tuple(compiled(functions))
+    return tuple(compiled_functions.compiled(functions, keys))
 
 
 def _mapped(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
