@@ -30,7 +30,7 @@ from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
 from ..model.slack import effective_lengths, shortest_taut_length
 from ..numerics.collocation import Transcription, defect_rows
-from ..numerics.derivatives import NlpDerivatives, PointFunctions, Segment, nlp_derivatives, point_functions
+from ..numerics.derivatives import NlpDerivatives, PointFunctions, Segment, map_points, nlp_derivatives, point_functions
 from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from .tracking import Tracking, tracking_at
 
@@ -355,7 +355,7 @@ def _trial_expressions(trial: Trial, functions: PointFunctions, z: ca.MX, q: ca.
     data_columns = ca.DM(trial.columns)
 
     def mapped(function: ca.Function) -> ca.Function:  # one mapped function per use: IPOPT evaluates f and g apart
-        return function.map(f"map_{function.name()}", "serial", n, [2], [])
+        return map_points(function, n, q.numel())
 
     rates, path, inequalities = mapped(functions.values)(z, data_columns, q)
     integrand = mapped(functions.integrand).call([z, data_columns, q])[0]

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from scipy import sparse
 
 from . import compiled_functions
 from .collocation import Transcription
@@ -67,11 +66,9 @@ class NlpDerivatives:
                 "calc_lam_p": False, "calc_lam_x": False, "calc_f": False, "calc_g": False}
 
 
-def _to_dm(matrix: sparse.spmatrix) -> ca.DM:
-    """A SciPy sparse matrix as a CasADi DM with the same pattern."""
-    csc = sparse.csc_matrix(matrix)
-    csc.sort_indices()
-    return ca.DM(ca.Sparsity(csc.shape[0], csc.shape[1], csc.indptr.tolist(), csc.indices.tolist()), csc.data)
+def _selector(rows: list[int], n_columns: int) -> ca.DM:
+    """The 0/1 matrix picking ``rows`` of a vector of ``n_columns``."""
+    return ca.DM(ca.Sparsity.triplet(len(rows), n_columns, list(range(len(rows))), rows), 1.0)
 
 
 def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_states: int,
@@ -83,17 +80,14 @@ def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_st
     """
     x = ca.SX.sym("x", 1, n_points)
     rate = ca.SX.sym("r", 1, n_points)
-    pick_states = sparse.eye(n_states, n_rows)
     parts_a, parts_b = [], []
     start = transcription.start_condition(x, rate) if start_states else None
     for rows, selected in ((transcription.defects(x, rate), list(range(n_states))), (start, list(start_states))):
         if rows is None:
             continue
-        one_a = ca.evalf(ca.jacobian(ca.vec(rows), x)).tocsc()
-        one_b = ca.evalf(ca.jacobian(ca.vec(rows), rate)).tocsc()
-        parts_a.append(sparse.kron(one_a, pick_states.tocsr()[selected]))
-        parts_b.append(sparse.kron(one_b, sparse.eye(n_states, n_states).tocsr()[selected]))
-    return _to_dm(sparse.vstack(parts_a)), _to_dm(sparse.vstack(parts_b))
+        parts_a.append(ca.kron(ca.evalf(ca.jacobian(ca.vec(rows), x)), _selector(selected, n_rows)))
+        parts_b.append(ca.kron(ca.evalf(ca.jacobian(ca.vec(rows), rate)), _selector(selected, n_states)))
+    return ca.vertcat(*parts_a), ca.vertcat(*parts_b)
 
 
 def _block_diagonal(stacked: ca.MX, block: ca.Sparsity, n_points: int) -> ca.MX:
@@ -219,8 +213,11 @@ def _maybe_compiled(functions: tuple[ca.Function, ...], measured: tuple[ca.Funct
     return tuple(compiled_functions.compiled(functions, keys))
 
 
-def _mapped(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
-    """``function`` over the points, the globals (input 2) the same for every point."""
+def map_points(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
+    """``function`` over the points, the globals (input 2) the same for every point; without globals a plain map
+    (the shared empty input needs no repetition, and the wrapper that repeats it costs a few ms to build)."""
+    if not n_globals and not n_summed:
+        return function.map(n_points, "serial")
     return function.map(f"{function.name()}_map", "serial", n_points, [2], list(n_summed))
 
 
@@ -232,12 +229,12 @@ def _segment_parts(segment: Segment, functions: PointFunctions, linear: tuple[ca
     data = ca.DM(segment.data)
     quad = ca.DM(np.asarray(segment.weights, dtype=float).reshape(1, -1) / objective_scale)
 
-    cost_values = _mapped(cost, n_points, n_globals).call([z, data, q])
+    cost_values = map_points(cost, n_points, n_globals).call([z, data, q])
     f = ca.mtimes(cost_values[0], quad.T)
     grad_z = ca.vec(cost_values[1] * ca.repmat(quad, n_rows, 1))
     grad_q = ca.mtimes(cost_values[2], quad.T) if n_globals else None
 
-    first_values = _mapped(first, n_points, n_globals).call([z, data, q])
+    first_values = map_points(first, n_points, n_globals).call([z, data, q])
     r, g_path, g_ineq, j_rates, j_path, j_ineq = first_values[:6]
     n_states, n_path, n_ineq = r.size1(), g_path.size1(), g_ineq.size1()
     g = ca.vertcat(ca.mtimes(a, ca.vec(z)) + ca.mtimes(b, ca.vec(r)), ca.vec(g_path), ca.vec(g_ineq))
@@ -254,7 +251,7 @@ def _segment_parts(segment: Segment, functions: PointFunctions, linear: tuple[ca
     mu_path = ca.reshape(lam_g[n_defects:n_defects + n_path * n_points], n_path, n_points)
     mu_ineq = ca.reshape(lam_g[n_defects + n_path * n_points:], n_ineq, n_points)
     summed = (2,) if n_globals else ()
-    second_values = _mapped(second, n_points, n_globals, summed).call([z, data, q, mu_rates, mu_path, mu_ineq,
+    second_values = map_points(second, n_points, n_globals, summed).call([z, data, q, mu_rates, mu_path, mu_ineq,
                                                                        lam_f * quad])
     hess_zz = _block_diagonal(second_values[0], sparsities[3], n_points)
     hess_zq = _transposed_stack(second_values[1]) if n_globals else None
