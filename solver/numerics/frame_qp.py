@@ -49,8 +49,14 @@ def _residual(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndar
 
 def _slope(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndarray, lam: np.ndarray,
            step: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """d/dt q(lam + t step) per frame: step . residual, monotone non-increasing in t (q is concave)."""
-    return np.sum(step * _residual(arms, s, rho, lo, b, lam + t[:, None] * step)[0], axis=1)
+    """d/dt q(lam + t step) per frame: step . residual, monotone non-increasing in t (q is concave).
+
+    The residual's arithmetic is :func:`_residual`'s, without the primal point's other parts (the line search's
+    hot loop)."""
+    at = lam + t[:, None] * step
+    a = np.clip(0.5 * np.einsum("kdm,kd->km", arms, at), lo, 1.0)
+    residual = b - np.einsum("kdm,km->kd", arms, a) - s * (s * at / (2.0 * rho))
+    return np.sum(step * residual, axis=1)
 
 
 def _exact_step(arms: np.ndarray, s: np.ndarray, rho: float, lo: float, b: np.ndarray, lam: np.ndarray,
