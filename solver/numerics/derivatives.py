@@ -16,14 +16,16 @@ and the Lagrangian Hessian is block-diagonal, one block per point, with the poin
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from scipy import sparse
 
+from . import compiled_functions
 from .collocation import Transcription
-from .compiled_functions import compiled
 
 
 @dataclass(frozen=True)
@@ -56,15 +58,17 @@ class NlpDerivatives:
     jac_g: ca.Function
     hess_lag: ca.Function
 
-    def options(self) -> dict[str, ca.Function]:
-        return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
+    def options(self) -> dict[str, ca.Function | bool]:
+        """The nlpsol options: the three functions, and no ``nlp_grad`` (the reverse-mode gradient of the whole
+        Lagrangian graph, which nlpsol would otherwise differentiate at build time to recompute multipliers the
+        solve does not return: the NLP has no parameters and lam_x, f and g come from IPOPT)."""
+        return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag, "no_nlp_grad": True,
+                "calc_lam_p": False, "calc_lam_x": False, "calc_f": False, "calc_g": False}
 
 
-def _to_dm(matrix: sparse.spmatrix) -> ca.DM:
-    """A SciPy sparse matrix as a CasADi DM with the same pattern."""
-    csc = sparse.csc_matrix(matrix)
-    csc.sort_indices()
-    return ca.DM(ca.Sparsity(csc.shape[0], csc.shape[1], csc.indptr.tolist(), csc.indices.tolist()), csc.data)
+def _selector(rows: list[int], n_columns: int) -> ca.DM:
+    """The 0/1 matrix picking ``rows`` of a vector of ``n_columns``."""
+    return ca.DM(ca.Sparsity.triplet(len(rows), n_columns, list(range(len(rows))), rows), 1.0)
 
 
 def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_states: int,
@@ -76,17 +80,14 @@ def _linear_parts(transcription: Transcription, n_rows: int, n_points: int, n_st
     """
     x = ca.SX.sym("x", 1, n_points)
     rate = ca.SX.sym("r", 1, n_points)
-    pick_states = sparse.eye(n_states, n_rows)
     parts_a, parts_b = [], []
     start = transcription.start_condition(x, rate) if start_states else None
     for rows, selected in ((transcription.defects(x, rate), list(range(n_states))), (start, list(start_states))):
         if rows is None:
             continue
-        one_a = ca.evalf(ca.jacobian(ca.vec(rows), x)).tocsc()
-        one_b = ca.evalf(ca.jacobian(ca.vec(rows), rate)).tocsc()
-        parts_a.append(sparse.kron(one_a, pick_states.tocsr()[selected]))
-        parts_b.append(sparse.kron(one_b, sparse.eye(n_states, n_states).tocsr()[selected]))
-    return _to_dm(sparse.vstack(parts_a)), _to_dm(sparse.vstack(parts_b))
+        parts_a.append(ca.kron(ca.evalf(ca.jacobian(ca.vec(rows), x)), _selector(selected, n_rows)))
+        parts_b.append(ca.kron(ca.evalf(ca.jacobian(ca.vec(rows), rate)), _selector(selected, n_states)))
+    return ca.vertcat(*parts_a), ca.vertcat(*parts_b)
 
 
 def _block_diagonal(stacked: ca.MX, block: ca.Sparsity, n_points: int) -> ca.MX:
@@ -117,12 +118,62 @@ class _SegmentParts:
 _REVERSE_ONLY = {"allow_forward": False}
 
 
-def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.Function, ca.Function, list]:
-    """The per-point cost, first-order and second-order functions of a segment, and the blocks' sparsity."""
+@dataclass(frozen=True)
+class PointFunctions:
+    """A segment's per-point functions, all of ``(w, p, q)``: the values IPOPT evaluates at its trial points
+    (``values``: rates, path, inequalities; ``integrand``), the cost and its gradient, the first-order ones (values
+    and Jacobian blocks) and the second-order one (Hessian block, also of the multipliers), and the blocks'
+    sparsity. Compiled to C when the segment is big enough to gain (:data:`COMPILE_WORK`)."""
+
+    values: ca.Function
+    integrand: ca.Function
+    cost: ca.Function
+    first: ca.Function
+    second: ca.Function
+    sparsities: tuple[ca.Sparsity, ...]
+
+
+#: The per-point functions' names, in :class:`PointFunctions`' order (the compiled libraries' symbols).
+_NAMES = ("point_values", "point_integrand", "point_cost", "point_first", "point_second")
+
+
+@lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """A digest of this module's source: the per-point functions are made by it, so a changed module makes new ones."""
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def _cache_keys(point: ca.Function, n_globals: int) -> list[str]:
+    """The compile cache's keys of a segment's per-point functions: what they are made from (the point function,
+    the globals' count and this module), so a cached library is found without building the function itself."""
+    made_from = "\0".join([point.serialize(), str(n_globals), _source_digest()])
+    return [f"{made_from}\0{name}" for name in _NAMES]
+
+
+def _from_cache(keys: list[str]) -> PointFunctions | None:
+    """A segment's per-point functions from the compile cache (all of them, with their blocks' sparsity), if there."""
+    found = compiled_functions.cached(_NAMES, keys)
+    if found is None:
+        return None
+    first, second = found[3], found[4]
+    return PointFunctions(*found, (first.sparsity_out(3), first.sparsity_out(4), first.sparsity_out(5),
+                                   second.sparsity_out(0)))
+
+
+def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
+    """The per-point functions of a segment, built once from one symbolic evaluation of its point function, or
+    loaded from the compile cache without building them when compiled before."""
+    keys = _cache_keys(segment.point, n_globals) if compiled_functions.enabled() else None
+    hit = _from_cache(keys) if keys else None
+    if hit is not None:
+        return hit
     w = ca.SX.sym("w", segment.n_rows)
     p = ca.SX.sym("p", segment.point.size1_in(1))
     q = ca.SX.sym("q", n_globals)
     rates, path, inequalities, integrand = segment.point(w, p, q)[:4]
+    values = ca.Function("point_values", [w, p, q], [rates, path, inequalities], ["w", "p", "q"],
+                         ["rates", "path", "inequalities"])
+    integrand_only = ca.Function("point_integrand", [w, p, q], [integrand], ["w", "p", "q"], ["integrand"])
     blocks = [ca.jacobian(rates, w), ca.jacobian(path, w), ca.jacobian(inequalities, w)]
     cost_out = [integrand, ca.gradient(integrand, w)] + ([ca.gradient(integrand, q)] if n_globals else [])
     first_out = [rates, path, inequalities, *blocks]
@@ -139,45 +190,51 @@ def _point_functions(segment: Segment, n_globals: int) -> tuple[ca.Function, ca.
     cost = ca.Function("point_cost", [w, p, q], cost_out)
     first = ca.Function("point_first", [w, p, q], first_out)
     second = ca.Function("point_second", [w, p, q, *mu], second_out)
-    return cost, first, second, [blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(),
-                                 hessian_block.sparsity()]
+    functions = _maybe_compiled((values, integrand_only, cost, first, second), (cost, first, second),
+                                segment.n_points, keys)
+    sparsities = (blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(), hessian_block.sparsity())
+    return PointFunctions(*functions, sparsities)
 
 
 #: Segments whose point functions do at least this much work per NLP evaluation (points times SX instructions, the
-#: three functions summed) are compiled to C: the first solve of a model pays the compile (seconds; it may be slower
-#: than interpreted), every later one loads the cached library and gains. Below it (9 or 18 muscles at 200 intervals)
-#: the gain is too small to risk a cold compile, so small problems are never slower; above it: 43 muscles from 100
-#: intervals on, 9 muscles from about 400.
+#: three derivative functions summed) are compiled to C: the first solve of a model pays the compile (seconds; it may
+#: be slower than interpreted), every later one loads the cached library and gains. Below it (9 or 18 muscles at 200
+#: intervals) the gain is too small to risk a cold compile, so small problems are never slower; above it: 43 muscles
+#: from 100 intervals on, 9 muscles from about 400.
 COMPILE_WORK = 5e6
 
 
-def _maybe_compiled(functions: tuple[ca.Function, ...], n_points: int) -> tuple[ca.Function, ...]:
-    """The point functions compiled to C (cached) when the segment is big enough to gain, else as they are."""
-    if n_points * sum(f.n_instructions() for f in functions) < COMPILE_WORK:
+def _maybe_compiled(functions: tuple[ca.Function, ...], measured: tuple[ca.Function, ...], n_points: int,
+                    keys: list[str] | None) -> tuple[ca.Function, ...]:
+    """The functions compiled to C (cached under ``keys``) when the segment is big enough to gain (the work of
+    ``measured``), else as they are."""
+    if n_points * sum(f.n_instructions() for f in measured) < COMPILE_WORK:
         return functions
-    return tuple(compiled(functions))
+    return tuple(compiled_functions.compiled(functions, keys))
 
 
-def _mapped(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
-    """``function`` over the points, the globals (input 2) the same for every point."""
+def map_points(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
+    """``function`` over the points, the globals (input 2) the same for every point; without globals a plain map
+    (the shared empty input needs no repetition, and the wrapper that repeats it costs a few ms to build)."""
+    if not n_globals and not n_summed:
+        return function.map(n_points, "serial")
     return function.map(f"{function.name()}_map", "serial", n_points, [2], list(n_summed))
 
 
-def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca.MX, n_globals: int,
-                   objective_scale: float) -> _SegmentParts:
+def _segment_parts(segment: Segment, functions: PointFunctions, linear: tuple[ca.DM, ca.DM], z: ca.MX, q: ca.MX,
+                   lam_f: ca.MX, lam_g: ca.MX, n_globals: int, objective_scale: float) -> _SegmentParts:
     n_points, n_rows = segment.n_points, segment.n_rows
-    cost, first, second, sparsities = _point_functions(segment, n_globals)
-    cost, first, second = _maybe_compiled((cost, first, second), n_points)
-    a, b = _linear_parts(segment.transcription, n_rows, n_points, first.size1_out(0), segment.start_states)
+    cost, first, second, sparsities = functions.cost, functions.first, functions.second, functions.sparsities
+    a, b = linear
     data = ca.DM(segment.data)
     quad = ca.DM(np.asarray(segment.weights, dtype=float).reshape(1, -1) / objective_scale)
 
-    cost_values = _mapped(cost, n_points, n_globals).call([z, data, q])
+    cost_values = map_points(cost, n_points, n_globals).call([z, data, q])
     f = ca.mtimes(cost_values[0], quad.T)
     grad_z = ca.vec(cost_values[1] * ca.repmat(quad, n_rows, 1))
     grad_q = ca.mtimes(cost_values[2], quad.T) if n_globals else None
 
-    first_values = _mapped(first, n_points, n_globals).call([z, data, q])
+    first_values = map_points(first, n_points, n_globals).call([z, data, q])
     r, g_path, g_ineq, j_rates, j_path, j_ineq = first_values[:6]
     n_states, n_path, n_ineq = r.size1(), g_path.size1(), g_ineq.size1()
     g = ca.vertcat(ca.mtimes(a, ca.vec(z)) + ca.mtimes(b, ca.vec(r)), ca.vec(g_path), ca.vec(g_ineq))
@@ -194,7 +251,7 @@ def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca
     mu_path = ca.reshape(lam_g[n_defects:n_defects + n_path * n_points], n_path, n_points)
     mu_ineq = ca.reshape(lam_g[n_defects + n_path * n_points:], n_ineq, n_points)
     summed = (2,) if n_globals else ()
-    second_values = _mapped(second, n_points, n_globals, summed).call([z, data, q, mu_rates, mu_path, mu_ineq,
+    second_values = map_points(second, n_points, n_globals, summed).call([z, data, q, mu_rates, mu_path, mu_ineq,
                                                                        lam_f * quad])
     hess_zz = _block_diagonal(second_values[0], sparsities[3], n_points)
     hess_zq = _transposed_stack(second_values[1]) if n_globals else None
@@ -202,19 +259,26 @@ def _segment_parts(segment: Segment, z: ca.MX, q: ca.MX, lam_f: ca.MX, lam_g: ca
     return _SegmentParts(f, grad_z, grad_q, g, jac_z, jac_q, (hess_zz, hess_zq, hess_qq))
 
 
-def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: float) -> NlpDerivatives:
+def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: float,
+                    functions: list[PointFunctions] | None = None) -> NlpDerivatives:
     """The derivative functions of min sum_t sum_k w_tk integrand_tk / scale s.t. each segment's
-    [defects; path; inequalities], for x = [vec(Z_1); ...; vec(Z_T); q]."""
+    [defects; path; inequalities], for x = [vec(Z_1); ...; vec(Z_T); q]; ``functions``: the segments' point
+    functions where the caller has them already."""
+    functions = functions or [point_functions(s, n_globals) for s in segments]
     n_x = sum(s.size for s in segments) + n_globals
     x = ca.MX.sym("x", n_x)
     q = x[n_x - n_globals:] if n_globals else ca.MX(0, 1)
     lam_f = ca.MX.sym("lam_f")
-    n_g = [_constraint_count(s) for s in segments]
+    linear = [_linear_parts(s.transcription, s.n_rows, s.n_points, f.values.size1_out(0), s.start_states)
+              for s, f in zip(segments, functions)]
+    n_g = [a.size1() + (f.values.size1_out(1) + f.values.size1_out(2)) * s.n_points
+           for s, f, (a, _) in zip(segments, functions, linear)]
     lam_g = ca.MX.sym("lam_g", sum(n_g))
     parts, start, row = [], 0, 0
-    for segment, rows in zip(segments, n_g):
+    for segment, own, linear_parts, rows in zip(segments, functions, linear, n_g):
         z = ca.reshape(x[start:start + segment.size], segment.n_rows, segment.n_points)
-        parts.append(_segment_parts(segment, z, q, lam_f, lam_g[row:row + rows], n_globals, objective_scale))
+        parts.append(_segment_parts(segment, own, linear_parts, z, q, lam_f, lam_g[row:row + rows], n_globals,
+                                    objective_scale))
         start, row = start + segment.size, row + rows
     empty = ca.MX.sym("p", 0)
     f = sum((part.f for part in parts), ca.MX(0))
@@ -233,16 +297,3 @@ def nlp_derivatives(segments: list[Segment], n_globals: int, objective_scale: fl
     hess_lag = ca.Function("hess_lag", [x, empty, lam_f, lam_g], [hess],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return NlpDerivatives(grad_f, jac_g, hess_lag)
-
-
-def _constraint_count(segment: Segment) -> int:
-    """Rows of a segment's constraints: its defects (and start condition), path constraints and inequalities."""
-    w = ca.SX.sym("w", segment.n_rows)
-    p = ca.SX.sym("p", segment.point.size1_in(1))
-    q = ca.SX.sym("q", segment.point.size1_in(2))
-    rates, path, inequalities = segment.point(w, p, q)[:3]
-    x, rate = ca.SX.sym("x", 1, segment.n_points), ca.SX.sym("r", 1, segment.n_points)
-    defects = segment.transcription.defects(x, rate).numel() * rates.numel()
-    start = segment.transcription.start_condition(x, rate) if segment.start_states else None
-    start_rows = 0 if start is None else start.numel() * len(segment.start_states)
-    return defects + start_rows + (path.numel() + inequalities.numel()) * segment.n_points
