@@ -19,7 +19,7 @@ from app.http.main import create_app
 from app.store.db import make_engine
 from app.store.models import Job
 from app.store.queue import Queue
-from app.store.watch import still_unfinished
+from app.store.watch import ChangeProbe, still_unfinished
 from solver import api
 
 JOB = {"problem": api.example(n_frames=21, muscles=3), "method": "static"}
@@ -144,3 +144,23 @@ def test_the_service_caps_the_wait(db_url: str) -> None:
         started = time.monotonic()
         assert client.get(f"/jobs/{job_id}", params={"wait": 20}).json()["status"] == "queued"
         assert time.monotonic() - started < 5.0
+
+
+def test_the_change_probe_tells_a_sqlite_file_changed_only_after_another_connections_commit(tmp_path) -> None:
+    """What lets a long poll's tick skip its query: PRAGMA data_version moves on a commit of the engine's
+    connections (a job finished by a worker, a row deleted by another request), not on reads."""
+    engine = make_engine(f"sqlite:///{tmp_path / 'probe.db'}")
+    with engine.begin() as conn:
+        conn.execute(sqlalchemy.text("CREATE TABLE t (x INTEGER)"))
+    probe = ChangeProbe(engine)
+    assert probe.changed() and not probe.changed()  # the first look, then nothing new
+    with engine.connect() as conn:
+        conn.execute(sqlalchemy.text("SELECT * FROM t")).all()
+    assert not probe.changed()
+    with engine.begin() as conn:
+        conn.execute(sqlalchemy.text("INSERT INTO t VALUES (1)"))
+    assert probe.changed() and not probe.changed()
+    probe.close()
+    assert probe.changed()  # closed: it can no longer tell, so it says it may have
+    memory = ChangeProbe(sqlalchemy.create_engine("sqlite://"))
+    assert memory.changed() and memory.changed()

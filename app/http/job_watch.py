@@ -3,7 +3,8 @@
 ``GET /jobs/{id}?wait=S`` answers as soon as the job has finished (or after ``S`` seconds with its current
 state), so a client learns of the end within a tick instead of within its own polling interval, with one request
 per wait instead of many. However many requests wait in an API process, one background task asks the database
-every ``TICK_SECONDS`` which of their jobs are still unfinished; it runs only while someone waits.
+every ``TICK_SECONDS`` which of their jobs are still unfinished; it runs only while someone waits. On SQLite a
+tick asks only after some commit since the last one (:class:`~app.store.watch.ChangeProbe`) or a new waiter.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import logging
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 
-from ..store.watch import still_unfinished
+from ..store.watch import ChangeProbe, still_unfinished
 
 log = logging.getLogger("mrs.api")
 
@@ -32,11 +33,15 @@ class JobWatcher:
         self.tick_seconds = tick_seconds
         self._waiters: dict[str, list[asyncio.Event]] = {}
         self._task: asyncio.Task | None = None
+        self._probe = ChangeProbe(engine)
+        #: A waiter came since the last query: its job may have finished before the probe's last look.
+        self._new_waiter = False
 
     async def wait_finished(self, job_id: str, timeout: float) -> bool:
         """Wait until the job has finished (or is gone), at most ``timeout`` seconds; whether it has."""
         event = asyncio.Event()
         self._waiters.setdefault(job_id, []).append(event)
+        self._new_waiter = True
         if self._task is None or self._task.done():
             self._task = asyncio.create_task(self._watch())
         try:
@@ -55,6 +60,9 @@ class JobWatcher:
         """Every tick while anyone waits: wake the waiters of the jobs that have finished."""
         while self._waiters:
             await asyncio.sleep(self.tick_seconds)
+            if not (self._probe.changed() or self._new_waiter):
+                continue  # no commit since the last query: every waited job is as it was
+            self._new_waiter = False
             ids = list(self._waiters)
             try:
                 unfinished = await run_in_threadpool(still_unfinished, self.engine, ids)
