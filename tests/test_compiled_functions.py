@@ -98,7 +98,7 @@ def test_switched_off_by_the_environment(monkeypatch):
     assert not cf.cache_dir().exists()
 
 
-def _derivative_values(compile_work: float, monkeypatch, tracking: bool) -> tuple[list[np.ndarray], int]:
+def _derivative_values(compile_work: float, monkeypatch, tracking: bool, **options) -> tuple[list[np.ndarray], int]:
     """The NLP's gradient, Jacobian and Hessian at a fixed point, and how many point functions were compiled."""
     monkeypatch.setattr(derivatives, "COMPILE_WORK", compile_work)
     raw = make_problem(n_frames=21, duration=0.4, muscles=4)
@@ -108,7 +108,7 @@ def _derivative_values(compile_work: float, monkeypatch, tracking: bool) -> tupl
                                                                                   for t in raw["time"]],
                               "muscles": {"A": names[:2]}}}
     data, settings = methods.validate(raw, "tendon-force-implicit",
-                                      {"mesh_intervals": 6, **({"emg_weight": 2.0} if tracking else {})})
+                                      {"mesh_intervals": 6, **({"emg_weight": 2.0} if tracking else {}), **options})
     before = cf.counts.compiled + cf.counts.loaded
     problem = dynamic.build_problem(data, settings)
     assert problem.tracking.n_scales == (2 if tracking else 0)  # one scale factor per muscle
@@ -175,3 +175,19 @@ def test_two_processes_compiling_the_same_function_at_once_share_one_library():
     assert all(out[0] == "True" for out in outputs)
     assert sorted(p.suffix for p in cf.cache_dir().iterdir()) == [".lock", ".so"]
     assert sorted(int(out[1]) for out in outputs) == [0, 1]  # one compiled it, the other waited and loaded it
+
+
+@needs_compiler
+def test_a_solve_with_a_short_time_limit_compiles_nothing_new_but_uses_what_is_cached(monkeypatch):
+    """A cold compile comes before IPOPT's clock starts: under COLD_COMPILE_MIN_WALL_TIME the job's limit stays its
+    own (interpreted, as before compiling existed), and libraries compiled by an earlier solve are still used."""
+    short = 0.5 * derivatives.COLD_COMPILE_MIN_WALL_TIME
+    interpreted, used = _derivative_values(0.0, monkeypatch, False, max_wall_time=short)
+    assert used == 0 and not list(cf.cache_dir().glob("*.so"))  # nothing compiled, nothing loaded
+    compiled, used = _derivative_values(0.0, monkeypatch, False, max_wall_time=derivatives.COLD_COMPILE_MIN_WALL_TIME)
+    assert used == 5
+    again, used = _derivative_values(0.0, monkeypatch, False, max_wall_time=short)
+    assert used == 5  # loaded from the cache
+    for a, b, c in zip(interpreted, compiled, again):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))
+        np.testing.assert_array_equal(b, c)

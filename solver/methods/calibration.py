@@ -21,6 +21,7 @@ from ..model.calibration import ESTIMABLE, CalibrationRequest, Estimate
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
 from ..model.settings import DynamicSettings
+from ..numerics.derivatives import may_compile
 from ..numerics.ipopt import IpoptOutcome, solve_nlp
 from ..numerics.progress import ProgressCallback
 from ..result import Result, SolveStatus, jsonable
@@ -190,7 +191,7 @@ def build(request: CalibrationRequest) -> tuple[CollocatedNlp, GlobalIndex]:
         times = request.settings.scheme(np.linspace(data.time[0], data.time[-1],
                                                     request.settings.mesh_intervals + 1)).points()
         trials.append(transcribe_trial(data, request.settings, index.for_trial(data, request.settings, times)))
-    return assemble(trials, index.size), index
+    return assemble(trials, index.size, may_compile(request.settings.max_wall_time)), index
 
 
 def calibrate(request: CalibrationRequest, on_iteration: ProgressCallback | None = None) -> Calibration:

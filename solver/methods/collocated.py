@@ -320,8 +320,9 @@ class CollocatedNlp:
         return np.asarray(x[len(x) - self.n_globals:]) if self.n_globals else np.zeros(0)
 
 
-def assemble(trials: list[Trial], n_globals: int) -> CollocatedNlp:
-    """The NLP of the trials: their costs summed, their constraints stacked, one x (see the module docstring)."""
+def assemble(trials: list[Trial], n_globals: int, compile_missing: bool = True) -> CollocatedNlp:
+    """The NLP of the trials: their costs summed, their constraints stacked, one x (see the module docstring);
+    ``compile_missing``: point functions not in the compile cache may be compiled (see ``derivatives.may_compile``)."""
     sizes = [t.size for t in trials]
     x = ca.MX.sym("x", sum(sizes) + n_globals)
     q = x[sum(sizes):]
@@ -330,7 +331,7 @@ def assemble(trials: list[Trial], n_globals: int) -> CollocatedNlp:
     for trial in trials:
         segment = Segment(trial.point, trial.columns, trial.transcription, trial.physics.layout.rows,
                           tuple(start_states(trial.physics)), trial.transcription.quadrature_weights())
-        own = point_functions(segment, n_globals)
+        own = point_functions(segment, n_globals, compile_missing)
         z = ca.reshape(x[start:start + trial.size], trial.physics.layout.rows, trial.n_points)
         start += trial.size
         g, low, high, integral, output = _trial_expressions(trial, own, z, q, x)

@@ -19,6 +19,7 @@ from ..model.muscle_set import MuscleSet
 from ..model.options import specs
 from ..model.problem import GaitData
 from ..model.settings import STATIC, DynamicSettings, StaticSettings, settings_for
+from ..numerics.derivatives import may_compile
 from ..numerics.ipopt import IpoptOutcome, solve_nlp
 from ..numerics.progress import ProgressCallback
 from ..result import Result, SolveStats
@@ -74,7 +75,7 @@ class DynamicProblem:
 def build_problem(data: GaitData, settings: DynamicSettings) -> DynamicProblem:
     """Transcribe the optimal control problem of the settings' formulation."""
     trial = transcribe_trial(data, settings)
-    return DynamicProblem(assemble([trial], trial.physics.globals.size))
+    return DynamicProblem(assemble([trial], trial.physics.globals.size, may_compile(settings.max_wall_time)))
 
 
 def _state_bounds(trial: Trial) -> tuple[np.ndarray, np.ndarray]:

@@ -199,13 +199,15 @@ def cached(names: Sequence[str], keys: Sequence[str]) -> list[ca.Function] | Non
     return loaded  # type: ignore[return-value]
 
 
-def compiled(functions: Sequence[ca.Function], keys: Sequence[str] | None = None) -> list[ca.Function]:
+def compiled(functions: Sequence[ca.Function], keys: Sequence[str] | None = None,
+             compile_missing: bool = True) -> list[ca.Function]:
     """Each function as a compiled external one where possible, else the function itself.
 
     Libraries in the cache are loaded; missing ones are compiled (all at once, one compiler process each);
     one that another process is compiling is waited for. ``keys`` (one per function) replace the functions'
-    serializations in the cache key (:func:`library_path`). Nothing here raises on a missing or failing
-    compiler: the caller always gets functions with the same values.
+    serializations in the cache key (:func:`library_path`). Without ``compile_missing`` only cached libraries are
+    used (a missing one leaves its function interpreted). Nothing here raises on a missing or failing compiler: the
+    caller always gets functions with the same values.
     """
     command = compiler()
     if not functions or not enabled() or command is None:
@@ -218,6 +220,8 @@ def compiled(functions: Sequence[ca.Function], keys: Sequence[str] | None = None
     result: list[ca.Function | None] = [_load(f.name(), p) if p.exists() else None
                                         for f, p in zip(functions, paths)]
     counts.loaded += sum(r is not None for r in result)
+    if not compile_missing:
+        return [r if r is not None else f for r, f in zip(result, functions)]
     busy = _fill(functions, paths, result, command, [i for i, r in enumerate(result) if r is None], block=False)
     _fill(functions, paths, result, command, busy, block=True)
     counts.fallbacks += sum(r is None for r in result)

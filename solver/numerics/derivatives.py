@@ -160,9 +160,10 @@ def _from_cache(keys: list[str]) -> PointFunctions | None:
                                    second.sparsity_out(0)))
 
 
-def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
+def point_functions(segment: Segment, n_globals: int, compile_missing: bool = True) -> PointFunctions:
     """The per-point functions of a segment, built once from one symbolic evaluation of its point function, or
-    loaded from the compile cache without building them when compiled before."""
+    loaded from the compile cache without building them when compiled before (``compile_missing``: compile them when
+    they are not, if the segment is big enough)."""
     keys = _cache_keys(segment.point, n_globals) if compiled_functions.enabled() else None
     hit = _from_cache(keys) if keys else None
     if hit is not None:
@@ -191,7 +192,7 @@ def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
     first = ca.Function("point_first", [w, p, q], first_out)
     second = ca.Function("point_second", [w, p, q, *mu], second_out)
     functions = _maybe_compiled((values, integrand_only, cost, first, second), (cost, first, second),
-                                segment.n_points, keys)
+                                segment.n_points, keys, compile_missing)
     sparsities = (blocks[0].sparsity(), blocks[1].sparsity(), blocks[2].sparsity(), hessian_block.sparsity())
     return PointFunctions(*functions, sparsities)
 
@@ -202,15 +203,23 @@ def point_functions(segment: Segment, n_globals: int) -> PointFunctions:
 #: intervals) the gain is too small to risk a cold compile, so small problems are never slower; above it: 43 muscles
 #: from 100 intervals on, 9 muscles from about 400.
 COMPILE_WORK = 5e6
+#: A solve with a wall-time limit under this many seconds compiles nothing that is not cached yet: a cold compile
+#: (seconds) comes before IPOPT's clock starts, and the job's time limit must stay its own.
+COLD_COMPILE_MIN_WALL_TIME = 60.0
+
+
+def may_compile(max_wall_time: float | None) -> bool:
+    """Whether a solve with this wall-time limit may compile point functions missing from the cache."""
+    return max_wall_time is None or max_wall_time >= COLD_COMPILE_MIN_WALL_TIME
 
 
 def _maybe_compiled(functions: tuple[ca.Function, ...], measured: tuple[ca.Function, ...], n_points: int,
-                    keys: list[str] | None) -> tuple[ca.Function, ...]:
+                    keys: list[str] | None, compile_missing: bool = True) -> tuple[ca.Function, ...]:
     """The functions compiled to C (cached under ``keys``) when the segment is big enough to gain (the work of
     ``measured``), else as they are."""
     if n_points * sum(f.n_instructions() for f in measured) < COMPILE_WORK:
         return functions
-    return tuple(compiled_functions.compiled(functions, keys))
+    return tuple(compiled_functions.compiled(functions, keys, compile_missing))
 
 
 def map_points(function: ca.Function, n_points: int, n_globals: int, n_summed: tuple[int, ...] = ()) -> ca.Function:
