@@ -29,7 +29,8 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1, le=100, description="claims of a job before a lost worker fails it")
     lease_seconds: float = Field(30.0, gt=0, description="a running job's lease; renewed by heartbeat")
     heartbeat_seconds: float = Field(5.0, gt=0, description="interval of the worker's lease renewal")
-    poll_seconds: float = Field(0.025, gt=0, description="idle worker's wait between looks at the queue (a cheap read)")
+    poll_seconds: float = Field(0.025, gt=0, description="idle worker's wait between looks at the queue on PostgreSQL "
+                                "(a cheap read); on a SQLite file it looks after each commit, at least every second")
     sweep_seconds: float = Field(2.0, gt=0, description="interval of the expired-lease sweep")
     progress_seconds: float = Field(0.25, gt=0, description="least interval of progress writes/cancel checks")
     max_time_limit: float | None = Field(None, gt=0, description="cap on a job's max_wall_time (s); none: no cap")

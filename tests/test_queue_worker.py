@@ -6,11 +6,13 @@ import dataclasses
 import json
 import os
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from app.store.db import make_engine
 from app.store.models import JobStatus
 from app.store.queue import Queue
 from solver import api
@@ -134,3 +136,21 @@ def test_a_stop_that_arrives_after_convergence_does_not_undo_the_solution() -> N
                                                                  "cancelled while running", stopped)
     assert job_end(stopped, Stop.time_limit, 10.0, "8GiB").error == "time limit of 10 s exceeded"
     assert job_end(stopped, Stop.shutdown, 10.0, "8GiB").action is Action.release
+
+
+def test_idle_worker_on_sqlite_claims_a_new_job_at_the_commit_not_at_its_next_poll(sqlite_url: str,
+                                                                                   tmp_path: Path) -> None:
+    """With a poll of 120 s, a job queued while the worker waits is claimed within seconds: the worker watches
+    ``PRAGMA data_version`` between its looks at the queue (app/worker/loop.py ``_idle_wait``)."""
+    engine = make_engine(sqlite_url)
+    queue = Queue(engine)
+    proc = WorkerProcess(sqlite_url, tmp_path / "worker.log", env={"MRS_POLL_SECONDS": "120"}).start()
+    try:
+        wait_for(lambda: len(queue.recent_workers(30)) == 1, 60, 0.1, "the worker")
+        time.sleep(2.0)  # past its first looks at the empty queue: now in its 120 s wait
+        job_id = submit(queue, SMALL_JOB)
+        row = wait_for(lambda: finished(queue, job_id), 60, 0.1, "the job, long before the next poll")
+        assert row["status"] == "succeeded"
+    finally:
+        proc.stop(signal.SIGTERM, timeout=10)
+        engine.dispose()

@@ -39,6 +39,11 @@ class ChangeProbe:
             except sqlite3.Error:
                 self._conn = None
 
+    @property
+    def watching(self) -> bool:
+        """Whether :meth:`changed` can say "unchanged" at all (a SQLite file it could open)."""
+        return self._conn is not None
+
     def changed(self) -> bool:
         """True unless the database is known not to have changed since the previous call (the first call: True)."""
         if self._conn is None:

@@ -36,6 +36,7 @@ from ..config import Settings
 from ..store.db import make_engine
 from ..store.models import JobStatus
 from ..store.queue import Claim, Finish, Queue
+from ..store.watch import ChangeProbe
 from . import outcomes
 from .child import ChildError, Crashed, Job, Killed, MemoryLimitExceeded, NotStarted, SolveProcesses
 from .outcomes import Action, JobEnd, Stop
@@ -49,6 +50,11 @@ RETENTION_EVERY_SECONDS = 60.0
 QUICK_SECONDS = 0.1
 #: The jobs of a bunch not started while one has run this long go back to the queue, for other workers.
 HAND_BACK_SECONDS = 0.5
+#: An idle worker on a SQLite file looks at ``PRAGMA data_version`` this often and at the queue only after a commit
+#: (a job queued waits about this long for a worker, instead of half ``poll_seconds``), or after ``IDLE_LOOK_SECONDS``.
+PROBE_SECONDS = 0.005
+#: On a SQLite file, an idle worker's longest wait between looks at the queue with no commit seen (a safety net).
+IDLE_LOOK_SECONDS = 1.0
 #: What a solve raises in the normal course of things (anything else is logged with its traceback).
 _EXPECTED = (Killed, Crashed, MemoryLimitExceeded, ChildError, NotStarted, api.ProblemError,
              outcomes.ImportFailed)
@@ -446,9 +452,11 @@ class Worker:
         self.solves.start()
         log.info("worker %s: started on %s", self.id, self.engine.dialect.name)
         claimed = False  # right after a job the queue is likely not empty: claim without asking first
+        probe = ChangeProbe(self.engine)
         try:
             while not self._stop.is_set() and (max_jobs is None or handled < max_jobs):
                 try:
+                    probe.changed()  # before the look: a commit after it shows in the idle wait
                     self._sweep()
                     size = self._claim_size if max_jobs is None else min(self._claim_size, max_jobs - handled)
                     claims = (self.queue.claim_many(self.id, self.settings.lease_seconds, size)
@@ -459,7 +467,7 @@ class Worker:
                     self._stop.wait(min(5.0, 10 * self.settings.poll_seconds))
                     continue
                 if not claims:
-                    self._stop.wait(self.settings.poll_seconds)
+                    self._idle_wait(probe)
                     continue
                 if len(claims) == 1:
                     ended = self.run_job(claims[0])
@@ -468,6 +476,7 @@ class Worker:
                     self.run_bunch(claims)
                 handled += len(claims)
         finally:
+            probe.close()
             self._heartbeat_stop.set()
             beat.join(timeout=5)
             try:
@@ -478,6 +487,20 @@ class Worker:
             self.solves.stop()
             log.info("worker %s: stopped after %d jobs", self.id, handled)
         return handled
+
+    def _idle_wait(self, probe: ChangeProbe) -> None:
+        """Wait before the next look at the queue: ``poll_seconds`` on PostgreSQL; on a SQLite file, until some commit
+        (a job queued, a lease swept) shows in ``probe``, looked at every ``PROBE_SECONDS``, or until the next sweep
+        is due (leases expire without a commit), at most ``IDLE_LOOK_SECONDS`` (or ``poll_seconds`` if longer)."""
+        poll = self.settings.poll_seconds
+        if not probe.watching:
+            self._stop.wait(poll)
+            return
+        now = time.monotonic()
+        deadline = max(now + poll, min(now + IDLE_LOOK_SECONDS, self._last_sweep + self.settings.sweep_seconds))
+        while not self._stop.wait(min(PROBE_SECONDS, poll)):
+            if probe.changed() or time.monotonic() >= deadline:
+                return
 
     def _sweep(self) -> None:
         """Re-queue expired leases every ``sweep_seconds``; offer to run the retention delete once a minute."""
