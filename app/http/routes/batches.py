@@ -36,7 +36,7 @@ def _not_found(batch_id: str) -> HTTPException:
 def create_batch(batch: NewBatch, queue: QueueDep, settings: SettingsDep, caller: CallerDep,
                  response: Response) -> BatchOut | JSONResponse:
     """Validate every job, then queue them all (202 with the batch, its job ids and its Location)."""
-    jobs = [job.model_dump() for job in batch.jobs]
+    jobs = [dict(job) for job in batch.jobs]  # the validated fields as they are: model_dump would deep-copy problems
     try:
         row, rows = submission.submit_batch(queue, settings, jobs, owner=caller.key_id, priority=batch.priority,
                                             name=batch.name, admin=caller.admin)
