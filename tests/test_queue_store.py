@@ -81,6 +81,17 @@ def test_json_blobs_are_compressed_when_large_and_round_trip() -> None:
     assert CompressedJSON(parse=False).process_result_value(encode(large), None) == encode(large, 10**9)[1:]
 
 
+def test_a_compressed_blob_is_a_zlib_stream_that_the_standard_zlib_module_reads() -> None:
+    """ISA-L writes the blobs; the API sends their stream as HTTP's ``deflate`` coding, which any client's zlib
+    inflates, and databases written by earlier versions (Python's zlib) stay readable."""
+    import zlib
+
+    value = {"rows": [[0.1 * i, float(i) ** 0.5] for i in range(5000)], "name": "trial"}
+    blob = encode(value)
+    assert blob[:1] == b"z" and zlib.decompress(blob[1:]) == encode(value, min_compress=10**9)[1:]
+    assert zlib.decompressobj().decompress(blob[1:]) == encode(value, min_compress=10**9)[1:]  # as httpx inflates
+
+
 def _stored_blob(queue: Queue, job_id: str) -> bytes:
     with queue.engine.connect() as conn:
         return bytes(conn.execute(select(type_coerce(Job.problem, LargeBinary)).where(Job.id == job_id)).scalar_one())

@@ -2,26 +2,25 @@
 
 The one-byte tag lets the reader tell the two apart, so the threshold (``MRS_COMPRESS_MIN_BYTES``)
 can change freely and every database written so far stays readable. JSON is written and read with orjson,
-several times faster than the json module on the large float arrays of problems and results (README,
-Performance).
+several times faster than the json module on the large float arrays of problems and results, and the zlib
+streams with ISA-L (``isal``): the same format as zlib's, made 3-4 times as fast (README, Performance).
 """
 
 from __future__ import annotations
 
-import zlib
 from typing import Any
 
 import orjson
+from isal import isal_zlib
 from sqlalchemy import Dialect, LargeBinary
 from sqlalchemy.types import TypeDecorator
 
 PLAIN = b"j"
 COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
-#: zlib's fastest level: a 61-frame problem (25 KB of JSON) in 0.4 ms instead of level 6's 0.9 ms, and its result
-#: (60 KB) in 0.9 ms instead of 3.5 ms, for 7-11% more bytes; the API compresses every problem it queues, a worker
-#: every result.
-LEVEL = 1
+#: ISA-L's default level: a stream any zlib reads (HTTP's ``deflate`` coding), 3-4 times as fast as zlib's own
+#: fastest level and a few percent smaller; the API compresses every problem it queues, a worker every result.
+LEVEL = 2
 #: As the json module: numpy values and non-string keys (as strings) serialize.
 _OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
 
@@ -46,7 +45,7 @@ def encode_sized(value: Any, min_compress: int = DEFAULT_MIN_COMPRESS) -> tuple[
     """The tagged bytes of ``value`` and the length of its JSON text (what a quota counts), serialized once."""
     raw = value if isinstance(value, JSONText) else JSONText.of(value)
     if len(raw) >= min_compress:
-        return COMPRESSED + zlib.compress(raw, LEVEL), len(raw)
+        return COMPRESSED + isal_zlib.compress(raw, LEVEL), len(raw)
     return PLAIN + raw, len(raw)
 
 
@@ -55,7 +54,7 @@ def json_text(blob: bytes) -> bytes:
     blob = bytes(blob)
     tag, body = blob[:1], blob[1:]
     if tag == COMPRESSED:
-        return zlib.decompress(body)
+        return isal_zlib.decompress(body)
     if tag == PLAIN:
         return body
     raise ValueError(f"unknown blob tag {tag!r}")
