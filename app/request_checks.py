@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from itertools import chain
 from typing import Any
 
 from solver import api
@@ -32,11 +33,19 @@ NAME_CONTROL = re.compile("[\x00-\x1f]")
 
 
 _FLOAT = {float}
+_LIST = {list}
 
 
-def _finite_floats(row: list) -> bool:
-    """Whether ``row`` holds floats only, all finite (their sum is inf or NaN if one is not, or if it overflows)."""
-    return {type(item) for item in row} <= _FLOAT and math.isfinite(sum(row, 0.0))
+def _finite_floats(value: list) -> bool:
+    """Whether ``value``, a list nested to any depth, holds finite floats only at its leaves (their sum is inf or NaN
+    if one is not, or if it overflows). Each level is looked at with ``map`` and ``chain``, with no Python loop per
+    element: most of a problem is such arrays."""
+    level = value
+    while level and type(level[0]) is list:
+        if set(map(type, level)) != _LIST:
+            return False
+        level = list(chain.from_iterable(level))
+    return set(map(type, level)) <= _FLOAT and math.isfinite(sum(level, 0.0))
 
 
 def shorten(text: str, limit: int = 80) -> str:
@@ -72,8 +81,8 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
             _check_string(key, path or "problem", limit=MAX_KEY_CHARS, what="a key")
             check_value(item, _join(path, key), depth + 1)
     elif isinstance(value, list):
-        if _finite_floats(value) or all(type(item) is list and _finite_floats(item) for item in value):
-            return  # a row or a matrix of finite floats: most of a problem, checked without a path per element
+        if _finite_floats(value):
+            return  # a row, matrix or deeper array of finite floats, checked without a path per element
         for index, item in enumerate(value):
             kind = type(item)
             if kind is float:  # most of a problem: checked here, its path made only for an error
