@@ -74,6 +74,7 @@ FIELD_KEYS = ("method", "status", "converged", "message", "solver_status", "obje
 
 #: Element types a list may hold as they are in JSON (a float only when finite).
 _PLAIN_SCALARS = {float, int, str, bool, type(None)}
+_FLOAT = {float}
 
 
 def jsonable(value: Any, arrays: bool = False) -> Any:
@@ -95,8 +96,9 @@ def jsonable(value: Any, arrays: bool = False) -> Any:
             return value.tolist()
         return jsonable(value.tolist())
     if isinstance(value, (list, tuple)):
-        kinds = {type(v) for v in value}
-        if kinds <= _PLAIN_SCALARS and (float not in kinds or math.isfinite(sum(v for v in value if type(v) is float))):
+        kinds = set(map(type, value))
+        if kinds <= _PLAIN_SCALARS and (float not in kinds or math.isfinite(
+                sum(value, 0.0) if kinds == _FLOAT else sum(v for v in value if type(v) is float))):
             return list(value)  # a row of plain finite numbers, texts or flags: nothing to convert
         return [jsonable(v, arrays) for v in value]
     if isinstance(value, dict):
