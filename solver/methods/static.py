@@ -23,6 +23,7 @@ from ..numerics.collocation import trapezoid_weights
 from ..numerics.frame_qp import solve_frame_qps
 from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
 from ..numerics.progress import ProgressCallback
+from ..numerics.quadratic import quadratic_derivatives
 from ..numerics.splines import SampledInputs, sample_inputs, torque_scale, uniform_mesh
 from ..result import Result, SolveStats, SolveStatus
 from .tracking import Tracking, fits, tracking_at
@@ -158,7 +159,8 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
     z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
     scales = ca.SX.sym("s", n_scales)
     matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings.reserve_scale)
-    g = ca.mtimes(ca.DM(matrix), z) - ca.DM(rhs)
+    balance = ca.DM(matrix)
+    g = ca.mtimes(balance, z) - ca.DM(rhs)
     weights = trapezoid_weights(times)
     mean_h = float(np.mean(np.diff(times))) if n_times > 1 else 1.0
     per_variable = np.vstack([np.ones((n_muscles, 1)), np.full((n_dofs, 1), settings.reserve_weight)])
@@ -181,11 +183,16 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
     ubx = np.vstack([np.ones((n_muscles, n_times)), np.full((n_dofs, n_times), np.inf)])
     x0 = np.vstack([np.full((n_muscles, n_times), 0.1), np.zeros((n_dofs, n_times))])
     s0 = np.full(n_scales, np.clip(1.0, settings.emg_scale_min, settings.emg_scale_max))
-    outcome = solve_nlp(ca.vertcat(z, scales), f_scaled, g, np.concatenate([x0.ravel(order="F"), s0]),
+    x = ca.vertcat(z, scales)
+    # a QP: its constant derivatives given, so that nlpsol differentiates nothing (without EMG they are known here)
+    derivatives = (quadratic_derivatives(x, f_scaled, g, balance, ca.diag(ca.DM(2 * cost_weights))) if not n_scales
+                   else quadratic_derivatives(x, f_scaled, g))
+    outcome = solve_nlp(x, f_scaled, g, np.concatenate([x0.ravel(order="F"), s0]),
                         np.concatenate([lbx.ravel(order="F"), np.full(n_scales, settings.emg_scale_min)]),
                         np.concatenate([ubx.ravel(order="F"), np.full(n_scales, settings.emg_scale_max)]),
                         lbg, ubg, settings, on_iteration, objective_scale=mean_h,
-                        ipopt_extra={"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
+                        ipopt_extra={"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"},
+                        nlpsol_extra=derivatives)
     solution = outcome.x[:z.numel()].reshape((rows_per_point, n_times), order="F")
     return solution[:n_muscles].T, solution[n_muscles:].T, outcome.x[z.numel():], outcome
 

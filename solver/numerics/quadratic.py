@@ -1,0 +1,33 @@
+"""IPOPT's derivatives of a quadratic program given as constants, so that ``nlpsol`` differentiates nothing when it
+is built: static optimization is such an NLP (linear torque balances, a quadratic objective), and on
+gait2392 nlpsol's own differentiation took longer than half of IPOPT's solve."""
+
+from __future__ import annotations
+
+import casadi as ca
+
+
+def quadratic_derivatives(x: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.DM | None = None,
+                          hessian: ca.DM | None = None) -> dict[str, ca.Function | bool]:
+    """The nlpsol options (``grad_f``, ``jac_g``, ``hess_lag``) for min f(x) s.t. g(x), where g is linear and f
+    quadratic in ``x``. ``jacobian`` (of g) and ``hessian`` (of f) are the caller's constants where it has them;
+    any other is differentiated here once and must come out constant (``ValueError`` if not)."""
+    jacobian = _constant(ca.jacobian(g, x), "g is not linear") if jacobian is None else jacobian
+    hessian = _constant(ca.hessian(f, x)[0], "f is not quadratic") if hessian is None else hessian
+    if jacobian.shape != (g.numel(), x.numel()) or hessian.shape != (x.numel(), x.numel()):
+        raise ValueError(f"derivatives of shape {jacobian.shape} and {hessian.shape} for {g.numel()} constraints "
+                         f"and {x.numel()} variables")
+    p, lam_f, lam_g = ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+    grad_f = ca.Function("grad_f", [x, p], [f, ca.gradient(f, x)], ["x", "p"], ["f", "grad_f_x"])
+    jac_g = ca.Function("jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"])
+    hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    # no nlp_grad: the multipliers of the bounds and f and g come from IPOPT, as for the dynamic methods
+    return {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag, "no_nlp_grad": True, "calc_lam_p": False,
+            "calc_lam_x": False, "calc_f": False, "calc_g": False}
+
+
+def _constant(expression: ca.SX, why: str) -> ca.DM:
+    if not expression.is_constant():
+        raise ValueError(why)
+    return ca.evalf(expression)

@@ -1,0 +1,61 @@
+"""IPOPT given a QP's constant derivatives (solver/numerics/quadratic.py) finds what it finds with nlpsol's own
+differentiation, and refuses an NLP that is not a QP."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from solver.numerics.quadratic import quadratic_derivatives
+
+IPOPT = {"ipopt": {"print_level": 0, "tol": 1e-10}, "print_time": False}
+
+
+def _random_qp(seed: int) -> tuple[ca.SX, ca.SX, ca.SX, np.ndarray, np.ndarray]:
+    """min sum_i w_i x_i^2 + (x_0 - 2 x_1)^2 + c'x s.t. A x = b, 0 <= x <= 1: coupled, with a linear term."""
+    rng = np.random.default_rng(seed)
+    n, m = 12, 4
+    x = ca.SX.sym("x", n)
+    weights, linear = rng.uniform(0.5, 2.0, n), rng.normal(size=n)
+    f = ca.dot(ca.DM(weights), x ** 2) + (x[0] - 2 * x[1]) ** 2 + ca.dot(ca.DM(linear), x)
+    matrix = rng.normal(size=(m, n)) * (rng.random((m, n)) < 0.5)
+    b = matrix @ rng.uniform(0.2, 0.8, n)  # a feasible point inside the bounds
+    return x, f, ca.mtimes(ca.DM(matrix), x) - ca.DM(b), np.zeros(n), np.ones(n)
+
+
+def _solve(x: ca.SX, f: ca.SX, g: ca.SX, lbx: np.ndarray, ubx: np.ndarray, extra: dict) -> tuple[np.ndarray, float]:
+    solver = ca.nlpsol("qp", "ipopt", {"x": x, "f": f, "g": g}, {**IPOPT, **extra})
+    solution = solver(x0=np.full(x.numel(), 0.5), lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+    assert solver.stats()["success"]
+    return np.asarray(solution["x"]).ravel(), float(solution["f"])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_constant_derivatives_give_the_solution_of_nlpsols_own(seed: int) -> None:
+    x, f, g, lbx, ubx = _random_qp(seed)
+    reference, f_reference = _solve(x, f, g, lbx, ubx, {})
+    found, f_found = _solve(x, f, g, lbx, ubx, quadratic_derivatives(x, f, g))
+    np.testing.assert_allclose(found, reference, atol=1e-8)
+    assert f_found == pytest.approx(f_reference, rel=1e-10)
+    # the caller's constants are used as given: the same as those differentiated here
+    given = quadratic_derivatives(x, f, g, ca.evalf(ca.jacobian(g, x)), ca.evalf(ca.hessian(f, x)[0]))
+    np.testing.assert_allclose(_solve(x, f, g, lbx, ubx, given)[0], reference, atol=1e-8)
+
+
+def test_the_hessian_passed_on_is_the_upper_triangle_times_the_objective_factor() -> None:
+    x, f, g, _, _ = _random_qp(0)
+    hess_lag = quadratic_derivatives(x, f, g)["hess_lag"]
+    hessian = np.asarray(ca.evalf(ca.hessian(f, x)[0]))
+    value = np.asarray(hess_lag(np.zeros(x.numel()), [], 0.5, np.zeros(g.numel())))
+    np.testing.assert_allclose(value, np.triu(0.5 * hessian))
+
+
+def test_an_nlp_that_is_not_a_qp_is_refused() -> None:
+    x = ca.SX.sym("x", 2)
+    with pytest.raises(ValueError, match="g is not linear"):
+        quadratic_derivatives(x, ca.sumsqr(x), ca.sin(x[0]) + x[1])
+    with pytest.raises(ValueError, match="f is not quadratic"):
+        quadratic_derivatives(x, x[0] ** 4, x[0] + x[1])
+    with pytest.raises(ValueError, match="shape"):
+        quadratic_derivatives(x, ca.sumsqr(x), x[0] + x[1], ca.DM.ones(2, 2), ca.DM.eye(2))
