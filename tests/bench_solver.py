@@ -19,6 +19,10 @@ largest difference of their activations (0 to the last bit: the same solve).
 the generic solve beside EMG tracking (``emg_weight`` 100) and their time ratio; the calibration of the
 three ultrasound trials (the issue's request) with its parameters and fits; and the synthetic subject's
 two-trial calibration with its recovery errors.
+
+``--static`` instead prints the static method on every file (the MRS walking trial also with EMG tracking): the
+median of 7 solves' wall time, the share of it in IPOPT, iterations and objective (at the defaults, passive forces
+on).
 """
 
 from __future__ import annotations
@@ -105,6 +109,29 @@ def _calibration_rows(name: str, request: dict) -> api.Calibration:
     return calibration
 
 
+STATIC_CASES = (*((name, {}) for name, _ in DATASETS), ("mrs_emgwalk_l", {}), ("mrs_emgwalk_l", {"emg_weight": 100.0}),
+                ("mrs_ustrial1_l", {}))
+
+
+def static_rows(repeats: int = 7) -> None:
+    """The static method's median wall time per file, and how much of it IPOPT's solve is (the rest: set-up)."""
+    print(f"{'data':26s} {'options':22s} {'M':>3s} {'frames':>6s} {'median_ms':>9s} {'ipopt_ms':>8s} {'iters':>5s} "
+          f"{'objective':>22s} status")
+    for name, options in STATIC_CASES:
+        problem = json.loads(shared_path(name + ".json").read_text())
+        api.solve(problem, "static", options)  # first-use costs outside the timings
+        walls, results = [], []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            results.append(api.solve(problem, "static", options))
+            walls.append(time.perf_counter() - started)
+        middle = sorted(range(repeats), key=walls.__getitem__)[repeats // 2]
+        result = results[middle]
+        print(f"{name:26s} {json.dumps(options):22s} {len(problem['muscles']):3d} {len(problem['time']):6d} "
+              f"{1e3 * walls[middle]:9.1f} {1e3 * result.stats.solve_seconds:8.1f} {result.stats.iterations:5d} "
+              f"{result.objective!r:>22} {result.status.value}", flush=True)
+
+
 def subject_rows() -> None:
     """EMG tracking against the generic solve; the ultrasound and synthetic calibrations."""
     from solver.examples import subject
@@ -161,6 +188,7 @@ def main() -> int:
     parser.add_argument("--robustness", action="store_true", help="every method from both guesses on gait2392")
     parser.add_argument("--subject", action="store_true", help="EMG tracking and calibration rows (MRS subjects)")
     parser.add_argument("--groups", action="store_true", help="both legs one after the other and at once")
+    parser.add_argument("--static", action="store_true", help="the static method's wall time on every file")
     args = parser.parse_args()
     if not shared_path(DATASETS[0][0] + ".json").exists():
         print(f"skipped: {shared_path(DATASETS[0][0] + '.json')} not found", file=sys.stderr)
@@ -172,6 +200,9 @@ def main() -> int:
         return 0
     if args.subject:
         subject_rows()
+        return 0
+    if args.static:
+        static_rows()
         return 0
     if args.groups:
         group_rows(problems, args.method, {"transcription": args.transcription})

@@ -59,3 +59,20 @@ def test_an_nlp_that_is_not_a_qp_is_refused() -> None:
         quadratic_derivatives(x, x[0] ** 4, x[0] + x[1])
     with pytest.raises(ValueError, match="shape"):
         quadratic_derivatives(x, ca.sumsqr(x), x[0] + x[1], ca.DM.ones(2, 2), ca.DM.eye(2))
+
+
+def test_sparse_and_diagonal_dms_hold_the_values_and_pattern_of_casadis_own_conversion() -> None:
+    from scipy import sparse
+
+    from solver.numerics.casadi_arrays import diagonal_dm, sparse_dm
+
+    matrix = sparse.random(30, 50, density=0.1, format="coo", random_state=np.random.default_rng(3))
+    reference = ca.DM(matrix.tocsc())
+    for form in (matrix, matrix.tocsr(), matrix.tocsc()):
+        built = sparse_dm(form)
+        assert built.sparsity() == reference.sparsity()
+        np.testing.assert_array_equal(np.asarray(built), matrix.toarray())
+    values = np.linspace(0.5, 2.0, 7)
+    diagonal = diagonal_dm(values)
+    assert diagonal.sparsity() == ca.Sparsity.diag(7)
+    np.testing.assert_array_equal(np.asarray(diagonal), np.diag(values))

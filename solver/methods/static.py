@@ -19,6 +19,7 @@ from ..model import muscle as mm
 from ..model.muscle_set import MuscleSet
 from ..model.problem import GaitData
 from ..model.settings import RedundancyOptions, StaticSettings
+from ..numerics.casadi_arrays import diagonal_dm, sparse_dm
 from ..numerics.collocation import trapezoid_weights
 from ..numerics.frame_qp import solve_frame_qps
 from ..numerics.ipopt import IMPLAUSIBLE_INPUT, IpoptOutcome, solve_nlp
@@ -159,7 +160,7 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
     z = ca.SX.sym("z", rows_per_point * n_times)  # node-major: [a_k (M); R_k (D)] for k = 0..K-1
     scales = ca.SX.sym("s", n_scales)
     matrix, rhs = torque_balance_matrix(inputs, f_active, f_passive, scale, settings.reserve_scale)
-    balance = ca.DM(matrix)
+    balance = sparse_dm(matrix)
     g = ca.mtimes(balance, z) - ca.DM(rhs)
     weights = trapezoid_weights(times)
     mean_h = float(np.mean(np.diff(times))) if n_times > 1 else 1.0
@@ -185,8 +186,11 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
     s0 = np.full(n_scales, np.clip(1.0, settings.emg_scale_min, settings.emg_scale_max))
     x = ca.vertcat(z, scales)
     # a QP: its constant derivatives given, so that nlpsol differentiates nothing (without EMG they are known here)
-    derivatives = (quadratic_derivatives(x, f_scaled, g, balance, ca.diag(ca.DM(2 * cost_weights))) if not n_scales
-                   else quadratic_derivatives(x, f_scaled, g))
+    if n_scales:
+        derivatives = quadratic_derivatives(x, f_scaled, g)
+    else:
+        hessian = diagonal_dm(2 * cost_weights)
+        derivatives = quadratic_derivatives(x, f_scaled, g, balance, hessian, ca.mtimes(hessian, z))
     outcome = solve_nlp(x, f_scaled, g, np.concatenate([x0.ravel(order="F"), s0]),
                         np.concatenate([lbx.ravel(order="F"), np.full(n_scales, settings.emg_scale_min)]),
                         np.concatenate([ubx.ravel(order="F"), np.full(n_scales, settings.emg_scale_max)]),

@@ -7,18 +7,20 @@ from __future__ import annotations
 import casadi as ca
 
 
-def quadratic_derivatives(x: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.DM | None = None,
-                          hessian: ca.DM | None = None) -> dict[str, ca.Function | bool]:
+def quadratic_derivatives(x: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.DM | None = None, hessian: ca.DM | None = None,
+                          gradient: ca.SX | None = None) -> dict[str, ca.Function | bool]:
     """The nlpsol options (``grad_f``, ``jac_g``, ``hess_lag``) for min f(x) s.t. g(x), where g is linear and f
-    quadratic in ``x``. ``jacobian`` (of g) and ``hessian`` (of f) are the caller's constants where it has them;
-    any other is differentiated here once and must come out constant (``ValueError`` if not)."""
+    quadratic in ``x``. ``jacobian`` (of g), ``hessian`` (of f) and ``gradient`` (of f, an expression in ``x``)
+    are the caller's where it has them; the others are differentiated here once (the derivatives must come out
+    constant: ``ValueError`` if not)."""
     jacobian = _constant(ca.jacobian(g, x), "g is not linear") if jacobian is None else jacobian
     hessian = _constant(ca.hessian(f, x)[0], "f is not quadratic") if hessian is None else hessian
     if jacobian.shape != (g.numel(), x.numel()) or hessian.shape != (x.numel(), x.numel()):
         raise ValueError(f"derivatives of shape {jacobian.shape} and {hessian.shape} for {g.numel()} constraints "
                          f"and {x.numel()} variables")
     p, lam_f, lam_g = ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
-    grad_f = ca.Function("grad_f", [x, p], [f, ca.gradient(f, x)], ["x", "p"], ["f", "grad_f_x"])
+    gradient = ca.gradient(f, x) if gradient is None else gradient
+    grad_f = ca.Function("grad_f", [x, p], [f, gradient], ["x", "p"], ["f", "grad_f_x"])
     jac_g = ca.Function("jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"])
     hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
