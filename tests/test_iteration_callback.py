@@ -53,7 +53,10 @@ def test_a_sparse_progress_callback_sees_every_step_th_iterate_of_a_small_nlp_as
     from solver import api
     from solver.numerics.progress import SPARSE_MAX_STEP, SPARSE_VARIABLES, SparseProgress
 
-    data, settings = api.validate(api.example(n_frames=21, muscles=3), "static", {})
+    # a small dynamic NLP (294 variables) that takes more than SPARSE_MAX_STEP iterations (static takes 8 since it
+    # uses Mehrotra's predictor-corrector)
+    data, settings = api.validate(api.example(n_frames=21, muscles=3), "tendon-force-implicit",
+                                  {"mesh_intervals": 10, "initial_guess": "constant"})
     every: list[IterationInfo] = []
     api.solve_checked(data, settings, on_iteration=every.append)
     sparse: list[IterationInfo] = []

@@ -195,10 +195,18 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
                         np.concatenate([lbx.ravel(order="F"), np.full(n_scales, settings.emg_scale_min)]),
                         np.concatenate([ubx.ravel(order="F"), np.full(n_scales, settings.emg_scale_max)]),
                         lbg, ubg, settings, on_iteration, objective_scale=mean_h,
-                        ipopt_extra={"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"},
-                        nlpsol_extra=derivatives)
+                        ipopt_extra=_qp_options(feasible=tracking.emg_band is None), nlpsol_extra=derivatives)
     solution = outcome.x[:z.numel()].reshape((rows_per_point, n_times), order="F")
     return solution[:n_muscles].T, solution[n_muscles:].T, outcome.x[z.numel():], outcome
+
+
+def _qp_options(feasible: bool) -> dict[str, str]:
+    """IPOPT's options for the stacked frames, a convex QP: constant derivatives and, when it is always feasible
+    (the reserves are free; no EMG band), Mehrotra's predictor-corrector, which IPOPT recommends for convex QPs:
+    41 -> 24 iterations on gait2392_walk_r and 15 -> 11 on mrs_emgwalk_l, the objectives within 4e-8 (relative) of
+    the line-search method's. It has no line search, so an EMG band, which can make the QP infeasible, keeps it."""
+    options = {"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"}
+    return {**options, "mehrotra_algorithm": "yes"} if feasible else options
 
 
 def _solve_frames(inputs: SampledInputs, f_active: np.ndarray, f_passive: np.ndarray, scale: np.ndarray,
