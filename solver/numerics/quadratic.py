@@ -14,12 +14,14 @@ def quadratic_derivatives(x: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.DM | None =
     are the caller's where it has them; the others are differentiated here once (the derivatives must come out
     constant: ``ValueError`` if not)."""
     jacobian = _constant(ca.jacobian(g, x), "g is not linear") if jacobian is None else jacobian
-    hessian = _constant(ca.hessian(f, x)[0], "f is not quadratic") if hessian is None else hessian
+    if hessian is None:  # its gradient comes with it
+        hessian, own_gradient = ca.hessian(f, x)
+        hessian, gradient = _constant(hessian, "f is not quadratic"), own_gradient if gradient is None else gradient
+    gradient = ca.gradient(f, x) if gradient is None else gradient
     if jacobian.shape != (g.numel(), x.numel()) or hessian.shape != (x.numel(), x.numel()):
         raise ValueError(f"derivatives of shape {jacobian.shape} and {hessian.shape} for {g.numel()} constraints "
                          f"and {x.numel()} variables")
     p, lam_f, lam_g = ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
-    gradient = ca.gradient(f, x) if gradient is None else gradient
     grad_f = ca.Function("grad_f", [x, p], [f, gradient], ["x", "p"], ["f", "grad_f_x"])
     jac_g = ca.Function("jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"])
     hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
