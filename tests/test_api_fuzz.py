@@ -43,6 +43,21 @@ EXAMPLES_PER_OPERATION = 200
 FUZZ_WORKERS = 1
 #: A bound on the whole run, far above its usual length, so a hung request cannot stall CI.
 RUN_TIMEOUT_SECONDS = 900
+#: Crashes of schemathesis' own case generator, not findings about this API: now and then, mutating a multipart
+#: ``format: binary`` field for negative data fails before any request is sent (its issue #4268 is of this kind).
+#: Such an operation's phase ends early; any other error, and every failure, still fails the test.
+FUZZER_CRASHES = ("Unsupported type: 'Binary'", "Unsupported type: 'bytes'")
+
+
+def _sections(stdout: str) -> dict[str, str]:
+    """The run's report by section (``ERRORS``, ``FAILURES``, ``WARNINGS``, ``SUMMARY``...): ``=== NAME ===`` lines."""
+    parts = re.split(r"^=+ ([A-Z ]+) =+$", stdout, flags=re.MULTILINE)
+    return {name.strip(): body for name, body in zip(parts[1::2], parts[2::2])}
+
+
+def _errors(section: str) -> list[str]:
+    """The entries of the ERRORS section, one per operation (each headed by a ``____ OPERATION ____`` line)."""
+    return [entry for entry in re.split(r"^_{3,} .+ _{3,}$", section, flags=re.MULTILINE)[1:] if entry.strip()]
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +81,12 @@ def test_no_generated_request_gets_a_server_error_or_an_undocumented_answer(serv
     run = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=RUN_TIMEOUT_SECONDS)
     summary = run.stdout[-20000:] + run.stderr[-3000:]
     print("\n".join(run.stdout.splitlines()[-22:]))  # the run's summary (pytest -s shows it)
-    assert run.returncode == 0, f"schemathesis found failures:\n{summary}"
+    sections = _sections(run.stdout)
+    unexplained = [e for e in _errors(sections.get("ERRORS", "")) if not any(c in e for c in FUZZER_CRASHES)]
+    assert "FAILURES" not in sections and not unexplained, f"schemathesis found failures:\n{summary}"
+    if run.returncode != 0:  # only known crashes of the generator itself: say so, and check that that is all
+        assert "ERRORS" in sections, f"schemathesis failed without a report of why:\n{summary}"
+        print(f"schemathesis' own generator crashed ({', '.join(FUZZER_CRASHES)}); no finding about the API")
     assert re.search(r"Test cases:\s+[1-9]\d* generated", run.stdout), f"schemathesis generated no case:\n{summary}"
     log = service.log()
     assert "Traceback" not in log, f"the service logged a traceback:\n{log[-5000:]}"
