@@ -1,15 +1,15 @@
 """Benchmark of the service (prints figures; not collected by pytest).
 
     python tests/bench_service.py [--requests 1000] [--jobs 200] [--repeats 3] [--only latency|throughput|overhead]
-                                  [--api-processes N]
+                                  [--api-processes N] [--problem FILE ...]
 
 1. latency (median, p99) and the API processes' CPU time per request of POST /jobs, GET /jobs/{id} and GET
    /jobs/{id}/result (a 61-frame static result, sent compressed as httpx and browsers accept it) with 50
    concurrent clients on loopback;
 2. throughput in jobs/min for small static problems with 2 workers, on SQLite and on PostgreSQL
    (MRS_TEST_POSTGRES_URL; skipped when unset), against the same solves run directly in one process per core
-   (goal: at least 90%): a synthetic 3-muscle problem whose solve takes about 14 ms, and, with ../shared, the
-   smallest real trial (gait10dof18musc_walk_r, about 50 ms);
+   (goal: at least 90%): a synthetic 3-muscle problem whose solve takes about 10 ms, and, with ../shared, the
+   smallest real trial (gait10dof18musc_walk_r, about 23 ms); or the static jobs of each ``--problem`` file;
 3. overhead of the service (POST, queue, worker, poll, GET result) over a direct ``api.solve`` of
    ../shared/data/gait10dof18musc_walk_r.json with fiber-length-implicit (goal: at most 0.1 s per job).
 """
@@ -224,9 +224,16 @@ def _postgres_cpu() -> float:
     return total
 
 
+#: Problem files whose static jobs the throughput benchmark runs instead of its own two (``--problem``).
+EXTRA_WORKLOADS: list[Path] = []
+
+
 def workloads() -> list[tuple[str, dict]]:
     """The throughput benchmark's small static jobs: a synthetic one (tens of milliseconds of solve at most: the
-    service's own cost per job shows most) and, with ../shared, the smallest real trial."""
+    service's own cost per job shows most) and, with ../shared, the smallest real trial; or the ``--problem``
+    files."""
+    if EXTRA_WORKLOADS:
+        return [(path.stem, json.loads(path.read_text())) for path in EXTRA_WORKLOADS]
     out = [("21 frames, 3 muscles", SMALL)]
     if WALK_R.exists():
         out.append(("gait10dof18musc_walk_r, 74 frames, 9 muscles", json.loads(WALK_R.read_text())))
@@ -369,7 +376,11 @@ def main() -> None:
                         help="run one of the three measurements")
     parser.add_argument("--api-processes", type=int, default=None,
                         help="the service's MRS_API_PROCESSES (default: its own, one per core up to 4)")
+    parser.add_argument("--problem", type=Path, action="append", default=[],
+                        help="a problem file whose static jobs the throughput measurement runs instead of its own "
+                             "(repeatable), e.g. ../shared/data/gait2392_walk_r.json for a job of 80 ms")
     args = parser.parse_args()
+    EXTRA_WORKLOADS.extend(args.problem)
     global API_PROCESSES
     if args.api_processes is not None:
         BENCH_ENV["MRS_API_PROCESSES"] = str(args.api_processes)
