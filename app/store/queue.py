@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any, Iterable, Literal
 
+import orjson
 from sqlalchemy import (
     ColumnElement,
     DateTime,
@@ -66,12 +67,18 @@ class Claim:
     attempt: int
     method: str
     options: dict[str, Any]
-    problem: dict[str, Any]
+    #: the stored problem's JSON text: a worker passes it on to its solve process, which parses it
+    problem_json: bytes
     cancel_requested: bool
     #: an import job's files and settings (its ``problem`` is ``{}`` until imported), else None
     uploads: dict[str, Any] | None = None
     #: "solve", or "calibration" (the problem is then a calibration request)
     kind: str = "solve"
+
+    @functools.cached_property
+    def problem(self) -> dict[str, Any]:
+        """The problem, parsed when first asked for (a worker's plain solve never asks)."""
+        return orjson.loads(self.problem_json)
 
 
 @dataclass(frozen=True)
@@ -89,7 +96,8 @@ class Finish:
 def _claim(row: Any) -> Claim:
     """The claim of a row returned by a claiming ``UPDATE``."""
     return Claim(id=row.id, attempt=row.attempts, method=row.method, options=dict(row.options or {}),
-                 problem=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads, kind=row.kind)
+                 problem_json=row.problem, cancel_requested=bool(row.cancel_requested), uploads=row.uploads,
+                 kind=row.kind)
 
 
 def _finite(value: Any) -> Any:
@@ -205,7 +213,8 @@ class Queue:
         now = self.db_now()
         taken = dict(status=JobStatus.running, attempts=Job.attempts + 1, worker_id=bindparam("worker"),
                      started_at=now, heartbeat_at=now, lease_expires_at=self._db_later("lease"), progress=None)
-        returned = (Job.id, Job.attempts, Job.method, Job.options, Job.problem, Job.cancel_requested, Job.uploads,
+        problem_text = type_coerce(Job.problem, CompressedJSON(parse=False)).label("problem")  # parsed in the child
+        returned = (Job.id, Job.attempts, Job.method, Job.options, problem_text, Job.cancel_requested, Job.uploads,
                     Job.kind)
         claim = (update(Job).where(Job.id == oldest.scalar_subquery(), Job.status == JobStatus.queued)
                  .values(**taken).returning(*returned))

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any, Callable, Iterable, Iterator
 
+import orjson
+
 from solver import api
 
 #: After asking the child to stop, wait this long for it to answer before killing it.
@@ -95,6 +97,7 @@ class NotStarted(Exception):
 class Job:
     """What a solve process needs of a job."""
 
+    #: the problem (or calibration request), or its JSON text, which the solve process parses
     problem: Any
     method: str
     options: dict[str, Any]
@@ -262,6 +265,8 @@ def _solve_one(conn: Connection, stops: _Stops, index: int, problem: Any, method
         return newest[0].to_dict() if newest and unsent[0] else None
 
     try:
+        if isinstance(problem, bytes):  # the stored JSON text, parsed here rather than in the worker
+            problem = orjson.loads(problem)
         if kind == "calibration":  # the stored request, with the job's time limit
             limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
             request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})

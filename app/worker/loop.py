@@ -92,8 +92,9 @@ class _Running:
     stop: Stop | None = None
     last_write: float = 0.0
     last_progress: dict[str, Any] | None = None
-    #: the problem solved (an import job's once imported), for the trust report
-    problem: dict[str, Any] | None = None
+    #: the problem to solve, as the solve process takes it: the stored JSON text, or an import job's problem once
+    #: imported
+    problem: bytes | dict[str, Any] | None = None
 
 
 class Worker:
@@ -235,7 +236,7 @@ class Worker:
         options, limit = self._options(claim)
         started = time.monotonic()
         running = _Running(claim=claim, started=started, deadline=None if limit is None else started + limit,
-                           last_write=started, problem=claim.problem)
+                           last_write=started, problem=claim.problem_json)
         self._current = running
         self._held = (running, *waiting)
         try:
@@ -266,7 +267,8 @@ class Worker:
         runnings: list[tuple[_Running, dict[str, Any], float | None]] = []
         for claim in plain:
             options, limit = self._options(claim)
-            runnings.append((_Running(claim=claim, started=0.0, deadline=None, problem=claim.problem), options, limit))
+            runnings.append((_Running(claim=claim, started=0.0, deadline=None, problem=claim.problem_json), options,
+                             limit))
         self._held = (*(r for r, _, _ in runnings), *others)
         labels: dict[str, str] = {}
         ended: list[tuple[_Running, JobEnd]] = []
