@@ -76,3 +76,42 @@ def test_sparse_and_diagonal_dms_hold_the_values_and_pattern_of_casadis_own_conv
     diagonal = diagonal_dm(values)
     assert diagonal.sparsity() == ca.Sparsity.diag(7)
     np.testing.assert_array_equal(np.asarray(diagonal), np.diag(values))
+
+
+@pytest.mark.parametrize("options", [{"emg_weight": 5.0}, {"emg_band": 0.3}, {"emg_weight": 5.0, "emg_band": 0.3}])
+def test_the_emg_tracking_qps_derivatives_are_those_casadi_differentiates(options: dict,
+                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Static with EMG in the solve: the hand-assembled Jacobian, Hessian and gradient (tracking_qp_matrices) against
+    CasADi's AD of the same f and g, with EMG on every other muscle and for 70% of the trial (a mask of 0 after)."""
+    from solver import api
+    from solver.examples.subject import TRIALS, trial_problem
+    from solver.methods import static
+
+    problem = trial_problem(TRIALS[0], n_frames=31)
+    emg = problem["emg"]
+    kept = emg["channels"][::2]
+    columns = [emg["channels"].index(name) for name in kept]
+    values = [[row[i] for i in columns] for row in emg["values"]]
+    end = int(0.7 * len(values))  # EMG for 70% of the trial: the frames after it are masked out
+    problem["emg"] = {**emg, "time": emg["time"][:end], "channels": kept, "values": values[:end],
+                      "muscles": {name: name for name in kept}}
+    captured: dict = {}
+    real = static.quadratic_derivatives
+
+    def spy(x, f, g, jacobian=None, hessian=None, gradient=None):  # noqa: ANN001, ANN202
+        captured.update(x=x, f=f, g=g, jacobian=jacobian, hessian=hessian, gradient=gradient)
+        return real(x, f, g, jacobian, hessian, gradient)
+
+    monkeypatch.setattr(static, "quadratic_derivatives", spy)
+    result = api.solve(problem, "static", options)
+    assert result.converged
+    x, f, g = captured["x"], captured["f"], captured["g"]
+    assert x.numel() > sum(1 for _ in result.muscles) * len(result.time)  # the scales are variables
+    np.testing.assert_allclose(np.asarray(captured["jacobian"]), np.asarray(ca.evalf(ca.jacobian(g, x))),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(captured["hessian"]), np.asarray(ca.evalf(ca.hessian(f, x)[0])),
+                               rtol=1e-12, atol=1e-9)
+    gradients = ca.Function("gradients", [x], [captured["gradient"], ca.gradient(f, x)])
+    point = np.random.default_rng(0).uniform(0.0, 1.0, x.numel())
+    given, differentiated = (np.asarray(v).ravel() for v in gradients(point))
+    np.testing.assert_allclose(given, differentiated, rtol=1e-10, atol=1e-9)

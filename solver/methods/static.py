@@ -185,9 +185,11 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
     x0 = np.vstack([np.full((n_muscles, n_times), 0.1), np.zeros((n_dofs, n_times))])
     s0 = np.full(n_scales, np.clip(1.0, settings.emg_scale_min, settings.emg_scale_max))
     x = ca.vertcat(z, scales)
-    # a QP: its constant derivatives given, so that nlpsol differentiates nothing (without EMG they are known here)
+    # a QP: its constant derivatives given, so that nlpsol differentiates nothing
     if n_scales:
-        derivatives = quadratic_derivatives(x, f_scaled, g)
+        jacobian, hessian = tracking_qp_matrices(matrix, cost_weights, tracking, rows_per_point, weights / mean_h)
+        hessian = sparse_dm(hessian)
+        derivatives = quadratic_derivatives(x, f_scaled, g, sparse_dm(jacobian), hessian, ca.mtimes(hessian, x))
     else:
         hessian = diagonal_dm(2 * cost_weights)
         derivatives = quadratic_derivatives(x, f_scaled, g, balance, hessian, ca.mtimes(hessian, z))
@@ -198,6 +200,42 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
                         ipopt_extra=_qp_options(feasible=tracking.emg_band is None), nlpsol_extra=derivatives)
     solution = outcome.x[:z.numel()].reshape((rows_per_point, n_times), order="F")
     return solution[:n_muscles].T, solution[n_muscles:].T, outcome.x[z.numel():], outcome
+
+
+def tracking_qp_matrices(balance: sparse.csc_matrix, cost_weights: np.ndarray, tracking: Tracking,
+                         rows_per_point: int, time_weights: np.ndarray) -> tuple[sparse.csc_matrix, sparse.csc_matrix]:
+    """The constant Jacobian of the constraints and Hessian of the objective of the stacked frames with EMG in the
+    solve, for x = [z; s] (z node-major, s the E scale factors).
+
+    The tracking term is ``emg_weight * sum_jk time_weights_k * d_jk^2`` with ``d_jk = (a_{m_j,k} - s_j e_kj) mask_kj``;
+    an EMG band adds the rows ``d`` (in the order of ``vec(d)``, j fastest) to the torque balances. Both are linear
+    in x, so the objective is ``x' H x / 2`` exactly and its gradient ``H x``."""
+    n_times, n_emg = tracking.emg.shape
+    n_z = balance.shape[1]
+    n_x = n_z + n_emg
+    a_index = np.arange(n_times)[:, None] * rows_per_point + tracking.emg_muscles[None, :]  # [K, E] into x
+    s_index = np.broadcast_to(n_z + np.arange(n_emg), (n_times, n_emg))
+    emg, mask = tracking.emg, tracking.emg_mask
+    rows, cols, values = [np.arange(n_z)], [np.arange(n_z)], [2 * cost_weights]
+    if tracking.emg_weight > 0:
+        c = 2 * tracking.emg_weight * time_weights[:, None] * mask ** 2  # [K, E], d2/da2 of the term
+        rows += [a_index.ravel(), a_index.ravel(), s_index.ravel(), s_index[0]]
+        cols += [a_index.ravel(), s_index.ravel(), a_index.ravel(), s_index[0]]
+        values += [c.ravel(), (-c * emg).ravel(), (-c * emg).ravel(), (c * emg ** 2).sum(axis=0)]
+    hessian = sparse.csc_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))),
+                                shape=(n_x, n_x))  # duplicates summed
+    jacobian = sparse.hstack([balance, sparse.csc_matrix((balance.shape[0], n_emg))])
+    if tracking.emg_band is not None:
+        band_rows = (np.arange(n_times)[:, None] * n_emg + np.arange(n_emg)[None, :]).ravel()  # vec(d): j fastest
+        band = sparse.csc_matrix((np.concatenate([mask.ravel(), (-emg * mask).ravel()]),
+                                  (np.concatenate([band_rows, band_rows]),
+                                   np.concatenate([a_index.ravel(), s_index.ravel()]))),
+                                 shape=(n_times * n_emg, n_x))
+        jacobian = sparse.vstack([jacobian, band])
+    hessian.eliminate_zeros()
+    jacobian = sparse.csc_matrix(jacobian)
+    jacobian.eliminate_zeros()
+    return jacobian, hessian
 
 
 def _qp_options(feasible: bool) -> dict[str, str]:

@@ -22,7 +22,9 @@ def quadratic_derivatives(x: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.DM | None =
         raise ValueError(f"derivatives of shape {jacobian.shape} and {hessian.shape} for {g.numel()} constraints "
                          f"and {x.numel()} variables")
     p, lam_f, lam_g = ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
-    grad_f = ca.Function("grad_f", [x, p], [f, gradient], ["x", "p"], ["f", "grad_f_x"])
+    # dense: with structural zeros in it (a variable only the constraints hold, as the EMG scales with a band alone)
+    # IPOPT's runs differed from one to the next (112 to 314 iterations, or an error, where 15 is right)
+    grad_f = ca.Function("grad_f", [x, p], [f, ca.densify(gradient)], ["x", "p"], ["f", "grad_f_x"])
     jac_g = ca.Function("jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"])
     hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
