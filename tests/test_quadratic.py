@@ -82,7 +82,9 @@ def test_sparse_and_diagonal_dms_hold_the_values_and_pattern_of_casadis_own_conv
 def test_the_emg_tracking_qps_derivatives_are_those_casadi_differentiates(options: dict,
                                                                           monkeypatch: pytest.MonkeyPatch) -> None:
     """Static with EMG in the solve: the hand-assembled Jacobian, Hessian and gradient (tracking_qp_matrices) against
-    CasADi's AD of the same f and g, with EMG on every other muscle and for 70% of the trial (a mask of 0 after)."""
+    CasADi's AD of the same f and g, with EMG on every other muscle and for 70% of the trial (a mask of 0 after).
+    With a band alone the scales are in no term of f: their gradient entries are structural zeros of H x, and the
+    solve went wrong (112-314 iterations or an error) until quadratic_derivatives densified the gradient."""
     from solver import api
     from solver.examples.subject import TRIALS, trial_problem
     from solver.methods import static
