@@ -203,6 +203,14 @@ def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 
                 if index not in stops.answered:
                     conn.send(("skipped", index))
                 continue
+            # the stored JSON text is parsed here, before the job's memory limit (a problem sent parsed was
+            # unpickled before it too): the limit is for the solve
+            if isinstance(problem, bytes):
+                try:
+                    problem = orjson.loads(problem)
+                except Exception as exc:  # noqa: BLE001 - reported to the worker, which fails the job
+                    conn.send(("error", index, type(exc).__name__, str(exc)))
+                    continue
             # the soft limit only, so that the next job can have its own
             soft = (hard if not memory_limit else memory_limit if hard == resource.RLIM_INFINITY
                     else min(memory_limit, hard))
@@ -265,8 +273,6 @@ def _solve_one(conn: Connection, stops: _Stops, index: int, problem: Any, method
         return newest[0].to_dict() if newest and unsent[0] else None
 
     try:
-        if isinstance(problem, bytes):  # the stored JSON text, parsed here rather than in the worker
-            problem = orjson.loads(problem)
         if kind == "calibration":  # the stored request, with the job's time limit
             limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
             request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
