@@ -110,7 +110,7 @@ def test_a_job_of_a_bunch_never_started_goes_back_unless_it_was_cancelled() -> N
 
 def _bunching(queue: Queue, proc: WorkerProcess) -> None:
     """Solve small jobs on ``proc`` until one was quick enough that it claims bunches (up to 20: on a loaded machine
-    several in a row took longer than QUICK_SECONDS, seen once in CI on PostgreSQL)."""
+    several in a row can take longer than QUICK_SECONDS)."""
     for _ in range(20):
         job_id = submit(queue, SMALL_JOB)
         wait_for(lambda: finished(queue, job_id), 60, 0.02, "a small job")  # noqa: B023 - called at once

@@ -3,7 +3,7 @@
 The one-byte tag lets the reader tell the two apart, so the threshold (``MRS_COMPRESS_MIN_BYTES``)
 can change freely and every database written so far stays readable. JSON is written and read with orjson,
 several times faster than the json module on the large float arrays of problems and results, and the zlib
-streams with ISA-L (``isal``): the same format as zlib's, made 3-4 times as fast (README, Performance).
+streams with ISA-L (``isal``): the same format as zlib's, made faster (README, Performance, has the times).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from sqlalchemy.types import TypeDecorator
 PLAIN = b"j"
 COMPRESSED = b"z"
 DEFAULT_MIN_COMPRESS = 4096
-#: ISA-L's default level: a stream any zlib reads (HTTP's ``deflate`` coding), 3-4 times as fast as zlib's own
-#: fastest level and a few percent smaller; the API compresses every problem it queues, a worker every result.
+#: ISA-L's default level: a stream any zlib reads (HTTP's ``deflate`` coding), faster than zlib's own fastest
+#: level and a little smaller; the API compresses every problem it queues, a worker every result.
 LEVEL = 2
 #: As the json module: numpy values and non-string keys (as strings) serialize.
 _OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS

@@ -241,9 +241,8 @@ def tracking_qp_matrices(balance: sparse.csc_matrix, cost_weights: np.ndarray, t
 def _qp_options(feasible: bool) -> dict[str, str]:
     """IPOPT's options for the stacked frames, a convex QP: constant derivatives and, when it is always feasible
     (the reserves are free; no EMG band), Mehrotra's predictor-corrector, which IPOPT's documentation says usually
-    works very well for convex QPs: 41 -> 24 iterations on gait2392_walk_r and 15 -> 11 on mrs_emgwalk_l, the
-    objectives within 4e-7 (relative) of the line-search method's. It has no line search, so an EMG band, which
-    can make the QP infeasible, keeps the line search."""
+    works very well for convex QPs. It has no line search, so an EMG band, which can make the QP infeasible, keeps
+    the line search."""
     options = {"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"}
     return {**options, "mehrotra_algorithm": "yes"} if feasible else options
 

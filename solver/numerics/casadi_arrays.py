@@ -1,6 +1,6 @@
-"""Constant CasADi matrices from numpy and scipy, built the fast way: ``ca.DM(scipy_matrix)`` takes casadi's
-generic conversion (47 ms for a 1300 x 6000 torque-balance matrix of 39,000 nonzeros), where its compressed
-columns as lists take 5 ms, and ``ca.diag`` of a long vector takes 8 ms, where a diagonal sparsity takes 0.8."""
+"""Constant CasADi matrices from numpy and scipy, built from their sparsity patterns: ``ca.DM(scipy_matrix)`` and
+``ca.diag`` of a long vector take CasADi's generic, much slower conversions. Use these for big constant matrices of
+an NLP (README, The solver, has the times)."""
 
 from __future__ import annotations
 

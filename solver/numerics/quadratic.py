@@ -1,6 +1,6 @@
 """IPOPT's derivatives of a quadratic program given as constants, so that ``nlpsol`` differentiates nothing when it
-is built: static optimization is such an NLP (linear torque balances, a quadratic objective), and on
-gait2392 nlpsol's own differentiation took longer than half of IPOPT's solve."""
+is built. Use it for an NLP with linear constraints and a quadratic objective, such as static optimization's
+stacked frames, where nlpsol's own differentiation costs more than the small solve."""
 
 from __future__ import annotations
 
@@ -22,8 +22,8 @@ def quadratic_derivatives(x: ca.SX, f: ca.SX, g: ca.SX, jacobian: ca.DM | None =
         raise ValueError(f"derivatives of shape {jacobian.shape} and {hessian.shape} for {g.numel()} constraints "
                          f"and {x.numel()} variables")
     p, lam_f, lam_g = ca.SX.sym("p", 0), ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
-    # dense: with structural zeros in it (a variable only the constraints hold, as the EMG scales with a band alone)
-    # IPOPT's runs differed from one to the next (112 to 314 iterations, or an error, where 15 is right)
+    # dense: IPOPT misbehaves on a gradient with structural zeros (a variable only the constraints hold, as the EMG
+    # scales with a band alone)
     grad_f = ca.Function("grad_f", [x, p], [f, ca.densify(gradient)], ["x", "p"], ["f", "grad_f_x"])
     jac_g = ca.Function("jac_g", [x, p], [g, jacobian], ["x", "p"], ["g", "jac_g_x"])
     hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
