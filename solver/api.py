@@ -11,6 +11,7 @@ Bad input raises :class:`ProblemError` (field and reason).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
@@ -55,7 +56,7 @@ __all__ = [
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "SparseProgress", "as_array",
     "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "id_torques_at", "import_opensim",
-    "opensim_available",
+    "is_solution", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
     "trust_report", "validate", "joint_loads", "joint_loads_of", "opensim_files", "with_joint_loads",
     "write_result_sto", "write_sto", "parse_calibration", "calibrate", "joint_loads_table",
@@ -264,12 +265,21 @@ def opensim_available() -> bool:
     return importlib.util.find_spec("opensim") is not None
 
 
+def is_solution(ended: object) -> bool:
+    """Whether ``ended`` is a solve's answer (a Result or a Calibration). It does not load the calibration's module
+    (and with it the dynamic methods and scipy's splines): no Calibration exists before that module is loaded."""
+    if isinstance(ended, Result):
+        return True
+    calibration = sys.modules.get("solver.methods.calibration")
+    return calibration is not None and isinstance(ended, calibration.Calibration)
+
+
 def __getattr__(name: str) -> Any:
     """The calibration types, loaded on first use (they need the numerics)."""
-    if name in ("Calibration", "SOLUTIONS"):
+    if name == "Calibration":
         from .methods.calibration import Calibration
 
-        return Calibration if name == "Calibration" else (Result, Calibration)
+        return Calibration
     if name == "CalibrationRequest":
         from .model.calibration import CalibrationRequest
 

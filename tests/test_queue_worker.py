@@ -138,6 +138,30 @@ def test_a_stop_that_arrives_after_convergence_does_not_undo_the_solution() -> N
     assert job_end(stopped, Stop.shutdown, 10.0, "8GiB").action is Action.release
 
 
+def test_a_workers_job_end_loads_no_numerics_of_its_own(tmp_path: Path) -> None:
+    """Deciding how a job ends (a Result received from the pipe, or an exception) loads neither the calibration's
+    module nor the dynamic methods and scipy's splines it pulls in: a worker solves nothing itself."""
+    import pickle
+    import subprocess
+    import sys
+
+    converged = api.solve(api.example(n_frames=21, muscles=3), "static")
+    (tmp_path / "result.pickle").write_bytes(pickle.dumps(converged))
+    script = f"""
+import pickle, sys
+from app.worker.outcomes import Action, job_end
+result = pickle.loads(open({str(tmp_path / "result.pickle")!r}, "rb").read())
+assert job_end(result, None, None, "8GiB").status.value == "succeeded"
+assert job_end(ValueError("bad"), None, None, "8GiB").error == "solver error: ValueError: bad"
+print(sorted(m for m in ("solver.methods.calibration", "solver.methods.collocated", "scipy.interpolate")
+             if m in sys.modules))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                         cwd=Path(__file__).parent.parent)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
 def test_idle_worker_on_sqlite_claims_a_new_job_at_the_commit_not_at_its_next_poll(sqlite_url: str,
                                                                                    tmp_path: Path) -> None:
     """With a poll of 120 s, a job queued while the worker waits is claimed within seconds: the worker watches

@@ -98,7 +98,7 @@ def job_end(ended: api.Result | Exception, stop: Stop | None, limit: float | Non
     failure = _failure(ended, memory)
     if failure is not None:
         return JobEnd(Action.finish, JobStatus.failed, failure)
-    result = ended if isinstance(ended, api.SOLUTIONS) else None
+    result = ended if api.is_solution(ended) else None
     if result is not None and result.status is api.SolveStatus.CONVERGED:
         return JobEnd(Action.finish, JobStatus.succeeded, None, result)
     if stop in (Stop.shutdown, Stop.handback):
@@ -119,7 +119,7 @@ def job_end(ended: api.Result | Exception, stop: Stop | None, limit: float | Non
 
 def _failure(ended: api.Result | Exception, memory: str) -> str | None:
     """The error of an end that fails the job whatever the worker's stop was; None for any other end."""
-    if isinstance(ended, (*api.SOLUTIONS, Killed, Crashed)):
+    if api.is_solution(ended) or isinstance(ended, (Killed, Crashed)):
         return None
     if isinstance(ended, api.ProblemError):
         return f"invalid problem: {ended.field}: {ended.reason}"
