@@ -108,6 +108,39 @@ def test_a_job_of_a_bunch_never_started_goes_back_unless_it_was_cancelled() -> N
     assert outcomes.job_end(NotStarted(), Stop.lost, None, "").action is Action.drop
 
 
+def test_a_bunch_sent_while_the_one_before_steps_over_its_skipped_jobs_is_solved() -> None:
+    """The worker sends the next bunch once every job of a bunch is answered, and a skipped job is answered before
+    the solve process has stepped past it: the solve process keeps that bunch for its loop instead of reading it
+    as a stop (it did, and then both waited on each other for ever)."""
+    import multiprocessing
+    import os
+
+    from app.worker.child import _child
+
+    job = (SMALL_JOB["problem"], "static", {}, None, "solve")
+    ours, theirs = multiprocessing.get_context("spawn").Pipe()
+    proc = multiprocessing.get_context("spawn").Process(target=_child, args=(theirs, os.getpid()), daemon=True)
+    proc.start()
+    try:
+        # all three wait in the pipe while the process starts: it reads the stop and the next bunch in job 0's
+        # iterations, answers job 1 skipped, and then steps over job 1
+        ours.send(("bunch", 1, [job, job]))
+        ours.send(("stop", 1, 1))
+        ours.send(("bunch", 2, [job]))
+        answers = []
+        while len(answers) < 3:
+            assert ours.poll(60), f"no answer after {answers}: the next bunch was lost"
+            message = ours.recv()
+            if message[0] != "iteration":
+                answers.append(message[:2])
+        assert sorted(answers) == [("result", 0), ("result", 0), ("skipped", 1)]
+    finally:
+        ours.close()
+        proc.join(10)
+        if proc.is_alive():
+            proc.kill()
+
+
 def _bunching(queue: Queue, proc: WorkerProcess) -> None:
     """Solve small jobs on ``proc`` until one was quick enough that it claims bunches (up to 20: on a loaded machine
     several in a row can take longer than QUICK_SECONDS)."""

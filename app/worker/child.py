@@ -186,15 +186,16 @@ def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the worker decides when the solve stops
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    pending: list[tuple] = []  # a bunch that arrived while the one before was ending (read by its _Stops)
     while True:
         try:
-            message = conn.recv()
+            message = pending.pop() if pending else conn.recv()
         except (EOFError, OSError):  # the worker is done with this child
             return
-        if not (isinstance(message, tuple) and message[0] == "bunch"):  # a stop that crossed its bunch's end
+        if not _is_bunch(message):  # a stop that crossed its bunch's end
             continue
         _, bunch, jobs = message
-        stops = _Stops(conn, bunch)
+        stops = _Stops(conn, bunch, pending)
         for index, (problem, method, options, memory_limit, kind) in enumerate(jobs):
             stops.current = index
             # the first job starts as it arrives (a stop reaches it in its callback, or the worker kills it after
@@ -218,25 +219,38 @@ def _child(conn: Connection, parent: int, nice: int = 0, group_processes: int = 
             _solve_one(conn, stops, index, problem, method, options, kind, group_processes)
 
 
+def _is_bunch(message: Any) -> bool:
+    """Whether a message from the worker is a bunch of jobs to solve (any other one is a stop)."""
+    return isinstance(message, tuple) and bool(message) and message[0] == "bunch"
+
+
 class _Stops:
     """The child's view of the worker's stop messages for one bunch: ``("stop", bunch, index)`` stops job ``index``
     if it is running, or skips it if it has not started (answered ``("skipped", index)`` at once, so that the worker
-    can hand it back while the current job goes on)."""
+    can hand it back while the current job goes on).
 
-    def __init__(self, conn: Connection, bunch: int) -> None:
+    Once every job of the bunch is answered the worker may send the next bunch while this one is still stepping
+    over its skipped jobs: that message goes to ``pending`` for the child's loop, and nothing after it is read
+    here (it belongs to the next bunch)."""
+
+    def __init__(self, conn: Connection, bunch: int, pending: list[tuple] | None = None) -> None:
         self.conn = conn
         self.bunch = bunch
+        self.pending = [] if pending is None else pending
         self.current = 0
         self.asked: set[int] = set()
         self.answered: set[int] = set()
 
     def read(self) -> bool:
-        """Read the worker's waiting messages; whether the current job is to stop."""
-        while self.conn.poll():
+        """Read the worker's waiting messages (up to a next bunch); whether the current job is to stop."""
+        while not self.pending and self.conn.poll():
             try:
                 message = self.conn.recv()
             except (EOFError, OSError):  # the worker is gone: stop
                 return True
+            if _is_bunch(message):
+                self.pending.append(message)
+                break
             if not (isinstance(message, tuple) and message[:2] == ("stop", self.bunch)):
                 continue  # a stop of an earlier bunch
             index = message[2]
