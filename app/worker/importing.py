@@ -16,6 +16,8 @@ from solver import api
 #: The roles of the uploaded files and the name each gets when the client sent none.
 DEFAULT_NAMES = {"model": "model.osim", "ik": "ik.mot", "id": "id.sto", "emg": "emg.mot", "ultrasound": "us.sto",
                  "grf": "grf.mot", "external_loads": "external_loads.xml"}
+#: The form fields of the importer's fields that are named as the CLI's flags (``mrs import --us``).
+FORM_FIELDS = {"us": "ultrasound"}
 #: The uploads OpenSim's JointReaction needs again after the solve (option joint_loads).
 JOINT_LOAD_ROLES = ("model", "ik", "id", "grf", "external_loads")
 
@@ -51,10 +53,18 @@ def import_uploads(uploads: Mapping[str, Any]) -> dict[str, Any]:
         try:
             return _import(folder, uploads)
         except api.ProblemError as exc:
-            reason = exc.reason
-            for role in DEFAULT_NAMES:
-                reason = reason.replace(f"{folder / role}/", "")
-            raise api.ProblemError(exc.field, reason.replace(f"{folder}/", "")) from None
+            raise _without_folder(exc, folder) from None
+
+
+def _without_folder(exc: api.ProblemError, folder: Path) -> api.ProblemError:
+    """The error on the upload's form field, naming files by their own names: never the server's temporary folder."""
+    field, reason = FORM_FIELDS.get(exc.field, exc.field), exc.reason
+    for role in DEFAULT_NAMES:
+        prefix = f"{folder / role}/"
+        if field.startswith(prefix):  # an error on a file's path: on its upload, naming the file
+            field, reason = role, f"{field.removeprefix(prefix)}: {reason}"
+        reason = reason.replace(prefix, "")
+    return api.ProblemError(field, reason.replace(f"{folder}/", ""))
 
 
 def joint_loads_from_uploads(uploads: Mapping[str, Any], result: api.Result, joints: list[str]) -> dict[str, Any]:

@@ -47,7 +47,7 @@ def mapped_columns(path: str | Path, labels: Sequence[str], muscles: Sequence[st
 def emg_block(path: str | Path, muscles: Sequence[str], mapping: Mapping[str, str | list[str]] | None = None
               ) -> dict[str, Any]:
     """The ``emg`` block of a file: the mapped channels, or without a mapping every column named as a muscle."""
-    labels, time, values, _header = read_sto(path)
+    labels, time, values, _header = read_sto(path, "emg")
     chosen = mapped_columns(path, labels, muscles, mapping, "emg", "channel")
     columns = [labels.index(c) for c in chosen]
     return {"time": time.tolist(), "channels": list(chosen), "values": values[:, columns].tolist(),

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -421,9 +422,12 @@ def _seconds(field: str, value: Any) -> float | None:
     if value is None:
         return None
     try:
-        return float(value)
+        seconds = float(value)
     except (TypeError, ValueError):
         raise ProblemError(field, f"must be a time in s, got {value!r}") from None
+    if not math.isfinite(seconds):
+        raise ProblemError(field, f"must be a finite time in s, got {value!r}")
+    return seconds
 
 
 def _names(values: str | Sequence[str] | None) -> list[str] | None:

@@ -117,10 +117,26 @@ def read_header(path: str | Path) -> dict[str, str]:
         return _split_header(lines, str(path))[0]
 
 
-def read_sto(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
-    """Read a Storage file: (labels without time, time [N], matrix [N, C], header entries)."""
+def read_sto(path: str | Path, field: str | None = None) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
+    """Read a Storage file: (labels without time, time [N], matrix [N, C], header entries).
+
+    Its errors name the path; with ``field`` (the flag or upload the file came in) they name that field and only the
+    file's own name, so that no folder of the machine that reads it shows."""
+    if field is None:
+        return _read_sto(path)
+    try:
+        return _read_sto(path)
+    except ProblemError as exc:
+        raise ProblemError(field, f"{Path(path).name}: {exc.reason}") from None
+
+
+def _read_sto(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
+    """:func:`read_sto`, its errors on the path."""
     source = str(path)
-    lines = Path(path).read_text().splitlines()
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError:
+        raise ProblemError(source, "is not a text file (UTF-8)") from None
     header, start = _split_header(lines, source)
     body = [(number, line) for number, line in enumerate(lines[start:], start=start + 1) if line.strip()]
     if not body:

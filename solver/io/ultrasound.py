@@ -24,7 +24,7 @@ def ultrasound_block(path: str | Path, muscles: Sequence[str], mapping: Mapping[
     """The ``ultrasound`` block of a file: the mapped columns, or without a mapping every column named as a muscle."""
     if unit not in UNITS:
         raise ProblemError("us_unit", f"must be one of {', '.join(UNITS)}, got {unit!r}")
-    labels, time, values, _header = read_sto(path)
+    labels, time, values, _header = read_sto(path, "us")
     name = Path(path).name
     chosen = mapped_columns(path, labels, muscles, mapping, "us", "column")
     lengths = values[:, [labels.index(c) for c in chosen]] * UNITS[unit]

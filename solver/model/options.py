@@ -159,8 +159,9 @@ def from_options(cls: type[T], options: Mapping[str, Any] | None, owner: str, **
     for key in given:
         if key not in declared:
             hint = difflib.get_close_matches(str(key), declared, n=1)
-            raise ProblemError(f"options.{key}", (f"did you mean {hint[0]!r}? " if hint else "")
-                               + f"is not an option of {owner!r}; known options: {', '.join(sorted(declared))}")
+            raise ProblemError(f"options.{key}", f"is not an option of {owner!r}"
+                               + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                               + f"; known options: {', '.join(sorted(declared))}")
     values = {key: check_value(key, spec, given.get(key, spec.default)) for key, spec in declared.items()}
     return cls(**fixed, **values)
 

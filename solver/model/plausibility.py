@@ -41,13 +41,30 @@ MAX_ISOMETRIC_FORCE = Range(0.0, 1.0, 20000.0, 100000.0)
 #: Optimal fiber and tendon slack lengths (m).
 OPTIMAL_FIBER_LENGTH = Range(0.0, 0.005, 0.6, 2.0)
 TENDON_SLACK_LENGTH = Range(0.0, 0.0005, 1.0, 3.0)
-#: Max contraction velocity (optimal fiber lengths per second).
-MAX_CONTRACTION_VELOCITY = Range(0.0, 2.0, 20.0, 100.0)
+#: Max contraction velocity (optimal fiber lengths per second): models use 10; below 1 the fibers can hardly move.
+MAX_CONTRACTION_VELOCITY = Range(1.0, 2.0, 20.0, 100.0)
+#: Tendon stiffness kT of the DeGroote-Fregly curve (dimensionless), bounded as the option tendon_stiffness is:
+#: 35 is a 4.9 % strain at the max isometric force, 5 about 36 %, 200 about 0.4 %.
+TENDON_STIFFNESS = Range(1.0, 5.0, 200.0, 1000.0)
+#: Frame spacing (s): no motion capture samples faster than 1 MHz; frames over 1 s apart are not gait data.
+FRAME_SPACING = Range(1e-6, -np.inf, 1.0, np.inf)
+#: The largest time (s) and window duration (s) on a gait lab's clock: about 11.6 days and one day.
+MAX_TIME = 1e6
+MAX_DURATION = 86400.0
 #: |joint angle| (rad): more than a full turn at a human joint means degrees read as radians.
 JOINT_ANGLE = Range(-np.inf, -np.inf, np.pi, 2 * np.pi)
 
 UNITS_HINT = "angles in degrees read as radians, lengths in mm or cm, or the wrong model's parameters?"
 PARAMETER_HINT = "check the model's muscle parameters and their units (N, m, optimal fiber lengths per second)"
+TIME_HINT = "time in ms read as s, sample numbers or clock timestamps rather than seconds?"
+#: The checked muscle parameters: their ranges and what else the reason says.
+MUSCLE_PARAMETERS = (("max_isometric_force", MAX_ISOMETRIC_FORCE, PARAMETER_HINT),
+                     ("optimal_fiber_length", OPTIMAL_FIBER_LENGTH, PARAMETER_HINT),
+                     ("tendon_slack_length", TENDON_SLACK_LENGTH, PARAMETER_HINT),
+                     ("max_contraction_velocity", MAX_CONTRACTION_VELOCITY, PARAMETER_HINT),
+                     ("tendon_stiffness", TENDON_STIFFNESS,
+                      "kT is dimensionless and bounded as the option tendon_stiffness is (35: a 4.9 % tendon strain "
+                      "at the max isometric force)"))
 
 
 def rigid_fiber_lengths(data: GaitData) -> np.ndarray:
@@ -64,22 +81,50 @@ def _first_outside(values: np.ndarray, low: float, high: float) -> tuple[int, ..
     return tuple(int(i) for i in bad[0]) if bad.size else None
 
 
+def _refused(value: float, limits: Range) -> str | None:
+    """Why a muscle parameter is impossible (not positive, below or above its refused bounds), or None."""
+    if value <= 0 or value < limits.refuse_low:
+        return f"below {limits.refuse_low:g}" if limits.refuse_low > 0 else "not positive"
+    if value > limits.refuse_high:
+        return f"above {limits.refuse_high:g}"
+    return None
+
+
 def _muscle_parameter_checks(data: GaitData) -> list[str]:
+    """Refuse a muscle parameter outside its possible range; warn of one outside its typical range."""
     warnings = []
-    for key, limits in (("max_isometric_force", MAX_ISOMETRIC_FORCE), ("optimal_fiber_length", OPTIMAL_FIBER_LENGTH),
-                        ("tendon_slack_length", TENDON_SLACK_LENGTH),
-                        ("max_contraction_velocity", MAX_CONTRACTION_VELOCITY)):
+    for key, limits, hint in MUSCLE_PARAMETERS:
         values = data.muscle_array(key)
         for m, value in enumerate(values):
             name = data.muscle_names[m]
-            if not limits.refuse_low < value <= limits.refuse_high:
+            why = _refused(value, limits)
+            if why is not None:
                 raise ProblemError(f"muscles[{m}].{key}",
-                                   f"{value:g} for muscle {name} is not physically possible (limit "
-                                   f"{limits.refuse_high:g}); {PARAMETER_HINT}")
+                                   f"{value:g} for muscle {name} is not physically possible ({why}; limits "
+                                   f"{limits.refuse_low:g} to {limits.refuse_high:g}); {hint}")
             if not limits.warn_low <= value <= limits.warn_high:
                 warnings.append(f"muscles[{m}].{key}: {value:g} for muscle {name} is unusual "
                                 f"(typical {limits.warn_low:g} to {limits.warn_high:g})")
     return warnings
+
+
+def _time_checks(data: GaitData) -> list[str]:
+    """Refuse frames closer than 1 us or times beyond a lab's clock (a solve meets NaN there); warn of sparse frames."""
+    time, steps = data.time, np.diff(data.time)
+    closest = int(np.argmin(steps))
+    if steps[closest] < FRAME_SPACING.refuse_low:
+        raise ProblemError("time", f"frames {closest} and {closest + 1} are only {steps[closest]:.3g} s apart; frames "
+                                   f"closer than {FRAME_SPACING.refuse_low:g} s (1 us: no motion capture samples "
+                                   f"faster than 1 MHz) are not possible; {TIME_HINT}")
+    peak, duration = float(np.max(np.abs(time))), float(time[-1] - time[0])
+    if peak > MAX_TIME or duration > MAX_DURATION:
+        raise ProblemError("time", f"runs from {time[0]:.7g} to {time[-1]:.7g} s; a gait lab's trial lasts less than "
+                                   f"a day ({MAX_DURATION:g} s) and its times stay below {MAX_TIME:g} s; {TIME_HINT}")
+    typical = float(np.median(steps))
+    if typical > FRAME_SPACING.warn_high:
+        return [f"time: frames are {typical:.4g} s apart (median), unusually sparse for gait data (typical below "
+                f"{FRAME_SPACING.warn_high:g} s); {TIME_HINT}"]
+    return []
 
 
 def _slack_checks(data: GaitData) -> list[str]:
@@ -166,4 +211,5 @@ def checked(data: GaitData) -> GaitData:
 
 def check_plausibility(data: GaitData) -> list[str]:
     """Raise ProblemError for impossible values; return warnings for borderline ones."""
-    return _muscle_parameter_checks(data) + _signal_checks(data) + _slack_checks(data) + _fiber_length_checks(data)
+    return (_time_checks(data) + _muscle_parameter_checks(data) + _signal_checks(data) + _slack_checks(data)
+            + _fiber_length_checks(data))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 from typing import Annotated, Any, Literal, get_type_hints
 
 from fastapi import APIRouter, File, Form, HTTPException, Response, UploadFile, params
@@ -48,11 +49,21 @@ def read_upload(role: str, upload: UploadFile) -> tuple[str, str]:
         raise api.ProblemError(role, f"{upload.filename or role} is not a text file (UTF-8)") from None
 
 
+def check_window(start: float | None, end: float | None) -> None:
+    """The time window's bounds finite (a form's float also parses nan and inf) and in order; ProblemError otherwise."""
+    for field, value in (("start", start), ("end", end)):
+        if value is not None and not math.isfinite(value):
+            raise api.ProblemError(field, f"must be a finite time in s, got {value!r}")
+    if start is not None and end is not None and end <= start:
+        raise api.ProblemError("end", f"must be after start ({start:g} s), got {end:g} s")
+
+
 def import_choices(form: dict[str, Any]) -> dict[str, Any]:
     """The importer's choices from the typed text fields (names checked as one-line text, lists split)."""
     for field in _NAME_FIELDS:
         if form.get(field) is not None:
             request_checks.check_text(form[field], field, name=field == "name")
+    check_window(form.get("start"), form.get("end"))
     choices = {key: form.get(key) for key in ("side", "start", "end", "us_unit", "name")}
     choices.update({key: [n.strip() for n in form[key].split(",") if n.strip()] if form.get(key) else None
                     for key in _LISTS})

@@ -24,6 +24,8 @@ from .model import SEGMENT_NAMES, LegGeometry, joint_to_generalized, leg_geometr
 #: Joint coordinates of the planar leg, by the prefix of their OpenSim names, in model order.
 DOF_PREFIXES = ("hip_flexion", "knee_angle", "ankle_angle")
 BLOCK = "planar_leg"
+#: |gravity| (m/s^2) of a plausible experiment: above the Moon's 1.62, below 3 g (Earth: 9.81).
+GRAVITY_RANGE = (1.5, 30.0)
 
 
 def _fail(reason: str) -> None:
@@ -55,6 +57,16 @@ def dof_order(data: GaitData) -> list[int]:
     return order
 
 
+def _check_gravity(gravity: np.ndarray) -> None:
+    """Refuse a gravity of implausible size (zero leaves the NLP's scaling, body weight, at 0: NaN bounds)."""
+    low, high = GRAVITY_RANGE
+    size = float(np.linalg.norm(gravity))
+    if not low <= size <= high:
+        raise ProblemError(f"{BLOCK}.gravity", f"|g| = {size:.4g} m/s^2 is not plausible (limits {low:g} to "
+                                               f"{high:g} m/s^2; Earth's is [0, -9.80665] with y up); left at zero, "
+                                               "or given in g or cm/s^2?")
+
+
 def check(data: GaitData) -> None:
     """ProblemError('planar_leg', reason) unless the data hold a usable planar-leg block and kinematics."""
     block = data.extra.get(BLOCK)
@@ -81,7 +93,7 @@ def check(data: GaitData) -> None:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
                 _fail(f"segments[{i}].{key} must be a positive number")
         _finite_array(s.get("com_in_segment_frame"), (2,), f"segments[{i}].com_in_segment_frame")
-    _finite_array(block["gravity"], (2,), "gravity")
+    _check_gravity(_finite_array(block["gravity"], (2,), "gravity"))
     for key in ("ankle_center_in_shank_frame", "mtp_in_foot_frame"):
         if np.linalg.norm(_finite_array(block[key], (2,), key)) < 1e-3:
             _fail(f"{key} must be at least 1 mm from the segment origin")
