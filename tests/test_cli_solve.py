@@ -12,6 +12,8 @@ import pytest
 
 from solver import api
 
+from shared_data import needs_shared_data, shared_path
+
 
 @pytest.fixture(scope="module")
 def problem_file(tmp_path_factory) -> Path:
@@ -59,3 +61,18 @@ def test_study_prints_the_table_and_writes_rows(problem_file, tmp_path):
     row = study["rows"][0]
     assert row["converged"] and row["mesh_accuracy"] > 0 and row["initial_guess_robustness"] >= 0
     assert study["settings"]["edge_seconds"] == 0.05
+
+
+@needs_shared_data[0]
+@needs_shared_data[1]
+def test_the_parameter_optimization_study_prints_its_table_and_writes_it(tmp_path):
+    out = tmp_path / "st2.json"
+    run = mrs("study", str(shared_path("gait10dof18musc_legraise_r.json")), "--method", "parameter-optimization",
+              "-o", str(out))
+    assert run.returncode == 0, run.stderr
+    table = run.stdout.splitlines()[-5:]
+    assert table[0].split()[:4] == ["coordinates", "conv", "vars", "eqs"]
+    assert table[2].split()[:4] == ["generalized", "True", "671", "305"]
+    assert table[3].split()[:4] == ["natural", "True", "854", "488"]
+    assert table[4].startswith("cost mechanical-energy (J); max |F_generalized - F_natural| ")
+    assert [row["coordinates"] for row in json.loads(out.read_text())["rows"]] == ["generalized", "natural"]

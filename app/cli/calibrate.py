@@ -9,7 +9,7 @@ from typing import Any
 
 from solver.model.errors import ProblemError
 
-from .solve import EXIT_BAD_INPUT, CliInputError, _write_json, read_problem
+from .solve import EXIT_BAD_INPUT, CliInputError, _write_json, check_output, read_problem
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -77,6 +77,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from solver import api
 
     try:
+        check_output(args.output)  # before the calibration, so that a bad path wastes none
+        check_output(args.osim_output, "--osim-output")
         request = api.parse_calibration(_request(args))
         if args.write_osim and not api.opensim_available():
             raise ProblemError("write_osim", "needs the optional extra: pip install '.[opensim]'")
@@ -88,8 +90,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     calibration = api.calibrate(request)
     stream = sys.stderr if args.output == "-" else sys.stdout
+    try:  # the file first: a summary that fails must not lose the calibration
+        _write_json(calibration.to_dict(), args.output, sys.stdout)
+    except CliInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     print(summarize(calibration), file=stream)
-    _write_json(calibration.to_dict(), args.output, sys.stdout)
     if args.write_osim and calibration.converged:
         return _write_model(args, calibration, stream)
     return 0 if calibration.converged else 1
@@ -108,6 +114,9 @@ def _write_model(args: argparse.Namespace, calibration: Any, stream: Any) -> int
         return EXIT_BAD_INPUT
     except (TimeoutError, RuntimeError) as exc:
         print(f"error: write_osim: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"error: --osim-output {str(output)!r}: cannot write: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f"wrote {output}: {len(written)} muscle(s) calibrated", file=stream)
     return 0

@@ -19,7 +19,7 @@ from solver.examples import EXAMPLES
 
 from . import add_method_argument
 from .data import EXIT_BAD_INPUT, import_arguments
-from .solve import CliInputError, collect_options, read_problem
+from .solve import CliInputError, check_output, check_output_dir, collect_options, read_problem, write_text
 
 if TYPE_CHECKING:  # httpx and the client load only when a command talks to a service
     import httpx
@@ -188,14 +188,16 @@ def _batch_progress() -> Callable[[Any], None]:
 
 
 def _write(text: str, output: str) -> None:
+    """The result's JSON to the file ``output`` or stdout ('-'); CliInputError when the file cannot be written."""
     if output == "-":
         sys.stdout.write(text + "\n")
     else:
-        Path(output).write_text(text + "\n", encoding="utf-8")
+        write_text(output, text + "\n")
         print(f"wrote {output}", file=sys.stderr)
 
 
 def _submit_one(client: Client, args: argparse.Namespace, wait: bool) -> int:
+    check_output(args.output)  # before the job is posted, so that a bad path wastes no solve
     job = _post(client, args, collect_options(args))
     print(f"job {job.id} {job.status}: {args.method} on {job.problem.get('name') or '?'}", file=sys.stderr)
     if not wait:
@@ -211,6 +213,7 @@ def _submit_one(client: Client, args: argparse.Namespace, wait: bool) -> int:
 def _submit_batch(client: Client, args: argparse.Namespace, wait: bool) -> int:
     if args.output == "-":
         raise CliInputError("output: a batch's results are files: give a directory (-o DIR/)")
+    check_output_dir(args.output, "--output")
     batch = _post_batch(client, args, collect_options(args))
     print(f"batch {batch.id} {batch.status}: {args.method} on {batch.total} {'trials' if args.model else 'problems'}",
           file=sys.stderr)

@@ -5,22 +5,23 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from solver.examples import EXAMPLES, example
 from solver.model.errors import ProblemError
 
+from .solve import CliInputError, check_output, write_text
+
 EXIT_BAD_INPUT = 2
 
 
 def write_problem(problem: dict[str, Any], output: str) -> None:
-    """The problem as JSON to a file, or to stdout for ``-``."""
+    """The problem as JSON to a file, or to stdout for ``-``; CliInputError when the file cannot be written."""
     text = json.dumps(problem, separators=(",", ":")) + "\n"
     if output == "-":
         sys.stdout.write(text)
     else:
-        Path(output).write_text(text, encoding="utf-8")
+        write_text(output, text)
 
 
 def describe(problem: dict[str, Any]) -> str:
@@ -37,10 +38,13 @@ def cmd_example(args: argparse.Namespace) -> int:
         return 0 if args.list else EXIT_BAD_INPUT
     try:
         problem = example(args.name)
+        write_problem(problem, args.output)
     except ProblemError as exc:
         print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    write_problem(problem, args.output)
+    except CliInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     what = describe(problem) if "trials" not in problem else (
         f"a calibration request of {len(problem['trials'])} trials ({', '.join(problem['estimate'])}); "
         f"run mrs calibrate {args.output}")
@@ -106,14 +110,18 @@ def import_problem(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_import(args: argparse.Namespace) -> int:
     """`mrs import`: exit 0 with the problem written, 2 with ``error: <field>: <reason>``."""
     try:
+        check_output(args.output)  # before the import, which takes a while
         problem = import_problem(args)
+        write_problem(problem, args.output)
     except ProblemError as exc:
         print(f"error: {exc.field}: {exc.reason}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except CliInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (TimeoutError, RuntimeError) as exc:
         print(f"error: import: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    write_problem(problem, args.output)
     for warning in (problem.get("metadata") or {}).get("import_warnings", []):
         print(f"warning: {warning}", file=sys.stderr)
     print(f"wrote {args.output}: {describe(problem)}", file=sys.stderr)

@@ -308,6 +308,35 @@ def _ultrasound(result: Result) -> list[dict[str, Any]]:
     return out
 
 
+#: The result's arrays the finite-values check reads (the ones the other checks compute with).
+ARRAYS = ("time", "excitations", "activations", "tendon_forces", "fiber_lengths", "fiber_velocities",
+          "passive_forces", "reserve_torques", "muscle_torques")
+
+
+def _not_finite(result: Result) -> dict[str, int]:
+    """Per array of :data:`ARRAYS` with NaN or infinite values, how many there are (none: an empty dict)."""
+    counts = {}
+    for name in ARRAYS:
+        values = getattr(result, name, None)
+        if values is None:
+            continue
+        bad = int(np.size(values) - np.count_nonzero(np.isfinite(np.asarray(values, dtype=float))))
+        if bad:
+            counts[name] = bad
+    return counts
+
+
+def _finite_values(bad: dict[str, int]) -> list[dict[str, Any]]:
+    """A failed check naming the arrays with values that are not finite (a NaN iterate of a failed solve), since
+    no other check can be computed from them; none when every value is finite."""
+    if not bad:
+        return []
+    names = ", ".join(f"{name} ({count})" for name, count in bad.items())
+    sentence = (f"The result's values are not finite (NaN or infinite) in {names}; it is no solution, and the "
+                "other checks were not computed from it.")
+    return [check_row("finite_values", sum(bad.values()), 0, "fail", sentence, arrays=bad)]
+
+
 def _finite(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
 
@@ -320,8 +349,9 @@ def build_report(result: Result, data: GaitData | None, id_torques: np.ndarray |
     with ``compare_static``, a dynamic result is compared with ``static`` (a warning when there is none).
     """
     d = _Data(result, data, id_torques)
-    checks = [_convergence(result)]
-    if d.k:
+    bad = _not_finite(result)
+    checks = [_convergence(result)] + _finite_values(bad)
+    if d.k and not bad:
         checks += (_torque_balance(d) + _reserve_share(d) + _saturation(d) + _fibers(d) + _passive(result, d)
                    + _negative_force(d) + _edges(d) + _emg(result) + _ultrasound(result) + metabolic_checks(result)
                    + joint_load_checks(result))

@@ -101,15 +101,42 @@ def static_row(data: GaitData, settings: DynamicSettings, window: tuple[float, f
 
 
 def format_table(study: dict[str, Any]) -> str:
-    """The rows as a fixed-width text table."""
+    """The rows as a fixed-width text table: the planar-leg table for a parameter-optimization study (rows by
+    ``coordinates``), else Table 1 (rows by ``method``)."""
+    rows = study["rows"]
+    if rows and all("coordinates" in row for row in rows):
+        return _planar_leg_table(study)
+    return _formulation_table(rows)
+
+
+def _formulation_table(rows: list[dict[str, Any]]) -> str:
+    """Table 1's rows (one per formulation, then static) as fixed-width text."""
     head = f"{'method':24s} {'conv':>5s} {'objective':>10s} {'mesh_acc':>9s} {'mesh_full':>9s} " \
            f"{'cpu_s':>7s} {'iters':>5s} {'robustness':>10s}"
     lines = [head, "-" * len(head)]
-    for row in study["rows"]:
+    for row in rows:
         robust = row.get("initial_guess_robustness")
         lines.append(f"{row['method']:24s} {str(row['converged']):>5s} {row['objective']:10.6f} "
                      f"{row['mesh_accuracy']:9.2e} {row['mesh_accuracy_full']:9.2e} {row['cpu_seconds']:7.2f} "
                      f"{row['iterations']:5d} {('%.2e' % robust) if robust is not None else '-':>10s}")
+    return "\n".join(lines)
+
+
+def _planar_leg_table(study: dict[str, Any]) -> str:
+    """The planar-leg study's rows (one per coordinate system: size, cost, seconds and iterations of the solves
+    from the zero guess, the static guess and with activation dynamics) and the force difference, as text."""
+    head = (f"{'coordinates':12s} {'conv':>5s} {'vars':>5s} {'eqs':>5s} {'cost':>10s} {'cost_act':>10s} "
+            f"{'s_zero':>7s} {'s_static':>8s} {'s_act':>7s} {'it_zero':>7s} {'it_static':>9s} {'it_act':>6s}")
+    lines = [head, "-" * len(head)]
+    for row in study["rows"]:
+        lines.append(f"{row['coordinates']:12s} {str(row['converged']):>5s} {row['n_variables']:5d} "
+                     f"{row['n_constraints']:5d} {row['cost']:10.6g} {row['cost_activation_dynamics']:10.6g} "
+                     f"{row['seconds_from_zero']:7.3f} {row['seconds_from_static']:8.3f} "
+                     f"{row['seconds_activation_dynamics_from_static']:7.3f} {row['iterations_from_zero']:7d} "
+                     f"{row['iterations_from_static']:9d} {row['iterations_activation_dynamics']:6d}")
+    unit = study["rows"][0].get("cost_unit") or study.get("cost_unit") or ""
+    lines.append(f"cost {study.get('cost', '?')} ({unit}); max |F_generalized - F_natural| "
+                 f"{study['max_force_difference_N']:.3g} N ({study['max_force_difference_over_fmax']:.3g} Fmax)")
     return "\n".join(lines)
 
 
