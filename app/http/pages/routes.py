@@ -10,17 +10,18 @@ import math
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated, Any
-from urllib.parse import urlencode
+from urllib.parse import unquote, urlencode, urlsplit
 
-from fastapi import APIRouter, Form, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, Form, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
+from fastapi.security import HTTPAuthorizationCredentials
 from fastapi.templating import Jinja2Templates
 
 from solver import api
 
 from ...report_cache import cached_verdict, job_report, problem_data
 from ...store.models import UNFINISHED, JobStatus
-from ..auth import COOKIE_NAME, CallerDep
+from ..auth import COOKIE_NAME, Caller, CallerDep, _bearer, _cookie, get_caller
 from ..deps import QueueDep
 from ..result_formats import sto_tables
 from .plotdata import plot_data
@@ -30,7 +31,13 @@ PAGE_SIZE = 25
 #: The last page the jobs list asks the database for (offset 10**9, the bound of GET /jobs?offset=).
 MAX_PAGE = 10**9 // PAGE_SIZE
 
-router = APIRouter(prefix="/ui", include_in_schema=False)
+#: What main.py includes: ``/`` and (at the end of this module) every ``/ui`` route.
+router = APIRouter(include_in_schema=False)
+ui = APIRouter(prefix="/ui")
+LOGIN = "/ui/login"
+HOME = "/ui/jobs"
+#: The sign-in page's notes, by the ``reason`` a redirect to it gives (never text taken from the URL).
+LOGIN_REASONS = {"refused": "Your API key is unknown or has been revoked: sign in with a valid key."}
 
 
 def _utc(value: datetime | None) -> datetime | None:
@@ -62,13 +69,56 @@ def _job_or_404(queue: Any, job_id: str, scope: str | None) -> dict[str, Any]:
     return row
 
 
-@router.get("", response_class=RedirectResponse)
-def ui_home() -> RedirectResponse:
-    return RedirectResponse("/ui/jobs", status_code=307)
+def safe_next(target: str | None) -> str:
+    """``target`` if it is a page of this service (a local ``/ui`` path), else the jobs list: no open redirect."""
+    if not target or any(c == "\\" or c.isspace() or not c.isprintable() for c in target):
+        return HOME
+    parts = urlsplit(target)
+    path = unquote(parts.path)  # as a browser resolves it: /ui/%2e%2e/ is /ui/../
+    local = not parts.scheme and not parts.netloc and (path == "/ui" or path.startswith("/ui/"))
+    if not local or "/../" in f"{path}/" or path.startswith(LOGIN):
+        return HOME
+    return target
 
 
-@router.get("/jobs", response_class=HTMLResponse, response_model=None)
-def jobs_page(request: Request, queue: QueueDep, caller: CallerDep,
+def login_url(request: Request, refused: bool) -> str:
+    """The sign-in page that brings the user back to this request's page (``refused``: its key was not valid)."""
+    query = [("next", f"{request.url.path}?{request.url.query}" if request.url.query else request.url.path)]
+    return f"{LOGIN}?{urlencode(query + ([('reason', 'refused')] if refused else []))}"
+
+
+async def get_page_caller(request: Request,
+                          bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+                          cookie: Annotated[str | None, Depends(_cookie)]) -> Caller:
+    """The caller of a page, as :func:`get_caller`; but a browser (asking for HTML) without a valid key is sent
+    (303) to the sign-in page, which brings it back, instead of a JSON 401. Scripts still get the 401."""
+    try:
+        return await get_caller(request, bearer, cookie)
+    except HTTPException as exc:
+        if exc.status_code != 401 or "text/html" not in request.headers.get("accept", ""):
+            raise
+        raise HTTPException(status_code=303, headers={"Location": login_url(request, bool(bearer or cookie))}) from exc
+
+
+#: The caller of a page a browser navigates to (the JSON and form routes under /ui keep :data:`CallerDep`).
+PageCallerDep = Annotated[Caller, Depends(get_page_caller)]
+
+
+@router.get("/", response_class=RedirectResponse)
+def site_home() -> RedirectResponse:
+    """The service's root is its pages (the API lives at its own paths, its docs at /docs)."""
+    return RedirectResponse("/ui/", status_code=307)
+
+
+@ui.get("", response_class=RedirectResponse)
+def ui_home(request: Request) -> RedirectResponse:
+    """``/ui`` is the jobs list, with the filter and page it was given (``/ui?status=failed``)."""
+    query = request.url.query
+    return RedirectResponse(f"{HOME}?{query}" if query else HOME, status_code=307)
+
+
+@ui.get("/jobs", response_class=HTMLResponse, response_model=None)
+def jobs_page(request: Request, queue: QueueDep, caller: PageCallerDep,
               status: Annotated[list[JobStatus] | None, Query()] = None,
               page: int = 1) -> HTMLResponse | RedirectResponse:
     """Jobs newest first, filtered by status, paged; refreshes itself while jobs run. A page out of range
@@ -85,10 +135,10 @@ def jobs_page(request: Request, queue: QueueDep, caller: CallerDep,
         "selected": [s.value for s in status or ()], "refresh": any(j["unfinished"] for j in jobs)})
 
 
-@router.get("/submit", response_class=HTMLResponse)
-def submit_page(request: Request) -> HTMLResponse:
+@ui.get("/submit", response_class=HTMLResponse)
+def submit_page(request: Request, _caller: PageCallerDep) -> HTMLResponse:
     """Upload a problem (or OpenSim files, when this service can import them), pick a method, fill its options
-    (the form is built from GET /methods)."""
+    (the form is built from GET /methods). Asks for a key first, as the submission will."""
     return TEMPLATES.TemplateResponse(request, "submit.html", {"methods": list(api.METHODS),
                                                                "opensim": api.opensim_available()})
 
@@ -96,8 +146,8 @@ def submit_page(request: Request) -> HTMLResponse:
 TrialQuery = Annotated[int, Query(ge=0, le=99)]
 
 
-@router.get("/jobs/{job_id}", response_class=HTMLResponse)
-def job_page(request: Request, job_id: str, queue: QueueDep, caller: CallerDep, trial: TrialQuery = 0
+@ui.get("/jobs/{job_id}", response_class=HTMLResponse)
+def job_page(request: Request, job_id: str, queue: QueueDep, caller: PageCallerDep, trial: TrialQuery = 0
              ) -> HTMLResponse:
     """One job: its trust report, live progress while it runs, plots once it ends, downloads. A calibration
     job shows its parameters, fits and validation, and one trial (``?trial=i``) at a time."""
@@ -136,7 +186,7 @@ def calibration_view(stored: dict[str, Any], trial: int) -> dict[str, Any]:
             "warnings": stored.get("warnings") or []}
 
 
-@router.get("/jobs/{job_id}/plots.json")
+@ui.get("/jobs/{job_id}/plots.json")
 def job_plots(job_id: str, queue: QueueDep, caller: CallerDep, trial: TrialQuery = 0) -> JSONResponse:
     """The series the job page draws (muscles grouped by dof, normalized fiber states, torques, measurements);
     a calibration's ``trial`` with its calibrated muscles."""
@@ -159,7 +209,7 @@ def job_plots(job_id: str, queue: QueueDep, caller: CallerDep, trial: TrialQuery
     return JSONResponse(plot_data(api.Result.from_dict(results[trial]), data, trial_report.get("id_torques")))
 
 
-@router.post("/jobs/{job_id}/cancel", response_class=RedirectResponse)
+@ui.post("/jobs/{job_id}/cancel", response_class=RedirectResponse)
 def cancel_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> RedirectResponse:
     """The job page's cancel button (a plain form: works without JavaScript)."""
     outcome, _ = queue.cancel(job_id, caller.scope)
@@ -168,7 +218,7 @@ def cancel_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> Redirec
     return RedirectResponse(f"/ui/jobs/{job_id}", status_code=303)
 
 
-@router.post("/jobs/{job_id}/delete", response_class=RedirectResponse)
+@ui.post("/jobs/{job_id}/delete", response_class=RedirectResponse)
 def delete_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> RedirectResponse:
     """The job page's delete button; a queued or running job is kept (cancel it first)."""
     outcome = queue.delete(job_id, caller.scope)
@@ -179,26 +229,37 @@ def delete_from_page(job_id: str, queue: QueueDep, caller: CallerDep) -> Redirec
     return RedirectResponse("/ui/jobs", status_code=303)
 
 
-@router.get("/login", response_class=HTMLResponse)
-def login_page(request: Request) -> HTMLResponse:
-    """A form for the API key, kept in the ``mrs_key`` cookie (pages need it once the service has keys)."""
-    return TEMPLATES.TemplateResponse(request, "login.html", {"error": None})
+@ui.get("/login", response_class=HTMLResponse)
+def login_page(request: Request, next_page: Annotated[str | None, Query(alias="next")] = None,
+               reason: str | None = None) -> HTMLResponse:
+    """A form for the API key, kept in the ``mrs_key`` cookie (pages need it once the service has keys); after it,
+    the page asked for (``next``, a local /ui path)."""
+    return _login_form(request, safe_next(next_page), LOGIN_REASONS.get(reason or ""))
 
 
-@router.post("/login", response_class=HTMLResponse, response_model=None)
-def login(request: Request, key: Annotated[str, Form()]) -> HTMLResponse | RedirectResponse:
-    """Check the key, set the cookie (HTTP only, same site) and go to the jobs list."""
+def _login_form(request: Request, next_page: str, error: str | None, status_code: int = 200) -> HTMLResponse:
+    """The sign-in page, with the page to go to after it and why it was shown."""
+    return TEMPLATES.TemplateResponse(request, "login.html", {"error": error, "next": next_page},
+                                      status_code=status_code)
+
+
+@ui.post("/login", response_class=HTMLResponse, response_model=None)
+def login(request: Request, key: Annotated[str, Form()],
+          next_page: Annotated[str | None, Form(alias="next")] = None) -> HTMLResponse | RedirectResponse:
+    """Check the key, set the cookie (HTTP only, same site) and go to the page asked for (else the jobs list)."""
     if request.app.state.keys.lookup(key.strip()) is None:
-        return TEMPLATES.TemplateResponse(request, "login.html", {"error": "unknown or revoked API key"},
-                                          status_code=401)
-    response = RedirectResponse("/ui/jobs", status_code=303)
+        return _login_form(request, safe_next(next_page), "unknown or revoked API key", status_code=401)
+    response = RedirectResponse(safe_next(next_page), status_code=303)
     response.set_cookie(COOKIE_NAME, key.strip(), httponly=True, samesite="strict")
     return response
 
 
-@router.post("/logout", response_class=RedirectResponse)
+@ui.post("/logout", response_class=RedirectResponse)
 def logout() -> RedirectResponse:
     """Forget the key in this browser."""
     response = RedirectResponse("/ui/login", status_code=303)
     response.delete_cookie(COOKIE_NAME)
     return response
+
+
+router.include_router(ui)  # last: it copies the /ui routes declared above
