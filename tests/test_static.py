@@ -68,3 +68,27 @@ def test_static_matches_bounded_least_squares_per_frame(result, problem):
         rhs = np.concatenate([np.zeros(a.shape[1]), np.sqrt(weight) * target])
         reference = lsq_linear(matrix, rhs, bounds=(0, 1), tol=1e-12).x
         np.testing.assert_allclose(a[t], reference, atol=1e-6)
+
+
+def test_tracking_options_that_cannot_act_are_warned_about() -> None:
+    """EMG or ultrasound options on a problem without those measurements, or ultrasound with rigid tendons (whose
+    fiber lengths follow from the kinematics), solve as without them; the result says so, naming the option."""
+    from solver.methods.tracking import ineffective_tracking
+    from solver.model.settings import settings_for
+
+    leg, subject = api.example("synthetic-leg"), api.example("synthetic-subject-walk")
+    result = api.solve(leg, "static", {"emg_weight": 10, "emg_band": 0.0, "ultrasound_weight": 5})
+    assert [w for w in result.warnings if w.startswith("options.")] == [
+        "options.emg_weight: 10 has no effect: the problem has no emg block",
+        "options.emg_band: 0 has no effect: the problem has no emg block",
+        "options.ultrasound_weight: 5 has no effect: the problem has no ultrasound block"]
+    plain = api.solve(leg, "static")
+    assert not [w for w in plain.warnings if w.startswith("options.")]
+    assert np.allclose(result.activations, plain.activations, atol=1e-8)  # the options indeed changed nothing
+    data, _ = api.validate(subject, "static")
+    assert ineffective_tracking(data, settings_for("static", {"emg_weight": 10})) == []  # EMG is there: it acts
+    rigid = ineffective_tracking(data, settings_for("static", {"ultrasound_weight": 5}))
+    assert len(rigid) == 1 and rigid[0].startswith("options.ultrasound_weight: 5 has no effect with rigid tendons")
+    method = "fiber-length-implicit"
+    assert ineffective_tracking(data, settings_for(method, {"ultrasound_weight": 5})) == []
+    assert len(ineffective_tracking(data, settings_for(method, {"ultrasound_weight": 5, "tendon": "rigid"}))) == 1

@@ -47,6 +47,7 @@ def solve(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallba
     ``metabolics`` block (see :mod:`solver.analysis.energy`) are attached. ``group_processes``: how many
     independent groups (both legs) a dynamic method may solve at once."""
     from ..analysis.energy import metabolics_block
+    from .tracking import ineffective_tracking
 
     data = checked(data)
     result = _dispatch(data, settings, on_iteration, group_processes)
@@ -54,7 +55,8 @@ def solve(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallba
     metabolics = metabolics_block(result, data, settings)
     if metabolics is not None:
         extra["metabolics"] = metabolics
-    return dataclasses.replace(result, warnings=tuple(data.warnings or ()) + result.warnings, extra=extra)
+    warnings = (*(data.warnings or ()), *ineffective_tracking(data, settings), *result.warnings)
+    return dataclasses.replace(result, warnings=warnings, extra=extra)
 
 
 def _dispatch(data: GaitData, settings: MethodSettings, on_iteration: ProgressCallback | None,

@@ -197,7 +197,8 @@ def _solve_stacked_nlp(inputs: SampledInputs, f_active: np.ndarray, f_passive: n
                         np.concatenate([lbx.ravel(order="F"), np.full(n_scales, settings.emg_scale_min)]),
                         np.concatenate([ubx.ravel(order="F"), np.full(n_scales, settings.emg_scale_max)]),
                         lbg, ubg, settings, on_iteration, objective_scale=mean_h,
-                        ipopt_extra=_qp_options(feasible=tracking.emg_band is None), nlpsol_extra=derivatives)
+                        ipopt_extra=_qp_options(feasible=tracking.emg_band is None or not n_scales),
+                        nlpsol_extra=derivatives)
     solution = outcome.x[:z.numel()].reshape((rows_per_point, n_times), order="F")
     return solution[:n_muscles].T, solution[n_muscles:].T, outcome.x[z.numel():], outcome
 

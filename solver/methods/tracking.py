@@ -140,3 +140,23 @@ def fits(data: GaitData, settings: Any, times: np.ndarray, excitations: np.ndarr
     if us is not None:
         out["ultrasound_fit"] = us
     return out
+
+
+def ineffective_tracking(data: GaitData, settings: Any) -> list[str]:
+    """Warnings for tracking options set to values that cannot change this solve (the problem has no such
+    measurements, or static's rigid-tendon fibers cannot follow ultrasound): a user should not believe the
+    measurements were used when they were not."""
+    out = []
+    emg_weight, band = getattr(settings, "emg_weight", 0.0), getattr(settings, "emg_band", None)
+    us_weight = getattr(settings, "ultrasound_weight", 0.0)
+    if data.emg is None:
+        given = [("emg_weight", emg_weight)] if emg_weight else []
+        given += [("emg_band", band)] if band is not None else []
+        out += [f"options.{name}: {value:g} has no effect: the problem has no emg block" for name, value in given]
+    if us_weight:
+        if data.ultrasound is None:
+            out.append(f"options.ultrasound_weight: {us_weight:g} has no effect: the problem has no ultrasound block")
+        elif getattr(settings, "family", None) == "static" or getattr(settings, "tendon", "compliant") == "rigid":
+            out.append(f"options.ultrasound_weight: {us_weight:g} has no effect with rigid tendons (static "
+                       "optimization or tendon: rigid): the fiber lengths follow from the kinematics alone")
+    return out
