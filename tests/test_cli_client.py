@@ -71,10 +71,11 @@ def test_demo_with_a_key_works_against_a_keyed_service(keyed: tuple[ServiceProce
     small = ["--example", "synthetic-2dof", "--timeout", "120"]
     refused = _mrs("demo", "--server", service.url, *small)
     assert refused.returncode == 2
+    hint = "hint: give the key with --key mrs_... or the MRS_API_KEY environment variable"
     assert refused.stderr.splitlines() == ["error: an API key is required: send Authorization: Bearer <token> "
-                                           "(see `mrs keys create`)"]
+                                           "(see `mrs keys create`)", hint]
     wrong = _mrs("demo", "--server", service.url, "--key", "mrs_wrong", *small)
-    assert wrong.returncode == 2 and wrong.stderr.strip() == "error: unknown or revoked API key"
+    assert wrong.returncode == 2 and wrong.stderr.splitlines() == ["error: unknown or revoked API key", hint]
     for argv, env in ((["--server", service.url, "--key", token], None),
                       ([], {"MRS_SERVER": service.url, "MRS_API_KEY": token})):
         done = _mrs("demo", *argv, *small, env=env)
@@ -97,3 +98,19 @@ def test_demo_refusals_are_one_line_with_exit_2() -> None:
     bad_example = _mrs("demo", "--example", "synthetic-2dof", "--muscles", "40", "--server", "http://127.0.0.1:9")
     assert bad_example.returncode == 2 and len(bad_example.stderr.splitlines()) == 1
     assert bad_example.stderr.startswith("error: example: ")
+
+
+def test_a_jobs_progress_line_grows_with_its_iterations_and_is_full_once_it_succeeded() -> None:
+    import io
+    from types import SimpleNamespace
+
+    from app.cli.client import ProgressLine
+
+    stream = io.StringIO()
+    line = ProgressLine(stream)
+    progress = {"iteration": 26, "objective": 0.5, "infeasibility": 1e-9}
+    line(SimpleNamespace(status="running", progress=progress, finished=False))
+    line(SimpleNamespace(status="succeeded", progress=progress, finished=True))
+    running, succeeded = stream.getvalue().splitlines()[:2]
+    assert f"[{'#' * 13:<30s}]" in running
+    assert f"[{'#' * 30}]" in succeeded

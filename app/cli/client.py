@@ -75,8 +75,11 @@ def unreachable(exc: httpx.HTTPError | Refused) -> str:
 
 
 def _refused(exc: Refused) -> int:
-    """Print the service's refusal of a submission in one line; the exit code (2 for 4xx, 1 for 5xx)."""
+    """Print the service's refusal of a submission in one line (a 401 with how to give the CLI a key); the exit
+    code (2 for 4xx, 1 for 5xx)."""
     print(f"error: {exc}", file=sys.stderr)
+    if exc.status_code == 401:
+        print("hint: give the key with --key mrs_... or the MRS_API_KEY environment variable", file=sys.stderr)
     return EXIT_BAD_INPUT if exc.status_code < 500 else EXIT_FAILED
 
 
@@ -157,8 +160,9 @@ class ProgressLine:
     def _job(self, job: Job) -> tuple[str, tuple[Any, ...]]:
         progress = job.progress or {}
         text = f"{job.status:9s} {time.monotonic() - self.started:6.1f} s"
-        if progress.get("iteration") is not None:
-            bar = "#" * min(30, int(progress["iteration"]) // 2)
+        if progress.get("iteration") is not None:  # a bar that grows with the iterations (their total is unknown),
+            # full once the job succeeded
+            bar = "#" * (30 if job.status == "succeeded" else min(30, int(progress["iteration"]) // 2))
             text += (f"  iteration {progress['iteration']:4d} [{bar:<30s}] objective {progress['objective']:.6g}"
                      f"  infeasibility {progress['infeasibility']:.2e}")
         return text, (job.status, progress.get("iteration"))
