@@ -110,6 +110,9 @@ def _bad(request_raw: dict, **changes) -> api.ProblemError:
      "not one of estimate.tendon_stiffness.muscles"),
     ({"options": {"emg_weight": 1.0}}, "options.emg_weight", "set by track"),
     ({"options": {"tendon": "rigid"}}, "options.tendon", "compliant"),
+    ({"track": {"emg": {"weight": -1}}}, "track.emg.weight", "at least 0"),
+    ({"track": {"ultrasound": {"weight": "lots"}}}, "track.ultrasound.weight", ""),
+    ({"track": {"emg": {"band": 2}}}, "track.emg.band", ""),
     ({"tracks": {}}, "tracks", "did you mean 'track'"),
     ({"validate": "yes"}, "validate", "true, false, or a list"),
 ])

@@ -33,8 +33,10 @@ ESTIMABLE = ("optimal_fiber_length", "tendon_slack_length", "tendon_stiffness")
 REQUEST_KEYS = ("trials", "method", "estimate", "couple", "track", "options", "name", "validate")
 #: The most trials one calibration takes.
 MAX_TRIALS = 20
-#: Options a calibration sets itself (from ``track``).
-TRACKING_OPTIONS = ("emg_weight", "emg_band", "ultrasound_weight")
+#: The options a calibration sets itself, from ``track``, and where in the request (its errors name that field).
+TRACK_FIELDS = {"emg_weight": "track.emg.weight", "emg_band": "track.emg.band",
+                "ultrasound_weight": "track.ultrasound.weight"}
+TRACKING_OPTIONS = tuple(TRACK_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -188,11 +190,12 @@ def _tracking(track: Any, options: Mapping[str, Any]) -> dict[str, Any]:
         if key in options:
             raise ProblemError(f"options.{key}", "is set by track in a calibration request; give it there")
     out: dict[str, Any] = {}
-    kinds = (("emg", {"weight": "emg_weight", "band": "emg_band"}), ("ultrasound", {"weight": "ultrasound_weight"}))
-    for kind, keys in kinds:
+    for kind in ("emg", "ultrasound"):
         spec = track.get(kind)
         if spec is None:
             continue
+        keys = {field.rsplit(".", 1)[1]: option for option, field in TRACK_FIELDS.items()
+                if field.startswith(f"track.{kind}.")}
         if not isinstance(spec, dict) or set(spec) - set(keys):
             raise ProblemError(f"track.{kind}", f"may hold {', '.join(keys)}")
         for key, option in keys.items():
@@ -219,7 +222,11 @@ def parse_calibration(raw: Any) -> CalibrationRequest:
     if options.get("tendon") == "rigid":
         raise ProblemError("options.tendon", "must be compliant: a rigid tendon has no tendon parameters to estimate")
     tracking = _tracking(raw.get("track"), options)
-    settings = settings_for(method, {"mesh_intervals": _default_mesh(trials), **options, **tracking})
+    try:
+        settings = settings_for(method, {"mesh_intervals": _default_mesh(trials), **options, **tracking})
+    except ProblemError as exc:  # an option track set is named as the request gave it
+        key = exc.field.removeprefix("options.")
+        raise ProblemError(TRACK_FIELDS[key], exc.reason) if key in tracking else exc from None
     warnings = [f"track.{kind}: no trial has an {kind} block; it does not enter the calibration"
                 for kind, option in (("emg", "emg_weight"), ("ultrasound", "ultrasound_weight"))
                 if getattr(settings, option, 0) and not any(getattr(t, kind) is not None for t in trials)]
