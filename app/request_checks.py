@@ -26,10 +26,14 @@ FREE_FORM_KEYS = ("metadata", "source", "gait_events", "description")
 MAX_FREE_FORM_BYTES = 64 * 1024
 #: Names whose length is limited to MAX_NAME_CHARS.
 NAME_KEYS = ("name",)
+#: Lists whose entries are names, checked as NAME_KEYS are: the problem's dof (coordinate) names.
+NAME_ENTRY = re.compile(r"(?:^|\.)dofs\[\d+\]$")
 #: Control characters refused in any text: C0 but tab, newline and carriage return (NUL included).
 CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
 #: Control characters refused in names: every C0 character.
 NAME_CONTROL = re.compile("[\x00-\x1f]")
+#: A C0 character as multipart clients (browsers, httpx) send one in a file name: percent-encoded (HTML5).
+ENCODED_CONTROL = re.compile("%([01][0-9A-Fa-f])")
 
 
 _FLOAT = {float}
@@ -65,7 +69,7 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
     if depth > MAX_DEPTH:
         raise api.ProblemError(path, f"is nested more than {MAX_DEPTH} levels deep")
     if isinstance(value, str):
-        _check_string(value, path, name=path.rsplit(".", 1)[-1] in NAME_KEYS)
+        _check_string(value, path, name=is_name(path))
     elif isinstance(value, bool) or value is None:
         return
     elif isinstance(value, int):
@@ -92,9 +96,27 @@ def check_value(value: Any, path: str, depth: int = 0) -> None:
                 check_value(item, _join(path, index), depth + 1)
 
 
+def is_name(path: str) -> bool:
+    """Whether the string at ``path`` is a name (a ``name`` key or a dof name): one line of at most 200 characters."""
+    return path.rsplit(".", 1)[-1] in NAME_KEYS or NAME_ENTRY.search(path) is not None
+
+
 def check_text(text: str, field: str, name: bool = False) -> None:
     """Raise ``api.ProblemError`` on ``field`` for text a request may not carry (a form field, a file name)."""
     _check_string(text, field, name=name)
+
+
+def check_file_name(file_name: str, field: str) -> None:
+    """Raise ``api.ProblemError`` on ``field`` for an upload's file name that is not a name: too long, or holding a
+    control character as is or as multipart clients encode one (``le\\x00g.osim`` arrives as ``le%00g.osim``)."""
+    _check_string(file_name, field, name=True, what="the file name")
+    encoded = ENCODED_CONTROL.search(file_name)
+    if encoded:
+        char = chr(int(encoded.group(1), 16))
+        why = "PostgreSQL text cannot hold it" if char == "\x00" else "a name is one line of text"
+        raise api.ProblemError(field, f"the file name {shorten(file_name)!r} holds the control character "
+                                      f"U+{ord(char):04X} (sent as {encoded.group()}) at position "
+                                      f"{encoded.start()}; {why}")
 
 
 def _check_string(text: str, path: str, name: bool = False, limit: int | None = None, what: str = "text") -> None:

@@ -34,6 +34,7 @@ def _import(folder: Path, uploads: Mapping[str, Any]) -> dict[str, Any]:
     choices, names = uploads.get("choices", {}), uploads.get("names", {})
     paths = {role: _write(folder, role, names.get(role), text) for role, text in uploads["files"].items()
              if role in DEFAULT_NAMES}
+    check_ground_reactions(paths)
     side = choices.get("side") or (None if choices.get("dofs") else "r")
     problem = api.import_opensim(paths["model"], paths["ik"], paths["id"], dofs=choices.get("dofs"), side=side,
                                  start=choices.get("start"), end=choices.get("end"), muscles=choices.get("muscles"),
@@ -44,6 +45,13 @@ def _import(folder: Path, uploads: Mapping[str, Any]) -> dict[str, Any]:
     problem["metadata"]["opensim_files"] = {role: path.name for role, path in paths.items()
                                             if role in JOINT_LOAD_ROLES}
     return problem
+
+
+def check_ground_reactions(paths: Mapping[str, Path]) -> None:
+    """The GRF upload read now, as the IK and ID are (finite numbers, named by column, row and time): OpenSim reads
+    it only after the solve, for the option joint_loads, and a bad value should fail the import, not the solve."""
+    if "grf" in paths:
+        api.read_sto(paths["grf"], "grf")
 
 
 def import_uploads(uploads: Mapping[str, Any]) -> dict[str, Any]:

@@ -36,7 +36,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..model.problem import SCHEMA, GaitData, ProblemError
-from .sto import read_header
+from .sto import bad_value, cell_text, read_header
 
 #: The usual sagittal dofs chosen by ``side``, in the shared files' order (``_r`` then ``_l`` for both).
 SIDE_DOFS = ("hip_flexion", "knee_angle", "ankle_angle")
@@ -126,9 +126,24 @@ def read_table(osim: ModuleType, path: str | Path, role: str) -> Table:
                   if table.hasTableMetaDataKey("inDegrees") else None)
     time = np.array(table.getIndependentColumn(), dtype=float)
     values = table.getMatrix().to_numpy().reshape(len(time), table.getNumColumns())
+    labels = list(table.getColumnLabels())
+    check_finite(role, source, labels, time, values)
     if len(time) < 2 or np.any(np.diff(time) <= 0):
         raise ProblemError(role, f"{source}: the time column must hold at least 2 strictly increasing times")
-    return Table(source, list(table.getColumnLabels()), time, values, in_degrees)
+    return Table(source, labels, time, values, in_degrees)
+
+
+def check_finite(role: str, source: str, labels: list[str], time: np.ndarray, values: np.ndarray) -> None:
+    """ProblemError on the role naming the first value that is not a finite number (OpenSim reads ``abc``, ``inf``
+    and ``nan`` alike as NaN) by column, row and time, quoting the file's own text of it."""
+    table = np.column_stack([time, values])
+    bad = np.argwhere(~np.isfinite(table))
+    if bad.size == 0:
+        return
+    row, column = int(bad[0][0]) + 1, int(bad[0][1])
+    label = "time" if column == 0 else labels[column - 1]
+    text = cell_text(source, row, column) or repr(float(table[row - 1, column]))
+    raise ProblemError(role, f"{source}: {bad_value(label, row, time[row - 1] if column else None, text)}")
 
 
 def _load_model(osim: ModuleType, path: str | Path) -> tuple[Any, Any]:

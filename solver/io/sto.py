@@ -117,21 +117,33 @@ def read_header(path: str | Path) -> dict[str, str]:
         return _split_header(lines, str(path))[0]
 
 
-def read_sto(path: str | Path, field: str | None = None) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
+def read_sto(path: str | Path, field: str | None = None, finite: bool | None = None
+             ) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
     """Read a Storage file: (labels without time, time [N], matrix [N, C], header entries).
 
     Its errors name the path; with ``field`` (the flag or upload the file came in) they name that field and only the
-    file's own name, so that no folder of the machine that reads it shows."""
+    file's own name, so that no folder of the machine that reads it shows. ``finite`` (default: when ``field`` is
+    given, as a problem's inputs hold no gaps) refuses ``nan`` and ``inf``, naming the column, row and time."""
+    finite = field is not None if finite is None else finite
     if field is None:
-        return _read_sto(path)
+        return _read_sto(path, finite)
     try:
-        return _read_sto(path)
+        return _read_sto(path, finite)
     except ProblemError as exc:
         raise ProblemError(field, f"{Path(path).name}: {exc.reason}") from None
 
 
-def _read_sto(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
+def _read_sto(path: str | Path, finite: bool = False) -> tuple[list[str], np.ndarray, np.ndarray, dict[str, str]]:
     """:func:`read_sto`, its errors on the path."""
+    source = str(path)
+    header, labels, body = _table_lines(path)
+    rows = [_row(line, labels, source, number, row, finite) for row, (number, line) in enumerate(body, start=1)]
+    data = np.array(rows, dtype=float).reshape(len(rows), len(labels))
+    return labels[1:], data[:, 0], data[:, 1:], header
+
+
+def _table_lines(path: str | Path) -> tuple[dict[str, str], list[str], list[tuple[int, str]]]:
+    """The header entries, the column labels (``time`` first) and the data lines (line number, text) of a file."""
     source = str(path)
     try:
         lines = Path(path).read_text(encoding="utf-8").splitlines()
@@ -145,20 +157,45 @@ def _read_sto(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray, dict
     labels = [label.strip() for label in (first.split("\t") if "\t" in first else first.split())]
     if labels[0].lower() != "time":
         raise ProblemError(source, f"the first column must be 'time', got {labels[0]!r}")
-    rows = [_row(line, len(labels), source, number) for number, line in body[1:]]
-    data = np.array(rows, dtype=float).reshape(len(rows), len(labels))
-    return labels[1:], data[:, 0], data[:, 1:], header
+    return header, labels, body[1:]
 
 
-def _row(line: str, width: int, source: str, line_number: int) -> list[float]:
-    """One data row as floats, with the file and line named when it does not parse."""
+def _row(line: str, labels: list[str], source: str, line_number: int, row: int, finite: bool) -> list[float]:
+    """One data row as floats, with the file and line named when it does not parse (or, with ``finite``, holds
+    ``nan`` or ``inf``)."""
     fields = line.split()
-    if len(fields) != width:
-        raise ProblemError(source, f"line {line_number} has {len(fields)} values for {width} columns")
+    if len(fields) != len(labels):
+        raise ProblemError(source, f"line {line_number} has {len(fields)} values for {len(labels)} columns")
+    values = [_float(text) for text in fields]
+    for column, value in enumerate(values):
+        if value is None or (finite and not math.isfinite(value)):
+            time = values[0] if column else None
+            raise ProblemError(source, bad_value(labels[column], row, time, fields[column], finite))
+    return values  # type: ignore[return-value]
+
+
+def _float(text: str) -> float | None:
+    """The number a value's text reads as, or None when it is none."""
     try:
-        return [float(f) for f in fields]
+        return float(text)
     except ValueError:
-        raise ProblemError(source, f"line {line_number} holds a value that is not a number") from None
+        return None
+
+
+def bad_value(label: str, row: int, time: float | None, text: str, finite: bool = True) -> str:
+    """Why a table's value is refused, saying where it is: its column, its row (from 1) and the row's time."""
+    at = f" (t = {time:g} s)" if time is not None and math.isfinite(time) else ""
+    return f"column {label}, row {row}{at}: {text!r} is not a {'finite ' if finite else ''}number"
+
+
+def cell_text(path: str | Path, row: int, column: int) -> str | None:
+    """The text of one value of a Storage file's table (row from 1, column 0 the time), or None when the file's
+    layout does not say (what an error about that value may quote)."""
+    try:
+        fields = _table_lines(path)[2][row - 1][1].split()
+        return fields[column]
+    except (ProblemError, IndexError, OSError):
+        return None
 
 
 def _max_isometric_forces(data: GaitData | None, muscles: list[str], method: str) -> np.ndarray:

@@ -188,6 +188,7 @@ class _Trial:
         form = self.text()
         name = form.get("name") or Path(files["ik"][0]).stem
         try:
+            opensim.check_ground_reactions(files)
             return submission.checked_import(settings, files, opensim.import_choices(form), form["method"],
                                              opensim.parse_options(form["options"]), form["max_attempts"], name)
         except api.ProblemError as exc:

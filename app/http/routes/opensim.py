@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import inspect
 import json
 import math
 from typing import Annotated, Any, Literal, get_type_hints
 
-from fastapi import APIRouter, File, Form, HTTPException, Response, UploadFile, params
+from fastapi import APIRouter, Depends, File, Form, HTTPException, Request, Response, UploadFile, params
 from fastapi.responses import JSONResponse
 
 from solver import api
@@ -42,7 +43,7 @@ def require_opensim() -> None:
 
 def read_upload(role: str, upload: UploadFile) -> tuple[str, str]:
     """An uploaded file's name and text; refused (ProblemError on the role) when it is not UTF-8 text."""
-    request_checks.check_text(upload.filename or role, role, name=True)
+    request_checks.check_file_name(upload.filename or role, role)
     try:
         return upload.filename or role, upload.file.read().decode("utf-8")
     except UnicodeDecodeError:
@@ -59,15 +60,51 @@ def check_window(start: float | None, end: float | None) -> None:
 
 
 def import_choices(form: dict[str, Any]) -> dict[str, Any]:
-    """The importer's choices from the typed text fields (names checked as one-line text, lists split)."""
+    """The importer's choices from the typed text fields (names checked as one-line text, lists split, each entry
+    a name as a problem's are)."""
     for field in _NAME_FIELDS:
         if form.get(field) is not None:
             request_checks.check_text(form[field], field, name=field == "name")
     check_window(form.get("start"), form.get("end"))
     choices = {key: form.get(key) for key in ("side", "start", "end", "us_unit", "name")}
-    choices.update({key: [n.strip() for n in form[key].split(",") if n.strip()] if form.get(key) else None
-                    for key in _LISTS})
+    choices.update({key: _entries(form[key], key) if form.get(key) else None for key in _LISTS})
     return choices
+
+
+def _entries(text: str, field: str) -> list[str]:
+    """A comma-separated list field's entries, each checked as a name (at most 200 characters, one line)."""
+    entries = [n.strip() for n in text.split(",") if n.strip()]
+    for entry in entries:
+        request_checks.check_text(entry, field, name=True)
+    return entries
+
+
+def check_ground_reactions(files: dict[str, Any]) -> None:
+    """ProblemError on ``grf`` or ``external_loads`` when one comes without the other: OpenSim applies the ground
+    reactions only through the ExternalLoads file, so either alone would be stored and never used."""
+    if files.get("grf") is not None and files.get("external_loads") is None:
+        raise api.ProblemError("grf", "needs external_loads, the OpenSim ExternalLoads file (.xml) that says how "
+                                      "the GRF file's columns apply to the model's bodies")
+    if files.get("external_loads") is not None and files.get("grf") is None:
+        raise api.ProblemError("external_loads", "needs grf, the ground reaction file (.mot) it applies")
+
+
+@functools.cache
+def known_fields() -> tuple[str, ...]:
+    """POST /jobs/import's form fields, files and text alike, in the order the form declares them."""
+    return tuple(form_fields())
+
+
+async def part_names(request: Request) -> list[str]:
+    """The names of the request's form parts (the form FastAPI has already read)."""
+    return [key for key, _value in (await request.form()).multi_items()]
+
+
+def check_parts(names: list[str]) -> None:
+    """ProblemError on the first part the form does not take: a misspelt field would otherwise be ignored."""
+    for name in names:
+        if name not in known_fields():
+            raise api.ProblemError(name, f"unknown field; the form takes {', '.join(known_fields())}")
 
 
 def parse_options(text: str) -> dict[str, Any]:
@@ -86,6 +123,7 @@ def parse_options(text: str) -> dict[str, Any]:
              summary="Submit OpenSim files")
 def create_import_job(
     queue: QueueDep, settings: SettingsDep, caller: CallerDep, response: Response,
+    parts: Annotated[list[str], Depends(part_names)],
     model: Annotated[UploadFile, File(description="OpenSim model (.osim)")],
     ik: Annotated[UploadFile, File(description="inverse kinematics (.mot)")],
     id: Annotated[UploadFile, File(description="inverse dynamics (.sto)")],  # noqa: A002 - the form field
@@ -116,6 +154,7 @@ def create_import_job(
     GET /jobs/{id}/problem returns the imported problem; an import error fails the job with its reason."""
     require_opensim()
     try:
+        check_parts(parts)
         form = {"side": side, "dofs": dofs, "start": start, "end": end, "muscles": muscles, "emg_map": emg_map,
                 "us_map": us_map, "us_unit": us_unit, "name": name}
         choices = import_choices(form)
@@ -123,6 +162,7 @@ def create_import_job(
                  (("model", model), ("ik", ik), ("id", id), ("emg", emg), ("ultrasound", ultrasound), ("grf", grf),
                   ("external_loads", external_loads))
                  if upload is not None}
+        check_ground_reactions(files)
         row = submission.submit_import(queue, settings, files, choices, method, parse_options(options), max_attempts,
                                        owner=caller.key_id)
     except api.ProblemError as exc:
