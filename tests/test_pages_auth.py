@@ -4,7 +4,6 @@ brings the user back (to local /ui pages only), while the API and the pages' JSO
 
 from __future__ import annotations
 
-import shutil
 from typing import Iterator
 from urllib.parse import parse_qs, urlsplit
 
@@ -15,12 +14,11 @@ from app.http.pages.routes import safe_next
 from app.store.db import make_engine
 from app.store.keys import KeyStore
 from solver import api
+from tests.browser import NEEDS_BROWSER, checked_page, launched
 from tests.harness import ServiceProcess, bearer
-from tests.test_pages_browser import ARGS, CHROMIUM
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(shutil.which(CHROMIUM) is None,
-                                                   reason=f"no browser at {CHROMIUM} (apt-get install -y chromium)")]
+pytestmark = NEEDS_BROWSER
 REQUIRED = "an API key is required: send Authorization: Bearer <token> (see `mrs keys create`)"
 BODY = {"problem": api.example(n_frames=21, muscles=3), "method": "static"}
 
@@ -28,22 +26,15 @@ BODY = {"problem": api.example(n_frames=21, muscles=3), "method": "static"}
 @pytest.fixture(scope="module")
 def browser() -> Iterator["sync_api.Browser"]:
     """One headless chromium for the module's tests (each test gets its own context: no shared cookies)."""
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+    with launched() as browser:
         yield browser
-        browser.close()
 
 
 @pytest.fixture
 def page(browser: "sync_api.Browser") -> Iterator["sync_api.Page"]:
     """A fresh browser context (signed out) and its page; fails the test on any JavaScript error."""
-    context = browser.new_context()
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors: {errors}"
+    with checked_page(browser) as page:
+        yield page
 
 
 @pytest.fixture(scope="module")

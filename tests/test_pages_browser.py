@@ -5,33 +5,27 @@ from __future__ import annotations
 import copy
 import json
 import os
-import shutil
 from pathlib import Path
 from typing import Iterator
 
 import pytest
 
 from solver import api
+from tests.browser import NEEDS_BROWSER, checked_page, launched
 from tests.harness import CANCELLABLE_JOB, ServiceProcess, wait_for
 from tests.shared_data import shared_path
 
-CHROMIUM = "/usr/bin/chromium"
 #: The one remote URL in ReDoc's bundle: the "API docs by Redocly" badge image (decoration; the docs render without it).
 REDOC_BADGE = "https://cdn.redoc.ly/redoc/logo-mini.svg"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(shutil.which(CHROMIUM) is None,
-                                                   reason=f"no browser at {CHROMIUM} (apt-get install -y chromium)")]
+pytestmark = NEEDS_BROWSER
 
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator["sync_api.Browser"]:
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+    with launched() as browser:
         yield browser
-        browser.close()
 
 
 @pytest.fixture
@@ -43,13 +37,8 @@ def service(tmp_path: Path) -> Iterator[ServiceProcess]:
 
 @pytest.fixture
 def page(browser: "sync_api.Browser") -> Iterator["sync_api.Page"]:
-    context = browser.new_context(viewport={"width": 1280, "height": 900})
-    page = context.new_page()
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors: {errors}"
+    with checked_page(browser, viewport={"width": 1280, "height": 900}) as page:
+        yield page
 
 
 def _plots_drawn(page: "sync_api.Page", timeout_ms: float = 60_000) -> list[dict]:
