@@ -40,6 +40,7 @@ from .model.settings import (
     describe_options,
     settings_for,
 )
+from .numerics.phases import listening as listening_to_phases
 from .numerics.progress import IterationInfo, ProgressCallback, SparseProgress
 from .result import COLUMNS as RESULT_COLUMNS
 from .result import Column, Result, SolveStats, SolveStatus, as_array
@@ -56,7 +57,7 @@ __all__ = [
     "ProblemError", "ProgressCallback", "Result", "SolveStats", "SolveStatus", "SparseProgress", "as_array",
     "at_frames",
     "describe_options", "emg_block", "estimate_size", "example", "format_study", "id_torques_at", "import_opensim",
-    "is_solution", "opensim_available",
+    "is_solution", "listening_to_phases", "opensim_available",
     "parse_emg_mapping", "preload", "read_sto", "result_tables", "settings_for", "solve", "solve_checked", "study",
     "trust_report", "validate", "joint_loads", "joint_loads_of", "opensim_files", "with_joint_loads",
     "write_result_sto", "write_sto", "parse_calibration", "calibrate", "joint_loads_table",

@@ -63,6 +63,26 @@ def test_second_call_loads_the_cached_library_without_compiling():
 
 
 @needs_compiler
+def test_a_compile_is_announced_to_a_listener_and_a_cached_load_is_not():
+    """What a job's progress and `mrs solve` show while a new model compiles (seconds before IPOPT's first
+    iteration); no listener, no cost."""
+    from solver.numerics import phases
+
+    heard: list[str] = []
+    cf.compiled([_function()])  # nobody listens: nothing to hear, nothing fails
+    assert heard == []
+    with phases.listening(heard.append):
+        cf.compiled([_function()])  # cached now
+        assert heard == []
+        x = ca.SX.sym("x")
+        cf.compiled([ca.Function("other_point", [x], [ca.exp(x) ** 2]), ca.Function("third_point", [x], [x ** 3])])
+    assert heard == ["compiling 2 point function(s) of this model to C: its first solve only, later ones load them "
+                     "from the cache"]
+    phases.announce("heard by nobody")  # outside the block
+    assert len(heard) == 1
+
+
+@needs_compiler
 def test_a_corrupt_library_is_compiled_again():
     function = _function()
     cf.compiled([function])

@@ -178,3 +178,25 @@ def test_idle_worker_on_sqlite_claims_a_new_job_at_the_commit_not_at_its_next_po
     finally:
         proc.stop(signal.SIGTERM, timeout=10)
         engine.dispose()
+
+
+def test_a_jobs_progress_says_its_model_compiles_before_the_first_iteration(queue: Queue, worker,
+                                                                            tmp_path: Path) -> None:
+    """The first solve of a model compiles its point functions to C for seconds before IPOPT starts: the job's
+    progress says so (``phase``) instead of staying empty, and the iterations replace it."""
+    worker(MRS_COMPILE_CACHE=str(tmp_path / "compiled"), MRS_PROGRESS_SECONDS="0.05")
+    job_id = submit(queue, MEDIUM_JOB)
+    seen: list[dict] = []
+
+    def watch() -> dict | None:
+        row = queue.get(job_id)
+        if row["progress"] and row["progress"] not in seen:
+            seen.append(row["progress"])
+        return finished(queue, job_id)
+
+    row = wait_for(watch, 180, 0.01, "the job")
+    assert row["status"] == "succeeded", row["error"]
+    phases = [p for p in seen if p.get("phase")]
+    assert phases and phases[0]["phase"].startswith("compiling 5 point function(s) of this model to C"), seen
+    assert "iteration" not in phases[0] and phases[0]["elapsed_seconds"] >= 0
+    assert "phase" not in row["progress"] and row["progress"]["iteration"] > 0  # the last iteration replaced it

@@ -165,7 +165,9 @@ class ProgressLine:
             bar = "#" * (30 if job.status == "succeeded" else min(30, int(progress["iteration"]) // 2))
             text += (f"  iteration {progress['iteration']:4d} [{bar:<30s}] objective {progress['objective']:.6g}"
                      f"  infeasibility {progress['infeasibility']:.2e}")
-        return text, (job.status, progress.get("iteration"))
+        elif progress.get("phase"):  # what the solve does before its first iteration (a compile)
+            text += f"  {progress['phase']}"
+        return text, (job.status, progress.get("iteration"), progress.get("phase"))
 
     def _batch(self, batch: Batch) -> tuple[str, tuple[Any, ...]]:
         bar = "#" * int(30 * batch.progress)

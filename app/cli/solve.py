@@ -308,7 +308,8 @@ def run_solve(args: argparse.Namespace) -> int:
     if args.group_processes is not None and args.group_processes < 1:
         print(f"error: --group-processes {args.group_processes}: must be at least 1", file=sys.stderr)
         return EXIT_BAD_INPUT
-    result = api.solve_checked(data, settings, group_processes=args.group_processes or _cores())
+    with api.listening_to_phases(lambda text: print(f"{text} ...", file=sys.stderr, flush=True)):  # a compile
+        result = api.solve_checked(data, settings, group_processes=args.group_processes or _cores())
     try:
         result = api.joint_loads_of(result, data, settings)
     except (ProblemError, api.OpenSimUnavailableError, TimeoutError, RuntimeError) as exc:

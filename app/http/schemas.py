@@ -198,12 +198,15 @@ class JobCreate(BaseModel):
 
 
 class Progress(BaseModel):
-    """The latest IPOPT iteration of a running job."""
+    """The latest IPOPT iteration of a running job, or before the first one what its solve does (``phase``)."""
 
     iteration: int | None = None
     objective: float | None = None
     infeasibility: float | None = None
     elapsed_seconds: float | None = None
+    phase: str | None = Field(None, description="before IPOPT's first iteration, a long step the solve announced "
+                                                "(the first solve of a model compiles its point functions to C)",
+                              exclude_if=lambda value: value is None)
 
 
 class ProblemSummary(BaseModel):

@@ -264,8 +264,8 @@ class _Stops:
 def _solve_one(conn: Connection, stops: _Stops, index: int, problem: Any, method: str, options: dict[str, Any],
                kind: str = "solve", group_processes: int = 1) -> None:
     """Solve job ``index`` of a bunch; its messages: iterations (at most one per ``ITERATION_MESSAGE_SECONDS``, the
-    first after as long, so that a quick job sends only its answer), ``stopping`` and one answer that carries the
-    last iteration."""
+    first after as long, so that a quick job sends only its answer), phases the solver announces before its first
+    iteration (a compile), ``stopping`` and one answer that carries the last iteration."""
     newest: list[api.IterationInfo] = []  # the newest iteration (not passed on yet when ``unsent``)
     unsent = [False]
     sent_at = [time.monotonic()]
@@ -286,23 +286,35 @@ def _solve_one(conn: Connection, stops: _Stops, index: int, problem: Any, method
     def last() -> dict[str, Any] | None:
         return newest[0].to_dict() if newest and unsent[0] else None
 
+    def on_phase(text: str) -> None:
+        conn.send(("phase", index, text))
+
     try:
-        if kind == "calibration":  # the stored request, with the job's time limit
-            limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
-            request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
-            calibration = with_reports(api.calibrate(request, on_iteration=on_iteration))
-            conn.send(("result", index, calibration, last()))
-            return
-        data, settings = api.validate(problem, method, options)
-        # every iteration of a small NLP is not needed: at most one per ITERATION_MESSAGE_SECONDS is passed on
-        result = with_report(api.solve_checked(data, settings, on_iteration=api.SparseProgress(on_iteration),
-                                               group_processes=group_processes), data)
-        conn.send(("result", index, result, last()))
+        with api.listening_to_phases(on_phase):
+            _solve_kind(conn, index, problem, method, options, kind, group_processes, on_iteration, last)
     except api.ProblemError as exc:
         conn.send(("problem_error", index, exc.field, exc.reason))
     except BaseException as exc:  # noqa: BLE001 - reported to the worker, which fails the job
         conn.send(("memory", index, str(exc)) if _is_memory_error(exc)
                   else ("error", index, type(exc).__name__, str(exc)))
+
+
+def _solve_kind(conn: Connection, index: int, problem: Any, method: str, options: dict[str, Any], kind: str,
+                group_processes: int, on_iteration: Callable[[api.IterationInfo], bool],
+                last: Callable[[], dict[str, Any] | None]) -> None:
+    """Solve job ``index`` as its kind asks (a calibration, or a solve with its trust report) and send the answer
+    with the last iteration not passed on yet."""
+    if kind == "calibration":  # the stored request, with the job's time limit
+        limit = {"max_wall_time": options.get("max_wall_time")} if options.get("max_wall_time") else {}
+        request = api.parse_calibration({**problem, "options": {**(problem.get("options") or {}), **limit}})
+        calibration = with_reports(api.calibrate(request, on_iteration=on_iteration))
+        conn.send(("result", index, calibration, last()))
+        return
+    data, settings = api.validate(problem, method, options)
+    # every iteration of a small NLP is not needed: at most one per ITERATION_MESSAGE_SECONDS is passed on
+    result = with_report(api.solve_checked(data, settings, on_iteration=api.SparseProgress(on_iteration),
+                                           group_processes=group_processes), data)
+    conn.send(("result", index, result, last()))
 
 
 def with_report(result: api.Result, data: api.GaitData) -> api.Result:
@@ -462,14 +474,15 @@ class SolveProcesses:
 
     def solve(self, problem: Any, method: str, options: dict[str, Any],
               on_iteration: Callable[[api.IterationInfo], Any], check: Callable[[], bool],
-              memory_limit: int | None = None, kind: str = "solve") -> api.Result:
+              memory_limit: int | None = None, kind: str = "solve",
+              on_phase: Callable[[str], Any] = lambda text: None) -> api.Result:
         """Solve in a child; ``check`` is asked every tick whether to stop (then: stop message, kill after a grace).
 
         Raises :class:`Killed`, :class:`Crashed`, :class:`MemoryLimitExceeded`, :class:`ChildError` or
         ``api.ProblemError``.
         """
         ((_, ended),) = self.solve_many([Job(problem, method, options, kind)], on_iteration, check,
-                                        memory_limit=memory_limit)
+                                        memory_limit=memory_limit, on_phase=on_phase)
         if isinstance(ended, BaseException):
             raise ended
         return ended
@@ -477,14 +490,15 @@ class SolveProcesses:
     def solve_many(self, jobs: list[Job], on_iteration: Callable[[api.IterationInfo], Any],
                    check: Callable[[], bool], on_start: Callable[[int], Any] = lambda index: None,
                    skips: Callable[[], Iterable[int]] = tuple, memory_limit: int | None = None,
-                   ) -> Iterator[tuple[int, Any]]:
+                   on_phase: Callable[[str], Any] = lambda text: None) -> Iterator[tuple[int, Any]]:
         """Solve ``jobs`` one after the other in one child, sent in one message (a bunch); yields each job's index and
         its result, or the exception it ended with, as each ends (all of them, once each).
 
-        ``on_start(index)`` is called as a job becomes the current one (its iterations go to ``on_iteration`` and
-        ``check`` is asked about it); ``skips()``, asked every tick, names jobs not to start (they end
-        :class:`NotStarted` unless the child had started them: then they are stopped). After the child died, was
-        killed or a job raised in it, the jobs it had not started end :class:`NotStarted`."""
+        ``on_start(index)`` is called as a job becomes the current one (its iterations go to ``on_iteration``, the
+        phases its solver announces to ``on_phase``, and ``check`` is asked about it); ``skips()``, asked every
+        tick, names jobs not to start (they end :class:`NotStarted` unless the child had started them: then they
+        are stopped). After the child died, was killed or a job raised in it, the jobs it had not started end
+        :class:`NotStarted`."""
         self._bunches += 1
         bunch = self._bunches
         child = self._send(("bunch", bunch, [(j.problem, j.method, j.options, memory_limit, j.kind) for j in jobs]))
@@ -514,6 +528,8 @@ class SolveProcesses:
                     if kind == "iteration":
                         watch.iterating = True
                         on_iteration(api.IterationInfo(**payload[0]))
+                    elif kind == "phase":
+                        on_phase(payload[0])
                     elif kind == "stopping":
                         watch.stopping = True
                     else:

@@ -216,6 +216,12 @@ class Worker:
                                  "elapsed_seconds": round(time.monotonic() - running.started, 3)}
         return self._check()
 
+    def _on_phase(self, text: str) -> None:
+        """The running job's progress says what its solve does until IPOPT's first iteration (a compile)."""
+        running = self._current
+        if running is not None:
+            running.last_progress = {"phase": text, "elapsed_seconds": round(time.monotonic() - running.started, 3)}
+
     def _options(self, claim: Claim) -> tuple[dict[str, Any], float | None]:
         """The job's solver options with its time limit (capped by ``MRS_MAX_TIME_LIMIT``) as ``max_wall_time``,
         and that limit."""
@@ -306,7 +312,7 @@ class Worker:
             jobs = [Job(r.problem, r.claim.method, options, r.claim.kind) for r, options, _ in runnings]
             # no plain solve when every job of the bunch is an import, a calibration or flagged for cancel
             solved = self.solves.solve_many(jobs, self._on_iteration, self._check, on_start, skips,
-                                            memory_limit) if jobs else ()
+                                            memory_limit, self._on_phase) if jobs else ()
             for index, result in solved:
                 running, _, limit = runnings[index]
                 if isinstance(result, ChildError) or (isinstance(result, Exception)
@@ -364,7 +370,7 @@ class Worker:
                 running.problem = self._import(running)
             ended: api.Result | api.Calibration | Exception = self.solves.solve(
                 running.problem, claim.method, options, on_iteration=self._on_iteration, check=self._check,
-                memory_limit=int(memory) if memory else None, kind=claim.kind)
+                memory_limit=int(memory) if memory else None, kind=claim.kind, on_phase=self._on_phase)
             if isinstance(ended, api.Result) and options.get("joint_loads") and claim.uploads is not None:
                 ended = self._joint_loads(claim, ended, list(options["joint_loads"]))
         except Exception as exc:  # noqa: BLE001 - every end is the job's, the worker lives on

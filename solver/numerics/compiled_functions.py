@@ -24,6 +24,8 @@ from typing import IO, Sequence
 
 import casadi as ca
 
+from . import phases
+
 try:
     import fcntl
 except ImportError:  # not POSIX
@@ -222,7 +224,13 @@ def compiled(functions: Sequence[ca.Function], keys: Sequence[str] | None = None
     counts.loaded += sum(r is not None for r in result)
     if not compile_missing:
         return [r if r is not None else f for r, f in zip(result, functions)]
-    busy = _fill(functions, paths, result, command, [i for i, r in enumerate(result) if r is None], block=False)
+    missing = [i for i, r in enumerate(result) if r is None]
+    if missing:
+        phases.announce(f"compiling {len(missing)} point function(s) of this model to C: its first solve only, "
+                        "later ones load them from the cache")
+    busy = _fill(functions, paths, result, command, missing, block=False)
+    if busy:
+        phases.announce(f"waiting for another solve compiling {len(busy)} point function(s) of this model")
     _fill(functions, paths, result, command, busy, block=True)
     counts.fallbacks += sum(r is None for r in result)
     return [r if r is not None else f for r, f in zip(result, functions)]

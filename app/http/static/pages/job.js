@@ -34,6 +34,8 @@
         if (r.ok) {
           const job = await r.json();
           const p = job.progress;
+          // before IPOPT's first iteration: what the solve does (the first solve of a model compiles it)
+          document.getElementById("phase").textContent = p && p.phase && p.iteration == null ? p.phase : "";
           if (p && p.iteration !== null && p.iteration !== hist[0][hist[0].length - 1]) {
             hist[0].push(p.iteration); hist[1].push(p.objective); hist[2].push(p.infeasibility > 0 ? p.infeasibility : null);
             plot.setData(hist);
