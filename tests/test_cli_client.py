@@ -109,8 +109,10 @@ def test_a_jobs_progress_line_grows_with_its_iterations_and_is_full_once_it_succ
     stream = io.StringIO()
     line = ProgressLine(stream)
     progress = {"iteration": 26, "objective": 0.5, "infeasibility": 1e-9}
+    line(SimpleNamespace(status="running", progress={"phase": "compiling 5 point function(s)"}, finished=False))
     line(SimpleNamespace(status="running", progress=progress, finished=False))
     line(SimpleNamespace(status="succeeded", progress=progress, finished=True))
-    running, succeeded = stream.getvalue().splitlines()[:2]
+    compiling, running, succeeded = stream.getvalue().splitlines()[:3]
+    assert compiling.endswith("  compiling 5 point function(s)")
     assert f"[{'#' * 13:<30s}]" in running
     assert f"[{'#' * 30}]" in succeeded
