@@ -36,7 +36,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..model.problem import SCHEMA, GaitData, ProblemError
-from .sto import bad_value, cell_text, read_header
+from .sto import cell_text, first_non_finite, read_header
 
 #: The usual sagittal dofs chosen by ``side``, in the shared files' order (``_r`` then ``_l`` for both).
 SIDE_DOFS = ("hip_flexion", "knee_angle", "ankle_angle")
@@ -136,14 +136,10 @@ def read_table(osim: ModuleType, path: str | Path, role: str) -> Table:
 def check_finite(role: str, source: str, labels: list[str], time: np.ndarray, values: np.ndarray) -> None:
     """ProblemError on the role naming the first value that is not a finite number (OpenSim reads ``abc``, ``inf``
     and ``nan`` alike as NaN) by column, row and time, quoting the file's own text of it."""
-    table = np.column_stack([time, values])
-    bad = np.argwhere(~np.isfinite(table))
-    if bad.size == 0:
-        return
-    row, column = int(bad[0][0]) + 1, int(bad[0][1])
-    label = "time" if column == 0 else labels[column - 1]
-    text = cell_text(source, row, column) or repr(float(table[row - 1, column]))
-    raise ProblemError(role, f"{source}: {bad_value(label, row, time[row - 1] if column else None, text)}")
+    reason = first_non_finite(["time", *labels], np.column_stack([time, values]),
+                              lambda row, column: cell_text(source, row, column))
+    if reason is not None:
+        raise ProblemError(role, f"{source}: {reason}")
 
 
 def _load_model(osim: ModuleType, path: str | Path) -> tuple[Any, Any]:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import IO, Any, Iterable, Mapping, Sequence, Union
+from typing import IO, Any, Callable, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
@@ -139,6 +139,10 @@ def _read_sto(path: str | Path, finite: bool = False) -> tuple[list[str], np.nda
     header, labels, body = _table_lines(path)
     rows = [_row(line, labels, source, number, row, finite) for row, (number, line) in enumerate(body, start=1)]
     data = np.array(rows, dtype=float).reshape(len(rows), len(labels))
+    if finite:
+        reason = first_non_finite(labels, data, lambda row, column: body[row - 1][1].split()[column])
+        if reason is not None:
+            raise ProblemError(source, reason)
     return labels[1:], data[:, 0], data[:, 1:], header
 
 
@@ -161,17 +165,17 @@ def _table_lines(path: str | Path) -> tuple[dict[str, str], list[str], list[tupl
 
 
 def _row(line: str, labels: list[str], source: str, line_number: int, row: int, finite: bool) -> list[float]:
-    """One data row as floats, with the file and line named when it does not parse (or, with ``finite``, holds
-    ``nan`` or ``inf``)."""
+    """One data row as floats, with the file, line, column and row named when it does not parse (a finite number
+    is asked for with ``finite``)."""
     fields = line.split()
     if len(fields) != len(labels):
         raise ProblemError(source, f"line {line_number} has {len(fields)} values for {len(labels)} columns")
-    values = [_float(text) for text in fields]
-    for column, value in enumerate(values):
-        if value is None or (finite and not math.isfinite(value)):
-            time = values[0] if column else None
-            raise ProblemError(source, bad_value(labels[column], row, time, fields[column], finite))
-    return values  # type: ignore[return-value]
+    try:
+        return [float(text) for text in fields]
+    except ValueError:
+        column = next(i for i, text in enumerate(fields) if _float(text) is None)
+        time = _float(fields[0]) if column else None
+        raise ProblemError(source, bad_value(labels[column], row, time, fields[column], finite)) from None
 
 
 def _float(text: str) -> float | None:
@@ -186,6 +190,17 @@ def bad_value(label: str, row: int, time: float | None, text: str, finite: bool 
     """Why a table's value is refused, saying where it is: its column, its row (from 1) and the row's time."""
     at = f" (t = {time:g} s)" if time is not None and math.isfinite(time) else ""
     return f"column {label}, row {row}{at}: {text!r} is not a {'finite ' if finite else ''}number"
+
+
+def first_non_finite(labels: list[str], table: np.ndarray, text_of: Callable[[int, int], str | None]) -> str | None:
+    """Why a table ([rows, columns], ``time`` first, as ``labels``) is refused at its first value that is not a
+    finite number (its column, row from 1, time and own text, ``text_of(row, column)``); None when all are."""
+    bad = np.argwhere(~np.isfinite(table))
+    if bad.size == 0:
+        return None
+    row, column = int(bad[0][0]) + 1, int(bad[0][1])
+    text = text_of(row, column) or repr(float(table[row - 1, column]))
+    return bad_value(labels[column], row, float(table[row - 1, 0]) if column else None, text)
 
 
 def cell_text(path: str | Path, row: int, column: int) -> str | None:
