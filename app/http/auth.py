@@ -24,8 +24,9 @@ COOKIE_NAME = "mrs_key"
 UNAUTHORIZED: dict[int | str, dict[str, Any]] = {401: {
     "model": ErrorResponse, "description": "no API key, or an unknown or revoked one (once any key exists)"}}
 
-_bearer = HTTPBearer(auto_error=False, description="an API key from `mrs keys create`")
-_cookie = APIKeyCookie(name=COOKIE_NAME, auto_error=False, description="the API key, for browsers")
+#: The two ways a request carries an API key (the security schemes of the OpenAPI document).
+bearer_scheme = HTTPBearer(auto_error=False, description="an API key from `mrs keys create`")
+cookie_scheme = APIKeyCookie(name=COOKIE_NAME, auto_error=False, description="the API key, for browsers")
 
 
 @dataclass(frozen=True)
@@ -47,8 +48,8 @@ def _unauthorized(reason: str) -> HTTPException:
 
 
 async def get_caller(request: Request,
-                     bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-                     cookie: Annotated[str | None, Depends(_cookie)]) -> Caller:
+                     bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+                     cookie: Annotated[str | None, Depends(cookie_scheme)]) -> Caller:
     """The caller of this request; 401 when keys exist and none (or an unknown one) is given. Async, and answered
     from the key cache while it is fresh, so that a request usually waits for no thread and no query here."""
     keys: KeyCache = request.app.state.key_cache
@@ -67,8 +68,8 @@ CallerDep = Annotated[Caller, Depends(get_caller)]
 
 
 async def get_optional_caller(request: Request,
-                              bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-                              cookie: Annotated[str | None, Depends(_cookie)]) -> Caller | None:
+                              bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+                              cookie: Annotated[str | None, Depends(cookie_scheme)]) -> Caller | None:
     """The caller of an open route (``/health``): as :func:`get_caller`, but None (anonymous) instead of a 401,
     and when the key store cannot be read (the route itself then says the database is down)."""
     try:

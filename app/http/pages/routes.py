@@ -21,7 +21,7 @@ from solver import api
 
 from ...report_cache import cached_verdict, job_report, problem_data
 from ...store.models import UNFINISHED, JobStatus
-from ..auth import COOKIE_NAME, Caller, CallerDep, _bearer, _cookie, get_caller
+from ..auth import COOKIE_NAME, Caller, CallerDep, bearer_scheme, cookie_scheme, get_caller
 from ..deps import QueueDep
 from ..result_formats import sto_tables
 from .plotdata import plot_data
@@ -88,8 +88,8 @@ def login_url(request: Request, refused: bool) -> str:
 
 
 async def get_page_caller(request: Request,
-                          bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-                          cookie: Annotated[str | None, Depends(_cookie)]) -> Caller:
+                          bearer: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer_scheme)],
+                          cookie: Annotated[str | None, Depends(cookie_scheme)]) -> Caller:
     """The caller of a page, as :func:`get_caller`; but a browser (asking for HTML) without a valid key is sent
     (303) to the sign-in page, which brings it back, instead of a JSON 401. Scripts still get the 401."""
     try:
