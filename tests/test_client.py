@@ -18,7 +18,7 @@ import pytest
 from app.client import Batch, Client, Job, Refused, Result
 from solver import api
 
-from harness import ServiceProcess
+from harness import ServiceProcess, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -100,6 +100,9 @@ def test_batch_wait_results_cancel_and_delete(client: Client, tmp_path: Path) ->
 
 def test_cancel_a_single_job(client: Client) -> None:
     first = client.submit(_trial(0), "tendon-force-implicit", {"mesh_intervals": 300})
+    # the one worker busy with the first before the second is queued: after the module's quick jobs it claims
+    # bunches, and a second job queued at once could be held in the first one's bunch (running, not queued)
+    wait_for(lambda: client.job(first).status == "running", 60, 0.02, "the first job's start")
     second = client.submit(_trial(1), "tendon-force-implicit", {"mesh_intervals": 300})
     assert client.cancel(second.id).status == "cancelled"
     client.cancel(first)
